@@ -1,0 +1,115 @@
+"""Quantities of interest of a split-bottom flow, as in Jop (2008) and Fenistein & van Hecke (2003).
+
+All quantities are computed from point samples taken identically on every rank, so that a parallel run
+reports the same numbers as a serial one.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.special import erf
+
+from .sampling import evaluate, grid
+
+OPEN_BELOW = 0.03  # omega_p below: the band reaches the free surface (Jop 2008)
+CLOSED_ABOVE = 0.97  # omega_p above: the band closes into a dome under a resting surface
+
+
+def precession(omega_top: float, omega_disc: float) -> float:
+    """omega_p = 1 - Omega(r=0, z=H) / Omega_0."""
+    return 1.0 - omega_top / omega_disc
+
+
+def regime(omega_p: float) -> str:
+    if omega_p < OPEN_BELOW:
+        return "open"
+    if omega_p > CLOSED_ABOVE:
+        return "closed"
+    return "intermediate"
+
+
+def erf_profile(x, centre, width):
+    """Omega / Omega_0 = 1/2 + 1/2 erf((x_c - x) / W)."""
+    return 0.5 + 0.5 * erf((centre - x) / width)
+
+
+def fit_band(x: np.ndarray, profile: np.ndarray, scale: float) -> tuple[float, float]:
+    """Least-squares fit of ``erf_profile`` to a normalised profile; returns (centre, width).
+
+    Start: the first crossing of 1/2, width scale/10. Tolerances are at round-off so that the fit, not the
+    optimiser, decides the digits (serial and parallel agree to 1e-10).
+    """
+    ok = np.isfinite(profile)
+    x, profile = x[ok], profile[ok]
+    below = np.flatnonzero(profile < 0.5)
+    centre0 = x[below[0]] if len(below) else x[-1]
+    width0 = 0.1 * scale
+
+    def residual(p):
+        return erf_profile(x, p[0], p[1]) - profile
+
+    fit = least_squares(residual, [centre0, width0], x_scale=[scale, 0.1 * scale],
+                        bounds=([x.min() - scale, 1e-6 * scale], [x.max() + scale, 10 * scale]),
+                        xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
+    return float(fit.x[0]), float(fit.x[1])
+
+
+def band_contours(values: np.ndarray, r: np.ndarray, z: np.ndarray, level: float) -> list[np.ndarray]:
+    """Lines (N x 2 arrays of r, z) where the sampled field equals ``level``, longest first."""
+    import contourpy
+
+    gen = contourpy.contour_generator(r, z, np.nan_to_num(values, nan=0.0), line_type="Separate")
+    lines = [np.asarray(line) for line in gen.lines(level) if len(line) > 1]
+    return sorted(lines, key=lambda line: -np.sum(np.hypot(*np.diff(line, axis=0).T)))
+
+
+def band_levels(omega_disc: float, omega_top: float, kind: str) -> dict[str, float]:
+    """Band = where Omega is the mean of the two neighbouring rigid zones.
+
+    open: disc zone and resting outside -> Omega_0 / 2; closed: disc zone and resting dome top -> Omega_0 / 2;
+    intermediate: lower band between the disc zone and the precessing top (Omega_0 + Omega_top) / 2, upper band
+    between the precessing top and the resting outside Omega_top / 2.
+    """
+    if kind == "intermediate":
+        return {"lower": 0.5 * (omega_disc + omega_top), "upper": 0.5 * omega_top}
+    return {"main": 0.5 * omega_disc}
+
+
+def quantities(omega, scene, samples_per_grain: float = 1.0) -> dict:
+    """Precession, surface and axis erf bands, band contours and regime (no torque: see torques())."""
+    g, d = scene.geometry, scene.material.grain_diameter
+    Rs, Ro, H = g.disc_radius, g.outer_radius, g.fill_height
+    omega0 = scene.drive.disc_angular_velocity
+    omega_top = float(evaluate(omega, np.array([[0.0, H]]))[0])
+    omega_p = precession(omega_top, omega0)
+    kind = regime(omega_p)
+    out = {"omega_top": omega_top, "precession": omega_p, "regime": kind}
+
+    n_r = max(64, math.ceil(samples_per_grain * Ro / d)) + 1
+    n_z = max(32, math.ceil(samples_per_grain * H / d)) + 1
+    r = np.linspace(0.0, Ro, n_r)
+    z = np.linspace(0.0, H, n_z)
+    surface = evaluate(omega, np.column_stack([r, np.full_like(r, H)])) / omega0
+    axis = evaluate(omega, np.column_stack([np.zeros_like(z), z])) / omega0
+    out["surface_band"] = None
+    out["axis_band"] = None
+    if kind != "closed":
+        centre, width = fit_band(r, surface, Rs)
+        out["surface_band"] = {"centre/R_s": centre / Rs, "width/R_s": width / Rs}
+    if kind != "open":
+        centre, width = fit_band(z, axis, Rs)
+        out["axis_band"] = {"centre/R_s": centre / Rs, "width/R_s": width / Rs}
+
+    field = grid(omega, r, z)
+    contours = {}
+    for name, level in band_levels(omega0, omega_top, kind).items():
+        lines = band_contours(field, r, z, level)
+        contours[name] = {"level/Omega_0": level / omega0,
+                          "r/R_s": (lines[0][:, 0] / Rs).tolist() if lines else [],
+                          "z/R_s": (lines[0][:, 1] / Rs).tolist() if lines else []}
+    out["band_contours"] = contours
+    out["_grid"] = (r, z, field)
+    return out

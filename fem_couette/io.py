@@ -1,0 +1,135 @@
+"""Output of a solution: DIR/solution.xdmf (+ .h5), DIR/results.json, DIR/omega.png.
+
+Everything is written into a fresh sibling folder first and renamed onto DIR only when complete, so that
+DIR holds either the previous good result or the new complete one, never a half-written mix.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from ._backend import MPI, dolfinx, ufl
+from .rheology import MuI
+from .scene import derived_numbers
+from .weakform import radius, strain_rate_squared
+
+
+def output_fields(sol) -> list[dolfinx.fem.Function]:
+    """Omega, u_theta, |gamma_dot|, I, mu, eta and P as P1 Functions (XDMF wants the mesh's degree)."""
+    mesh = sol.omega.function_space.mesh
+    V1 = dolfinx.fem.functionspace(mesh, ("Lagrange", 1))
+    law = MuI.from_material(sol.scene.material)
+    r = radius(mesh)
+    rate = ufl.sqrt(strain_rate_squared(sol.omega, r))
+    pressure = sol.pressure
+    expressions = {
+        "Omega": sol.omega,
+        "u_theta": r * sol.omega,
+        "strain_rate": rate,
+        "inertial_number": law.inertial_number(rate, ufl.max_value(pressure, 1e-300)),
+        "mu": law.friction(rate, pressure),
+        "eta": sol.viscosity,
+        "pressure": pressure,
+    }
+    fields = []
+    for name, expr in expressions.items():
+        f = dolfinx.fem.Function(V1, name=name)
+        f.interpolate(dolfinx.fem.Expression(expr, V1.element.interpolation_points))
+        fields.append(f)
+    return fields
+
+
+def results(sol) -> dict:
+    """The results.json record: resolved scene, convergence, cost and the quantities of interest."""
+    stages = sol.continuation.stages
+    qoi = {k: v for k, v in sol.qoi.items() if not k.startswith("_")}
+    comm = sol.omega.function_space.mesh.comm
+    return {
+        "scene": sol.scene.to_dict(),
+        "derived": derived_numbers(sol.scene),
+        "converged": sol.converged,
+        "newton_iterations": {
+            "total": sum(s.iterations for s in stages),
+            "per_stage": [s.iterations for s in stages],
+            "stages": [{"regularisation": s.eps, "converged": s.converged, "iterations": s.iterations,
+                        "reason": s.reason, "residuals": s.residuals} for s in stages],
+            "centripetal_fixed_point": sol.fixed_point_iterations,
+        },
+        "dofs": sol.dofs,
+        "cells": sol.section.mesh.topology.index_map(2).size_global,
+        "mpi_processes": comm.size,
+        "wall_time": dict(vars(sol.timings)),
+        "qoi": qoi,
+        "versions": {"dolfinx": dolfinx.__version__, "fem_couette": __import__("fem_couette").__version__},
+    }
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {value!r}")
+
+
+def write_json(path: Path, data: dict) -> None:
+    def clean(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [clean(x) for x in v]
+        return v
+    path.write_text(json.dumps(clean(data), indent=2, default=_json_default) + "\n")
+
+
+def write_solution(sol, directory: Path) -> Path:
+    """Write all outputs to ``directory`` atomically (collective in MPI)."""
+    from .plots import omega_map
+
+    t0 = time.perf_counter()
+    comm = sol.omega.function_space.mesh.comm
+    directory = Path(directory).absolute()
+    tmp = comm.bcast(directory.parent / f".{directory.name}.partial-{uuid.uuid4().hex[:8]}" if comm.rank == 0 else None)
+    try:
+        if comm.rank == 0:
+            tmp.mkdir(parents=True)
+        comm.barrier()
+        fields = output_fields(sol)
+        with dolfinx.io.XDMFFile(comm, tmp / "solution.xdmf", "w") as xdmf:
+            xdmf.write_mesh(sol.section.mesh)
+            sol.section.mesh.topology.create_connectivity(1, 2)
+            xdmf.write_meshtags(sol.section.facet_tags, sol.section.mesh.geometry)
+            for f in fields:
+                xdmf.write_function(f)
+        if comm.rank == 0:
+            r, z, field = sol.qoi["_grid"]
+            omega_map(r, z, field, sol.scene, tmp / "omega.png", contours=sol.qoi["band_contours"].values())
+        sol.timings.output = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+        if comm.rank == 0:
+            write_json(tmp / "results.json", results(sol))
+            replace_directory(tmp, directory)
+        comm.barrier()
+    except BaseException:
+        if comm.rank == 0 and tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return directory
+
+
+def replace_directory(new: Path, target: Path) -> None:
+    """Put the complete folder ``new`` at ``target``; a previous ``target`` is removed only afterwards."""
+    if target.exists():
+        old = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
+        os.replace(target, old)
+        os.replace(new, target)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(new, target)

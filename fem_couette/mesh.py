@@ -1,0 +1,123 @@
+"""Meshes of the radial section [0, R_o] x [0, H], with named boundary groups.
+
+Both builders return a :class:`SectionMesh` whose facet tags carry the groups of ``BOUNDARIES``, so that the
+weak form and the analysis address boundaries by name, never by number.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ._backend import MPI, dolfinx
+
+BOUNDARIES = {"bottom_disc": 1, "bottom_ring": 2, "wall": 3, "free_surface": 4, "axis": 5}
+
+
+@dataclass
+class SectionMesh:
+    mesh: dolfinx.mesh.Mesh
+    facet_tags: dolfinx.mesh.MeshTags
+    boundaries: dict[str, int]
+
+    def facets(self, name: str) -> np.ndarray:
+        return self.facet_tags.find(self.boundaries[name])
+
+
+def geo_file() -> Path:
+    """meshes/split_bottom.geo, inside the installed package or beside it in a source checkout."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "meshes" / "split_bottom.geo", here.parent / "meshes" / "split_bottom.geo"):
+        if candidate.exists():
+            return candidate
+    raise FileNotFoundError("meshes/split_bottom.geo not found beside the fem_couette package")
+
+
+def expected_band(disc_radius: float, fill_height: float, n: int = 9) -> tuple[np.ndarray, np.ndarray]:
+    """A guess of the band path from the disc edge, used only to refine the mesh around it.
+
+    Open (H/R_s < 0.7): towards the surface at R_c = R_s (1 - (H/R_s)^(5/2)) (Fenistein et al. 2004).
+    Closed: a quarter ellipse reaching the axis at z = 0.7 R_s (the dome). Both agree at the transition.
+    """
+    ratio = fill_height / disc_radius
+    t = np.linspace(0.0, 1.0, n)
+    if ratio < 0.7:
+        r_c = disc_radius * (1 - ratio**2.5)
+        return disc_radius - (disc_radius - r_c) * t**1.5, fill_height * t
+    dome = 0.7 * disc_radius
+    angle = t * math.pi / 2
+    return disc_radius * np.cos(angle), dome * np.sin(angle)
+
+
+def graded_mesh(scene, comm=MPI.COMM_WORLD) -> SectionMesh:
+    """Gmsh mesh from meshes/split_bottom.geo, sizes from ``scene.mesh`` (in grain diameters)."""
+    import gmsh
+    from dolfinx.io import gmsh as gmshio
+
+    g, d, m = scene.geometry, scene.material.grain_diameter, scene.mesh
+    band_r, band_z = expected_band(g.disc_radius, g.fill_height)
+    if not gmsh.isInitialized():
+        gmsh.initialize(interruptible=False)
+    gmsh.option.setNumber("General.Terminal", 0)
+    gmsh.clear()
+    if comm.rank == 0:
+        numbers = {
+            "Rs": g.disc_radius, "Ro": g.outer_radius, "H": g.fill_height,
+            "h": m.size * d, "h_edge": m.disc_edge_size * d, "edge_zone": m.disc_edge_zone * d,
+            "h_band": m.band_size * d, "band_zone": m.band_zone * d,
+            "h_surface": m.surface_size * d, "surface_zone": m.surface_zone * d,
+        }
+        for key, value in numbers.items():
+            gmsh.parser.setNumber(key, [float(value)])
+        gmsh.parser.setNumber("band_r", [float(v) for v in band_r])
+        gmsh.parser.setNumber("band_z", [float(v) for v in band_z])
+        gmsh.merge(str(geo_file()))
+        gmsh.model.mesh.generate(2)
+    data = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=2)
+    gmsh.clear()
+    groups = {name: group.tag for name, group in data.physical_groups.items() if group.dim == 1}
+    assert groups == BOUNDARIES, groups
+    data.facet_tags.name = "boundaries"
+    return SectionMesh(data.mesh, data.facet_tags, groups)
+
+
+def uniform_mesh(scene, comm=MPI.COMM_WORLD) -> SectionMesh:
+    """Structured n_r x n_z grid, each rectangle cut into two triangles."""
+    g = scene.geometry
+    n_r, n_z = scene.mesh.cells
+    mesh = dolfinx.mesh.create_rectangle(
+        comm, [np.array([0.0, 0.0]), np.array([g.outer_radius, g.fill_height])], [n_r, n_z],
+        dolfinx.mesh.CellType.triangle, diagonal=dolfinx.mesh.DiagonalType.right)
+    return SectionMesh(mesh, tag_boundaries(mesh, g.disc_radius, g.outer_radius, g.fill_height), dict(BOUNDARIES))
+
+
+def tag_boundaries(mesh, disc_radius: float, outer_radius: float, fill_height: float,
+                   inner_radius: float = 0.0) -> dolfinx.mesh.MeshTags:
+    """Facet tags of BOUNDARIES located by facet midpoints (``axis`` is r = inner_radius)."""
+    tdim = mesh.topology.dim
+    mesh.topology.create_connectivity(tdim - 1, tdim)
+    tol = 1e-10 * outer_radius
+    markers = {
+        "bottom_disc": lambda x: np.isclose(x[1], 0, atol=tol) & (x[0] <= disc_radius + tol),
+        "bottom_ring": lambda x: np.isclose(x[1], 0, atol=tol) & (x[0] >= disc_radius - tol),
+        "wall": lambda x: np.isclose(x[0], outer_radius, atol=tol),
+        "free_surface": lambda x: np.isclose(x[1], fill_height, atol=tol),
+        "axis": lambda x: np.isclose(x[0], inner_radius, atol=tol),
+    }
+    facets = dolfinx.mesh.exterior_facet_indices(mesh.topology)
+    midpoints = dolfinx.mesh.compute_midpoints(mesh, tdim - 1, facets).T
+    values = np.zeros(len(facets), dtype=np.int32)
+    for name, marker in markers.items():  # later groups win at corners; midpoints never sit at corners
+        values[marker(midpoints)] = BOUNDARIES[name]
+    keep = values > 0
+    order = np.argsort(facets[keep])
+    tags = dolfinx.mesh.meshtags(mesh, tdim - 1, facets[keep][order], values[keep][order])
+    tags.name = "boundaries"
+    return tags
+
+
+def build_mesh(scene, comm=MPI.COMM_WORLD) -> SectionMesh:
+    return graded_mesh(scene, comm) if scene.mesh.kind == "graded" else uniform_mesh(scene, comm)

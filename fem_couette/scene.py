@@ -1,0 +1,357 @@
+"""Scene: the whole description of one split-bottom Couette computation, read from TOML.
+
+A scene is a tree of dataclasses. Every key has a default, every value is range-checked, and an unknown key
+is an error, so a typo never silently falls back to a default. Units are SI; mesh sizes are in grain
+diameters, regularisation sizes relative to the typical strain rate ``Omega_0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class SceneError(ValueError):
+    """A scene value, key or file that cannot be used; the message names it."""
+
+
+@dataclass
+class Geometry:
+    """Radial section [0, outer_radius] x [0, fill_height]; the bottom is split at disc_radius (m)."""
+
+    disc_radius: float = 0.09  # R_s = 180 d
+    outer_radius: float = 0.135  # R_o = 1.5 R_s: far enough that the wall barely touches the band
+    fill_height: float = 0.06325  # H = 126.5 d, the paper's transition height
+
+
+@dataclass
+class Material:
+    """Grains and their local mu(I) law, mu(I) = mu_s + (mu_2 - mu_s) / (I_0 / I + 1).
+
+    Defaults: the glass beads of Jop, Forterre & Pouliquen, Nature 441, 727 (2006).
+    """
+
+    grain_diameter: float = 0.5e-3
+    grain_density: float = 2450.0
+    volume_fraction: float = 0.6
+    mu_s: float = math.tan(math.radians(20.9))
+    mu_2: float = math.tan(math.radians(32.76))
+    I_0: float = 0.279
+
+
+@dataclass
+class Drive:
+    """Angular velocities of the bottom disc, the bottom ring and the wall (rad/s), and gravity (m/s^2)."""
+
+    disc_angular_velocity: float = 0.16
+    ring_angular_velocity: float = 0.0
+    wall_angular_velocity: float = 0.0
+    gravity: float = 9.81
+
+
+REGULARISATIONS = ("sqrt", "papanastasiou")
+
+
+@dataclass
+class Physics:
+    """Which terms the model carries.
+
+    centripetal_pressure: add phi rho_s int_0^r Omega^2 r' dr' to the hydrostatic pressure (flat surface).
+    regularisation: how |gamma_dot| -> 0 is made finite, with size eps = regularisation_size * Omega_0:
+      "sqrt":          eta = mu(I) P / sqrt(|gamma_dot|^2 + eps^2); the stress is mu(I) P (1 - eps^2/2|gamma_dot|^2)
+                       where |gamma_dot| >> eps, and the rigid zones creep at |gamma_dot| ~ eps.
+      "papanastasiou": eta = mu_s P (1 - exp(-|gamma_dot|/eps)) / |gamma_dot| + (mu(I) - mu_s) P / |gamma_dot|;
+                       only the yield part is regularised, with an exponentially small error where
+                       |gamma_dot| >> eps.
+    surface_pressure: a surcharge (Pa) added to P; 0 is the paper's stress-free surface.
+    """
+
+    centripetal_pressure: bool = False
+    regularisation: str = "sqrt"
+    regularisation_size: float = 1e-4
+    surface_pressure: float = 0.0
+
+
+MESH_KINDS = ("graded", "uniform")
+
+
+@dataclass
+class Mesh:
+    """Mesh of the radial section.
+
+    kind "graded": Gmsh (meshes/split_bottom.geo), sizes in grain diameters: ``size`` far away, ``disc_edge_size``
+    within ``disc_edge_zone`` of the disc edge (r = R_s, z = 0) where the bottom velocity jumps, ``band_size``
+    within ``band_zone`` of the expected band, ``surface_size`` within ``surface_zone`` of the free surface.
+    kind "uniform": a structured grid of ``cells`` = [n_r, n_z] rectangles, each cut into two triangles (the
+    paper's 72 x 72 finite-difference grid is cells = [72, 72]).
+    """
+
+    kind: str = "graded"
+    size: float = 8.0
+    disc_edge_size: float = 0.5
+    disc_edge_zone: float = 15.0
+    band_size: float = 3.0
+    band_zone: float = 15.0
+    surface_size: float = 4.0
+    surface_zone: float = 5.0
+    cells: list[int] = field(default_factory=lambda: [72, 72])
+
+
+@dataclass
+class Solver:
+    """Discretisation and Newton continuation.
+
+    Newton (PETSc SNES, line search, exact Jacobian) is run for a sequence of regularisation sizes from
+    ``regularisation_start`` down to physics.regularisation_size; each stage divides the size by a factor that
+    starts at ``continuation_factor``, grows when Newton needs at most ``easy_iterations`` and is cut (the stage
+    retried from the last converged field) when Newton fails, at most ``max_cuts`` times in a row.
+    Convergence: residual norm (an out-of-balance torque) below ``torque_tolerance`` times the torque scale
+    mu_s phi rho_s g H R_s^3.
+    ``petsc_options`` are passed to PETSc as they are (e.g. {snes_monitor = ""}).
+    """
+
+    degree: int = 2
+    quadrature_degree: int = 0  # 0: 2 * degree, enough for the rational mu(I) at these degrees (see tests)
+    regularisation_start: float = 1.0
+    continuation_factor: float = 0.1
+    easy_iterations: int = 4
+    max_cuts: int = 6
+    torque_tolerance: float = 1e-10
+    max_iterations: int = 30
+    petsc_options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Scene:
+    geometry: Geometry = field(default_factory=Geometry)
+    material: Material = field(default_factory=Material)
+    drive: Drive = field(default_factory=Drive)
+    physics: Physics = field(default_factory=Physics)
+    mesh: Mesh = field(default_factory=Mesh)
+    solver: Solver = field(default_factory=Solver)
+    name: str = "scene"
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @property
+    def quadrature_degree(self) -> int:
+        return self.solver.quadrature_degree or 2 * self.solver.degree
+
+
+_SECTION_CLASSES = {
+    "geometry": Geometry, "material": Material, "drive": Drive,
+    "physics": Physics, "mesh": Mesh, "solver": Solver,
+}
+
+
+def _coerce(key: str, value: Any, default: Any) -> Any:
+    """Check that ``value`` has the type of the default; ints are accepted for floats."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise SceneError(f"{key} = {value!r}: expected true or false")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise SceneError(f"{key} = {value!r}: expected a number")
+        return float(value)
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SceneError(f"{key} = {value!r}: expected an integer")
+        return value
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise SceneError(f"{key} = {value!r}: expected a string")
+        return value
+    if isinstance(default, list):
+        if not isinstance(value, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
+            raise SceneError(f"{key} = {value!r}: expected a list of integers")
+        return list(value)
+    if isinstance(default, dict):
+        if not isinstance(value, dict):
+            raise SceneError(f"{key} = {value!r}: expected a table")
+        return dict(value)
+    raise SceneError(f"{key}: unsupported type")  # pragma: no cover
+
+
+def from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
+    """Build and validate a Scene from nested dicts (as read from TOML); unknown keys are errors."""
+    if not isinstance(data, dict):
+        raise SceneError(f"scene must be a table, got {data!r}")
+    sections = {}
+    for section, values in data.items():
+        if section == "name":
+            if not isinstance(values, str):
+                raise SceneError(f"name = {values!r}: expected a string")
+            name = values
+            continue
+        if section not in _SECTION_CLASSES:
+            raise SceneError(f"unknown section '{section}' (known: {', '.join(_SECTION_CLASSES)})")
+        if not isinstance(values, dict):
+            raise SceneError(f"{section} = {values!r}: expected a table")
+        cls = _SECTION_CLASSES[section]
+        defaults = cls()
+        known = {f.name for f in dataclasses.fields(cls)}
+        kwargs = {}
+        for key, value in values.items():
+            if key not in known:
+                raise SceneError(f"unknown key '{section}.{key}' (known: {', '.join(sorted(known))})")
+            kwargs[key] = _coerce(f"{section}.{key}", value, getattr(defaults, key))
+        sections[section] = cls(**kwargs)
+    scene = Scene(**sections, name=name)
+    validate(scene)
+    return scene
+
+
+def _positive(key: str, value: float) -> None:
+    if not (value > 0 and math.isfinite(value)):
+        raise SceneError(f"{key} = {value!r}: must be positive and finite")
+
+
+def validate(scene: Scene) -> None:
+    """Raise SceneError naming the first key whose value is out of range."""
+    g, m, d, p, me, s = scene.geometry, scene.material, scene.drive, scene.physics, scene.mesh, scene.solver
+    for section, obj in (("geometry", g), ("material", m)):
+        for f in dataclasses.fields(obj):
+            _positive(f"{section}.{f.name}", getattr(obj, f.name))
+    if g.disc_radius >= g.outer_radius:
+        raise SceneError(
+            f"geometry.disc_radius = {g.disc_radius!r}: must be smaller than geometry.outer_radius = {g.outer_radius!r}")
+    if m.volume_fraction > 1:
+        raise SceneError(f"material.volume_fraction = {m.volume_fraction!r}: must be at most 1")
+    if m.mu_2 <= m.mu_s:
+        raise SceneError(f"material.mu_2 = {m.mu_2!r}: must be larger than material.mu_s = {m.mu_s!r}")
+    for f in dataclasses.fields(d):
+        v = getattr(d, f.name)
+        if not math.isfinite(v):
+            raise SceneError(f"drive.{f.name} = {v!r}: must be finite")
+    if d.disc_angular_velocity == 0:
+        raise SceneError("drive.disc_angular_velocity = 0.0: must be non-zero (it sets the scales)")
+    if d.gravity < 0:
+        raise SceneError(f"drive.gravity = {d.gravity!r}: must not be negative")
+    if p.regularisation not in REGULARISATIONS:
+        raise SceneError(f"physics.regularisation = {p.regularisation!r}: must be one of {', '.join(REGULARISATIONS)}")
+    _positive("physics.regularisation_size", p.regularisation_size)
+    if not (p.surface_pressure >= 0 and math.isfinite(p.surface_pressure)):
+        raise SceneError(f"physics.surface_pressure = {p.surface_pressure!r}: must be non-negative and finite")
+    if d.gravity == 0 and p.surface_pressure == 0:
+        raise SceneError("drive.gravity = 0.0 with physics.surface_pressure = 0.0: the pressure would vanish")
+    if me.kind not in MESH_KINDS:
+        raise SceneError(f"mesh.kind = {me.kind!r}: must be one of {', '.join(MESH_KINDS)}")
+    for key in ("size", "disc_edge_size", "disc_edge_zone", "band_size", "band_zone", "surface_size", "surface_zone"):
+        _positive(f"mesh.{key}", getattr(me, key))
+    if len(me.cells) != 2 or min(me.cells) < 1:
+        raise SceneError(f"mesh.cells = {me.cells!r}: must be two positive integers [n_r, n_z]")
+    if s.degree not in (1, 2, 3):
+        raise SceneError(f"solver.degree = {s.degree!r}: must be 1, 2 or 3")
+    if s.quadrature_degree < 0:
+        raise SceneError(f"solver.quadrature_degree = {s.quadrature_degree!r}: must be >= 0 (0 = automatic)")
+    _positive("solver.regularisation_start", s.regularisation_start)
+    if s.regularisation_start < p.regularisation_size:
+        raise SceneError(
+            f"solver.regularisation_start = {s.regularisation_start!r}: must be at least "
+            f"physics.regularisation_size = {p.regularisation_size!r}")
+    if not 0 < s.continuation_factor < 1:
+        raise SceneError(f"solver.continuation_factor = {s.continuation_factor!r}: must lie in (0, 1)")
+    for key in ("easy_iterations", "max_iterations"):
+        if getattr(s, key) < 1:
+            raise SceneError(f"solver.{key} = {getattr(s, key)!r}: must be at least 1")
+    if s.max_cuts < 0:
+        raise SceneError(f"solver.max_cuts = {s.max_cuts!r}: must be >= 0")
+    _positive("solver.torque_tolerance", s.torque_tolerance)
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``"section.key=value"`` -> (key, value); the value is read as TOML (number, bool, list, "string")."""
+    if "=" not in text:
+        raise SceneError(f"--set {text!r}: expected section.key=value")
+    key, raw = (t.strip() for t in text.split("=", 1))
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # a bare word, e.g. --set physics.regularisation=sqrt
+    return key, value
+
+
+def set_value(data: dict[str, Any], key: str, value: Any) -> None:
+    """Set a dotted key (``geometry.fill_height``) in nested scene dicts, creating the section."""
+    parts = key.split(".")
+    if len(parts) == 1 and parts[0] == "name":
+        data["name"] = value
+        return
+    if len(parts) < 2:
+        raise SceneError(f"--set {key!r}: expected section.key")
+    node = data.setdefault(parts[0], {})
+    for part in parts[1:-1]:
+        if not isinstance(node, dict):
+            raise SceneError(f"--set {key!r}: {part} is not a table")
+        node = node.setdefault(part, {})
+    if not isinstance(node, dict):
+        raise SceneError(f"--set {key!r}: not a table")
+    node[parts[-1]] = value
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise SceneError(f"scene file not found: {path}") from None
+    except OSError as err:
+        raise SceneError(f"cannot read scene file {path}: {err.strerror}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"{path}: not valid TOML ({err})") from None
+
+
+def load_scene(path: str | Path | None = None, overrides: dict[str, Any] | list[str] | None = None) -> Scene:
+    """Read a scene file (or the defaults when ``path`` is None) and apply overrides.
+
+    ``overrides``: {"geometry.fill_height": 0.12} or ["geometry.fill_height=0.12"] (the CLI's --set).
+    """
+    data = read_toml(path) if path is not None else {}
+    name = data.pop("name", Path(path).stem if path is not None else "scene")
+    if isinstance(overrides, list):
+        overrides = dict(parse_assignment(t) for t in overrides)
+    for key, value in (overrides or {}).items():
+        set_value(data, key, value)
+    if "name" in data:
+        name = data.pop("name")
+    return from_dict(data, name=name)
+
+
+def replace(scene: Scene, **changes: Any) -> Scene:
+    """A copy of ``scene`` with dotted keys changed (``replace(s, **{"geometry.fill_height": 0.1})``)."""
+    data = scene.to_dict()
+    name = data.pop("name")
+    for key, value in changes.items():
+        set_value(data, key, value)
+    return from_dict(data, name=data.pop("name", name))
+
+
+def derived_numbers(scene: Scene) -> dict[str, float]:
+    """Dimensionless numbers a granular physicist checks before a run."""
+    g, m, d = scene.geometry, scene.material, scene.drive
+    omega0 = d.disc_angular_velocity
+    p_mid = m.volume_fraction * m.grain_density * d.gravity * g.fill_height / 2 + scene.physics.surface_pressure
+    out = {
+        "H/R_s": g.fill_height / g.disc_radius,
+        "R_o/R_s": g.outer_radius / g.disc_radius,
+        "R_s/d": g.disc_radius / m.grain_diameter,
+        "H/d": g.fill_height / m.grain_diameter,
+        "typical_strain_rate": abs(omega0),
+        # I at mid-depth for |gamma_dot| = Omega_0
+        "typical_inertial_number": abs(omega0) * m.grain_diameter / math.sqrt(p_mid / m.grain_density),
+        "regularisation_rate": scene.physics.regularisation_size * abs(omega0),
+        "mesh_size/d": scene.mesh.size if scene.mesh.kind == "graded" else g.outer_radius / scene.mesh.cells[0] / m.grain_diameter,
+        "disc_edge_size/d": scene.mesh.disc_edge_size if scene.mesh.kind == "graded" else g.outer_radius / scene.mesh.cells[0] / m.grain_diameter,
+    }
+    if d.gravity > 0:
+        out["Omega_0/sqrt(g/d)"] = omega0 / math.sqrt(d.gravity / m.grain_diameter)
+        out["Froude Omega_0^2 R_s/g"] = omega0**2 * g.disc_radius / d.gravity
+    return out

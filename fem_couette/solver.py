@@ -1,0 +1,157 @@
+"""Newton (PETSc SNES) and continuation in the regularisation size.
+
+Newton from rest on a small regularisation stagnates (the viscosity ratio between plugs and bands is huge);
+from a large regularisation (a Newtonian-like fluid) down to the target, each stage starts from the last
+converged field and needs a few steps. The step in the regularisation grows when Newton is easy and is cut
+(and the stage retried from the last converged field) when it fails.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._backend import PETSc, dolfinx, ufl
+
+_REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
+_prefix_counter = itertools.count()
+
+
+class ConvergenceError(RuntimeError):
+    """Newton failed for good; the message carries the stage, the reason and the residual history."""
+
+
+def reason_name(reason: int) -> str:
+    return _REASONS.get(reason, str(reason))
+
+
+@dataclass
+class Stage:
+    eps: float
+    converged: bool
+    iterations: int
+    reason: str
+    residuals: list[float]
+
+
+@dataclass
+class ContinuationResult:
+    stages: list[Stage] = field(default_factory=list)
+
+    @property
+    def converged_stages(self) -> list[Stage]:
+        return [s for s in self.stages if s.converged]
+
+    @property
+    def iterations(self) -> int:
+        return sum(s.iterations for s in self.stages)
+
+
+class Newton:
+    """SNES Newton with a backtracking line search and MUMPS LU on F(u; w) = 0 with exact Jacobian.
+
+    Convergence is declared on the absolute residual norm ``atol`` (the caller scales it physically),
+    with the relative tests switched off so that a warm start is not judged against its own small residual.
+    """
+
+    def __init__(self, F, u, bcs, atol: float, max_iterations: int = 30, petsc_options: dict | None = None,
+                 jit_options: dict | None = None):
+        self.u = u
+        prefix = f"fem_couette_{next(_prefix_counter)}_"
+        options = {
+            "snes_type": "newtonls",
+            "snes_linesearch_type": "bt",
+            "snes_atol": atol,
+            "snes_rtol": 1e-300,
+            "snes_stol": 1e-300,
+            "snes_max_it": max_iterations,
+            "snes_max_funcs": 10 * max_iterations + 10,
+            "snes_divergence_tolerance": -1,
+            "ksp_type": "preonly",
+            "pc_type": "lu",
+            "pc_factor_mat_solver_type": "mumps",
+            "snes_error_if_not_converged": False,
+            "ksp_error_if_not_converged": False,
+        }
+        options.update(petsc_options or {})
+        self._args = (F, u, bcs, ufl.derivative(F, u), prefix, options, jit_options, max_iterations)
+        self.reset()
+
+    def reset(self):
+        """Fresh SNES, KSP and factorisation. After a failed solve (a NaN, a failed factorisation) PETSc
+        keeps failure state in the PC: a later solve on the same objects can then report a bogus
+        convergence at iteration 0, so a failed Newton is never reused."""
+        F, u, bcs, J, prefix, options, jit_options, max_iterations = self._args
+        self.problem = dolfinx.fem.petsc.NonlinearProblem(
+            F, u, bcs=bcs, J=J, petsc_options_prefix=prefix, petsc_options=options, jit_options=jit_options)
+        self.snes = self.problem.solver
+        self.snes.setConvergenceHistory(length=max_iterations + 1, reset=True)
+
+    def solve(self, eps: float = math.nan) -> Stage:
+        try:
+            self.problem.solve()
+            reason = self.snes.getConvergedReason()
+        except PETSc.Error as err:  # a diverged linear solve can surface as an exception
+            reason = PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE if err.ierr else -1
+        history, _ = self.snes.getConvergenceHistory()
+        residuals = [float(v) for v in history]
+        finite = np.all(np.isfinite(self.u.x.array)) and all(math.isfinite(v) for v in residuals)
+        converged = reason > 0 and bool(self.u.function_space.mesh.comm.allreduce(finite, op=_land()))
+        stage = Stage(eps, converged, int(self.snes.getIterationNumber()), reason_name(reason), residuals)
+        if not converged:
+            self.reset()
+        return stage
+
+
+def _land():
+    from mpi4py import MPI
+    return MPI.LAND
+
+
+def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target: float, factor: float,
+                 easy_iterations: int = 4, max_cuts: int = 6,
+                 after_stage: Callable[[Stage], None] | None = None,
+                 log: Callable[[str], None] | None = None) -> ContinuationResult:
+    """Solve for eps = start, ..., target with automatic step control.
+
+    Each stage divides eps by 1/factor. Easy stage (<= easy_iterations): factor <- factor^2 (bounded by 1e-4).
+    Failed stage: the field goes back to the last converged one and the step is shortened, factor <-
+    sqrt(factor); after ``max_cuts`` cuts in a row, ConvergenceError. ``after_stage`` runs after each
+    converged stage (e.g. a fixed-point update of the pressure).
+    """
+    result = ContinuationResult()
+    u = newton.u
+    last_good = u.x.array.copy()
+    current, previous, cuts = start, None, 0
+    while True:
+        eps.value = current
+        stage = newton.solve(current)
+        result.stages.append(stage)
+        if log:
+            log(f"regularisation {current:.3e} 1/s: {stage.reason} in {stage.iterations} Newton iterations")
+        if stage.converged:
+            cuts = 0
+            last_good[:] = u.x.array
+            if after_stage:
+                after_stage(stage)
+            if current <= target:
+                return result
+            if stage.iterations <= easy_iterations:
+                factor = max(factor**2, 1e-4)
+            previous, current = current, max(target, current * factor)
+            continue
+        u.x.array[:] = last_good
+        u.x.scatter_forward()
+        cuts += 1
+        if previous is None or cuts > max_cuts:
+            history = ", ".join(f"{r:.3e}" for r in stage.residuals)
+            raise ConvergenceError(
+                f"Newton failed at continuation stage {len(result.stages)} (regularisation {current:.3e} 1/s): "
+                f"{stage.reason} after {stage.iterations} iterations, {cuts - 1} step cuts; residuals [{history}]. "
+                f"Try a smaller solver.continuation_factor, a larger physics.regularisation_size, or a finer mesh.")
+        factor = math.sqrt(current / previous)
+        current = previous * factor

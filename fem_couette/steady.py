@@ -1,0 +1,221 @@
+"""The steady split-bottom solve: scene -> mesh -> weak form -> continuation Newton -> quantities of interest."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import analysis, weakform
+from ._backend import MPI, PETSc, dolfinx, ufl
+from .mesh import SectionMesh, build_mesh
+from .pressure import CentripetalPressure
+from .rheology import MuI
+from .scene import Scene
+from .solver import ContinuationResult, ConvergenceError, Newton, continuation
+
+
+def boundary_values(V, section: SectionMesh, disc: float, ring: float, wall: float,
+                    disc_radius: float, outer_radius: float) -> tuple[dolfinx.fem.Function, np.ndarray]:
+    """Dirichlet data on the bottom and the wall, and the dofs they hold.
+
+    Omega = disc for r < R_s and ring for r > R_s on z = 0, wall on r = R_o. Where two walls meet, the
+    velocity jumps: the corner node takes the mean (the split point r = R_s gets (disc + ring) / 2), the
+    choice that makes the discrete torques on the two parts symmetric.
+    """
+    tol = 1e-9 * outer_radius
+
+    def value(x):
+        r, z = x[0], x[1]
+        bottom = np.where(r < disc_radius - tol, disc, np.where(r > disc_radius + tol, ring, 0.5 * (disc + ring)))
+        on_wall = np.isclose(r, outer_radius, atol=tol)
+        corner = on_wall & np.isclose(z, 0.0, atol=tol)
+        return np.where(corner, 0.5 * (ring + wall), np.where(on_wall, wall, bottom))
+
+    fdim = section.mesh.topology.dim - 1
+    facets = np.concatenate([section.facets(n) for n in ("bottom_disc", "bottom_ring", "wall")])
+    dofs = dolfinx.fem.locate_dofs_topological(V, fdim, np.unique(facets))
+    g = dolfinx.fem.Function(V)
+    g.interpolate(value)
+    on_boundary = np.zeros(len(g.x.array), dtype=bool)
+    on_boundary[dofs] = True
+    g.x.array[~on_boundary] = 0.0  # zero inside, so that g is also the indicator used by the reaction torque
+    return g, dofs
+
+
+@dataclass
+class Timings:
+    """Wall time (s, max over ranks) of each phase; assembly and linear solves from PETSc's event log."""
+
+    mesh: float = 0.0
+    setup: float = 0.0  # spaces, forms (and their JIT compilation)
+    solve: float = 0.0  # the whole continuation
+    residual_assembly: float = 0.0
+    jacobian_assembly: float = 0.0
+    factorisation: float = 0.0
+    linear_solve: float = 0.0
+    analysis: float = 0.0
+    output: float = 0.0
+    total: float = 0.0
+
+
+_EVENTS = {"residual_assembly": "SNESFunctionEval", "jacobian_assembly": "SNESJacobianEval",
+           "factorisation": "MatLUFactorNum", "linear_solve": "KSPSolve"}
+
+
+def _event_times() -> dict[str, float]:
+    return {key: PETSc.Log.Event(name).getPerfInfo().get("time", 0.0) for key, name in _EVENTS.items()}
+
+
+@dataclass
+class Solution:
+    scene: Scene
+    section: SectionMesh
+    omega: dolfinx.fem.Function
+    pressure: object  # UFL expression of P
+    viscosity: object  # UFL expression of eta
+    continuation: ContinuationResult
+    qoi: dict
+    timings: Timings
+    fixed_point_iterations: int = 0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def dofs(self) -> int:
+        V = self.omega.function_space
+        return V.dofmap.index_map.size_global * V.dofmap.index_map_bs
+
+    @property
+    def converged(self) -> bool:
+        return bool(self.continuation.stages) and self.continuation.stages[-1].converged
+
+    def write(self, directory: str | Path) -> Path:
+        """DIR/solution.xdmf (+ .h5), results.json and omega.png, written atomically."""
+        from .io import write_solution
+        return write_solution(self, Path(directory))
+
+
+def torque_scale(scene: Scene) -> float:
+    """mu_s P_bottom R_s^3: the frictional torque scale of the disc, per radian (N m)."""
+    m, g = scene.material, scene.geometry
+    p_bottom = m.volume_fraction * m.grain_density * scene.drive.gravity * g.fill_height + scene.physics.surface_pressure
+    return m.mu_s * p_bottom * g.disc_radius**3
+
+
+def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
+    """Steady state of ``scene``; raises ConvergenceError (never returns an unconverged field)."""
+    PETSc.Log.begin()
+    events0 = _event_times()
+    timings = Timings()
+    t_start = time.perf_counter()
+    section = build_mesh(scene, comm)
+    timings.mesh = time.perf_counter() - t_start
+
+    t0 = time.perf_counter()
+    mesh = section.mesh
+    m, g, dr, ph, s = scene.material, scene.geometry, scene.drive, scene.physics, scene.solver
+    V = dolfinx.fem.functionspace(mesh, ("Lagrange", s.degree))
+    omega = dolfinx.fem.Function(V, name="Omega")
+    w = ufl.TestFunction(V)
+    g_bc, bc_dofs = boundary_values(V, section, dr.disc_angular_velocity, dr.ring_angular_velocity,
+                                    dr.wall_angular_velocity, g.disc_radius, g.outer_radius)
+    bc = dolfinx.fem.dirichletbc(g_bc, bc_dofs)
+
+    pressure = weakform.hydrostatic_pressure(mesh, m.volume_fraction, m.grain_density, dr.gravity,
+                                             g.fill_height, ph.surface_pressure)
+    centripetal = None
+    if ph.centripetal_pressure:
+        spacing = min(scene.mesh.band_size, scene.mesh.size) * m.grain_diameter / s.degree
+        if scene.mesh.kind == "uniform":
+            spacing = min(g.outer_radius / scene.mesh.cells[0], g.fill_height / scene.mesh.cells[1]) / s.degree
+        centripetal = CentripetalPressure(omega, m.volume_fraction, m.grain_density, g.outer_radius,
+                                          g.fill_height, spacing)
+        pressure = pressure + centripetal.field
+
+    omega_scale = abs(dr.disc_angular_velocity)
+    eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(s.regularisation_start * omega_scale))
+    viscosity = weakform.Viscosity(MuI.from_material(m), ph.regularisation, eps)(omega, pressure)
+    dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": scene.quadrature_degree})
+    F = weakform.momentum(omega, w, viscosity, dx)
+    newton = Newton(F, omega, [bc], atol=s.torque_tolerance * torque_scale(scene),
+                    max_iterations=s.max_iterations, petsc_options=s.petsc_options)
+    timings.setup = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    fixed_point = {"iterations": 0}
+
+    def update_pressure(stage):
+        if centripetal is not None:
+            centripetal.update()
+
+    result = continuation(newton, eps, s.regularisation_start * omega_scale, ph.regularisation_size * omega_scale,
+                          s.continuation_factor, s.easy_iterations, s.max_cuts,
+                          after_stage=update_pressure if centripetal is not None else None, log=log)
+    if centripetal is not None:
+        _converge_centripetal(newton, centripetal, result, scene, fixed_point, ph.regularisation_size * omega_scale)
+    timings.solve = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    qoi = analysis.quantities(omega, scene)
+    qoi.update(torques(omega, w, viscosity, F, section, scene))
+    timings.analysis = time.perf_counter() - t0
+
+    events = _event_times()
+    for key in _EVENTS:
+        setattr(timings, key, events[key] - events0[key])
+    timings.total = time.perf_counter() - t_start
+    for key in vars(timings):
+        setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
+    return Solution(scene, section, omega, pressure, viscosity, result, qoi, timings, fixed_point["iterations"])
+
+
+def _converge_centripetal(newton, centripetal, result, scene, counter, eps_value, max_iterations=50):
+    """Picard on P_c: Newton at fixed P_c, then P_c from the new Omega, until P_c changes by less than
+    torque_tolerance times the bottom pressure."""
+    m, g = scene.material, scene.geometry
+    p_scale = m.volume_fraction * m.grain_density * (scene.drive.gravity * g.fill_height
+                                                     + scene.drive.disc_angular_velocity**2 * g.disc_radius**2)
+    tolerance = max(scene.solver.torque_tolerance, 1e-13) * p_scale
+    change = math.inf
+    for _ in range(max_iterations):
+        stage = newton.solve(eps_value)
+        result.stages.append(stage)
+        if not stage.converged:
+            raise ConvergenceError(
+                f"Newton failed in centripetal-pressure fixed point iteration {counter['iterations'] + 1}: "
+                f"{stage.reason}; residuals {stage.residuals}")
+        counter["iterations"] += 1
+        change = centripetal.update()
+        if change <= tolerance:
+            return
+    raise ConvergenceError(
+        f"centripetal-pressure fixed point did not converge in {max_iterations} iterations "
+        f"(last change {change:.3e} Pa > {tolerance:.3e} Pa)")
+
+
+def torques(omega, w, viscosity, F, section: SectionMesh, scene: Scene) -> dict:
+    """Torque the disc exerts on the grains (N m), two ways.
+
+    boundary: 2 pi int_disc eta r^3 dOmega/dn dr (the stress on the disc, from the discrete gradient);
+    reaction: 2 pi F(Omega; w_disc) with w_disc = 1 on the disc's boundary dofs (1/2 at the split point),
+    0 elsewhere: the out-of-balance torque that the Dirichlet condition absorbs.
+    """
+    V = omega.function_space
+    g = scene.geometry
+    ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
+                     metadata={"quadrature_degree": scene.quadrature_degree})
+    boundary = weakform.boundary_torque(omega, viscosity, ds(section.boundaries["bottom_disc"]))
+    w_disc, _ = boundary_values(V, section, 1.0, 0.0, 0.0, g.disc_radius, g.outer_radius)
+    reaction = ufl.replace(F, {w: w_disc})
+    comm = section.mesh.comm
+    values = {}
+    for name, form in (("boundary", boundary), ("reaction", reaction)):
+        local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form))
+        values[name] = 2 * math.pi * comm.allreduce(local, op=MPI.SUM)
+    scale = 2 * math.pi * torque_scale(scene)
+    return {"torque": {"reaction": values["reaction"], "boundary": values["boundary"],
+                       "relative_difference": abs(values["boundary"] - values["reaction"]) / abs(values["reaction"]),
+                       "reaction/(2 pi mu_s P_bottom R_s^3)": values["reaction"] / scale}}
