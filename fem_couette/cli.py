@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -53,7 +54,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    from .solver import ConvergenceError
+    from .solver import ConvergenceError, SolverOptionError
 
     rank = 0
     try:
@@ -67,8 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         comm = MPI.COMM_WORLD
         rank = comm.rank
         out = args.out or Path("runs") / scene.name
-        if out.exists() and not out.is_dir():
-            raise SceneError(f"--out {out}: exists and is not a folder")
+        check_output_folder(out)
 
         def log(message):
             if rank == 0 and not args.quiet:
@@ -83,12 +83,23 @@ def main(argv: list[str] | None = None) -> int:
             + f", torque {q['torque']['reaction']:.5g} N m; {sol.dofs} dofs, "
             f"{sol.continuation.iterations} Newton iterations, {sol.timings.total:.1f} s -> {out}")
         return 0
-    except SceneError as err:
+    except (SceneError, SolverOptionError) as err:
         return _fail(rank, err, EXIT_INPUT)
     except ConvergenceError as err:
         return _fail(rank, err, EXIT_CONVERGENCE)
     except OSError as err:
         return _fail(rank, f"{err.strerror or err}: {err.filename or ''}".rstrip(": "), EXIT_INPUT)
+
+
+def check_output_folder(out: Path) -> None:
+    """Refuse, before any work, an output that is a file or whose nearest existing parent is read-only."""
+    if out.exists() and not out.is_dir():
+        raise SceneError(f"--out {out}: exists and is not a folder")
+    parent = out.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise SceneError(f"--out {out}: cannot write in {parent}")
 
 
 def _fail(rank: int, err, code: int) -> int:

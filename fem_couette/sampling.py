@@ -22,8 +22,17 @@ def evaluate(u: dolfinx.fem.Function, points: np.ndarray) -> np.ndarray:
     tree = dolfinx.geometry.bb_tree(mesh, tdim, entities=np.arange(n_local, dtype=np.int32))
     candidates = dolfinx.geometry.compute_collisions_points(tree, pts)
     colliding = dolfinx.geometry.compute_colliding_cells(mesh, candidates, pts)
-    found = np.flatnonzero(np.diff(colliding.offsets) > 0)
-    cells = np.array([colliding.links(i)[0] for i in found], dtype=np.int32)
+    counts = np.diff(colliding.offsets)
+    found = np.flatnonzero(counts > 0)
+    # compute_colliding_cells also returns cells the point misses by its tolerance; evaluating there
+    # extrapolates, differently on each partition, so take the nearest cell (distance 0 when inside).
+    pair_point = np.repeat(np.arange(len(points)), counts)
+    pair_cell = colliding.array.astype(np.int32)
+    distance = dolfinx.geometry.squared_distance(mesh, tdim, pair_cell, pts[pair_point]) if len(pair_cell) else []
+    best = {}
+    for k in np.argsort(distance, kind="stable")[::-1]:
+        best[pair_point[k]] = pair_cell[k]
+    cells = np.array([best[i] for i in found], dtype=np.int32)
     total = np.zeros(len(points))
     count = np.zeros(len(points))
     if len(found):

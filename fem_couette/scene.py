@@ -149,31 +149,38 @@ _SECTION_CLASSES = {
 }
 
 
+def _fmt(value: Any) -> str:
+    """A value as TOML spells it (true, not True)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value)
+
+
 def _coerce(key: str, value: Any, default: Any) -> Any:
     """Check that ``value`` has the type of the default; ints are accepted for floats."""
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise SceneError(f"{key} = {value!r}: expected true or false")
+            raise SceneError(f"{key} = {_fmt(value)}: expected true or false")
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise SceneError(f"{key} = {value!r}: expected a number")
+            raise SceneError(f"{key} = {_fmt(value)}: expected a number")
         return float(value)
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise SceneError(f"{key} = {value!r}: expected an integer")
+            raise SceneError(f"{key} = {_fmt(value)}: expected an integer")
         return value
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise SceneError(f"{key} = {value!r}: expected a string")
+            raise SceneError(f"{key} = {_fmt(value)}: expected a string")
         return value
     if isinstance(default, list):
         if not isinstance(value, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
-            raise SceneError(f"{key} = {value!r}: expected a list of integers")
+            raise SceneError(f"{key} = {_fmt(value)}: expected a list of integers")
         return list(value)
     if isinstance(default, dict):
         if not isinstance(value, dict):
-            raise SceneError(f"{key} = {value!r}: expected a table")
+            raise SceneError(f"{key} = {_fmt(value)}: expected a table")
         return dict(value)
     raise SceneError(f"{key}: unsupported type")  # pragma: no cover
 
@@ -185,12 +192,10 @@ def from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
     sections = {}
     for section, values in data.items():
         if section == "name":
-            if not isinstance(values, str):
-                raise SceneError(f"name = {values!r}: expected a string")
             name = values
             continue
         if section not in _SECTION_CLASSES:
-            raise SceneError(f"unknown section '{section}' (known: {', '.join(_SECTION_CLASSES)})")
+            raise SceneError(f"unknown section '{section}' = {_fmt(values)} (known: {', '.join(_SECTION_CLASSES)})")
         if not isinstance(values, dict):
             raise SceneError(f"{section} = {values!r}: expected a table")
         cls = _SECTION_CLASSES[section]
@@ -199,12 +204,21 @@ def from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
         kwargs = {}
         for key, value in values.items():
             if key not in known:
-                raise SceneError(f"unknown key '{section}.{key}' (known: {', '.join(sorted(known))})")
+                raise SceneError(f"unknown key '{section}.{key}' = {_fmt(value)} (known: {', '.join(sorted(known))})")
             kwargs[key] = _coerce(f"{section}.{key}", value, getattr(defaults, key))
         sections[section] = cls(**kwargs)
+    check_name(name)
     scene = Scene(**sections, name=name)
     validate(scene)
     return scene
+
+
+def check_name(name: Any) -> None:
+    """The name becomes a folder (runs/NAME): a plain, non-empty file name."""
+    if not isinstance(name, str):
+        raise SceneError(f"name = {_fmt(name)}: expected a string")
+    if name in ("", ".", "..") or "/" in name or "\\" in name or "\0" in name:
+        raise SceneError(f"name = {name!r}: must be a plain file name (no '/', not empty, '.' or '..')")
 
 
 def _positive(key: str, value: float) -> None:
@@ -301,6 +315,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         text = path.read_text()
     except FileNotFoundError:
         raise SceneError(f"scene file not found: {path}") from None
+    except UnicodeDecodeError as err:
+        raise SceneError(f"{path}: not valid UTF-8 (byte {err.start})") from None
     except OSError as err:
         raise SceneError(f"cannot read scene file {path}: {err.strerror}") from None
     try:

@@ -21,6 +21,14 @@ _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinsta
 _prefix_counter = itertools.count()
 
 
+class SolverOptionError(ValueError):
+    """PETSc refused a solver option."""
+
+
+def options_text(options: dict) -> str:
+    return " ".join(f"-{k} {v}".strip() for k, v in options.items())
+
+
 class ConvergenceError(RuntimeError):
     """Newton failed for good; the message carries the stage, the reason and the residual history."""
 
@@ -86,8 +94,18 @@ class Newton:
         keeps failure state in the PC: a later solve on the same objects can then report a bogus
         convergence at iteration 0, so a failed Newton is never reused."""
         F, u, bcs, J, prefix, options, jit_options, max_iterations = self._args
-        self.problem = dolfinx.fem.petsc.NonlinearProblem(
-            F, u, bcs=bcs, J=J, petsc_options_prefix=prefix, petsc_options=options, jit_options=jit_options)
+        try:
+            self.problem = dolfinx.fem.petsc.NonlinearProblem(
+                F, u, bcs=bcs, J=J, petsc_options_prefix=prefix, petsc_options=options, jit_options=jit_options)
+        except PETSc.Error as err:
+            # dolfinx pushed our prefix and set the options; undo both, or every later solve in this
+            # process would silently run with a stale prefix.
+            database = PETSc.Options()
+            database.prefixPop()
+            for key in options:
+                database.delValue(f"-{prefix}{key}")
+            raise SolverOptionError(
+                f"solver.petsc_options: PETSc rejected {options_text(options)} (PETSc error {err.ierr})") from None
         self.snes = self.problem.solver
         self.snes.setConvergenceHistory(length=max_iterations + 1, reset=True)
 

@@ -1,0 +1,67 @@
+"""The whole pipeline on split-bottom scenes: exact rigid rotation, the regimes of Jop (2008), and the
+terms a scene does not ask for."""
+
+import numpy as np
+import pytest
+from conftest import coarse_scene
+
+import fem_couette
+from fem_couette._backend import dolfinx, ufl
+
+
+def pressure_at_dofs(sol):
+    V = sol.omega.function_space
+    p = dolfinx.fem.Function(V)
+    p.interpolate(dolfinx.fem.Expression(sol.pressure, V.element.interpolation_points))
+    return V.tabulate_dof_coordinates()[:, :2], p.x.array
+
+
+@pytest.mark.parametrize("centripetal", [False, True])
+@pytest.mark.parametrize("degree", [1, 2])
+def test_rigid_rotation(centripetal, degree):
+    """Disc, ring and wall all at Omega_0: Omega = Omega_0 everywhere, and with the centripetal option
+    P = phi rho_s (g (H - z) + Omega_0^2 r^2 / 2)."""
+    omega0 = 3.2
+    scene = coarse_scene(**{"drive.disc_angular_velocity": omega0, "drive.ring_angular_velocity": omega0,
+                            "drive.wall_angular_velocity": omega0, "physics.centripetal_pressure": centripetal,
+                            "solver.degree": degree})
+    sol = fem_couette.solve(scene)
+    assert sol.converged
+    assert np.max(np.abs(sol.omega.x.array / omega0 - 1)) < 1e-12
+    assert sol.qoi["precession"] == pytest.approx(0, abs=1e-12)
+    x, p = pressure_at_dofs(sol)
+    m, H = scene.material, scene.geometry.fill_height
+    expected = m.volume_fraction * m.grain_density * (scene.drive.gravity * (H - x[:, 1])
+                                                      + centripetal * omega0**2 * x[:, 0] ** 2 / 2)
+    assert np.max(np.abs(p - expected)) < 1e-10 * np.max(expected)
+    # no shear, no torque: both torque measures vanish at the scale of the disc's frictional torque
+    scale = abs(sol.qoi["torque"]["reaction"] / sol.qoi["torque"]["reaction/(2 pi mu_s P_bottom R_s^3)"])
+    assert abs(sol.qoi["torque"]["reaction"]) < 1e-8 * scale
+    assert abs(sol.qoi["torque"]["boundary"]) < 1e-8 * scale
+
+
+def test_centripetal_term_is_not_assembled_when_off():
+    """Without the option the pressure is a pure expression of z: no coefficient is carried in the form."""
+    off = fem_couette.solve(coarse_scene(**{"physics.regularisation_size": 1e-1}))
+    assert ufl.algorithms.extract_coefficients(off.pressure) == []
+    on = fem_couette.solve(coarse_scene(**{"physics.regularisation_size": 1e-1, "physics.centripetal_pressure": True}))
+    assert [c.name for c in ufl.algorithms.extract_coefficients(on.pressure)] == ["centripetal_pressure"]
+    assert on.fixed_point_iterations >= 1
+
+
+@pytest.mark.parametrize("ratio, regime", [(0.5, "open"), (0.84, "closed")])
+def test_regimes_of_the_paper(ratio, regime):
+    """Jop (2008): the band reaches the surface at H/R_s = 0.5 and closes into a dome at 0.84."""
+    scene = coarse_scene(**{"geometry.fill_height": ratio * 0.09, "physics.centripetal_pressure": True})
+    sol = fem_couette.solve(scene)
+    q = sol.qoi
+    assert q["regime"] == regime
+    if regime == "open":
+        assert q["precession"] < 0.03
+        # the surface band lies inside the disc, near Fenistein's (R_s - R_c)/R_s = (H/R_s)^(5/2) = 0.18
+        assert 0.7 < q["surface_band"]["centre/R_s"] < 0.95
+        assert q["axis_band"] is None
+    else:
+        assert q["precession"] > 0.97
+        assert 0 < q["axis_band"]["centre/R_s"] < ratio
+        assert q["surface_band"] is None
