@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import time
 import uuid
@@ -22,20 +23,28 @@ from .scene import derived_numbers
 from .weakform import radius, strain_rate_squared
 
 
+INERTIAL_NUMBER_CAP = 100.0
+
+
 def output_fields(sol) -> list[dolfinx.fem.Function]:
-    """Omega, u_theta, |gamma_dot|, I, mu, eta and P as P1 Functions (XDMF wants the mesh's degree)."""
+    """Omega, u_theta, |gamma_dot|, I, mu, eta and P as P1 Functions (XDMF wants the mesh's degree).
+
+    I -> infinity at the free surface (P = 0): it is written capped at INERTIAL_NUMBER_CAP, beyond which
+    mu(I) is within 0.3 % of mu_2, so that a colour map stays readable.
+    """
     mesh = sol.omega.function_space.mesh
     V1 = dolfinx.fem.functionspace(mesh, ("Lagrange", 1))
     law = MuI.from_material(sol.scene.material)
     r = radius(mesh)
     rate = ufl.sqrt(strain_rate_squared(sol.omega, r))
     pressure = sol.pressure
+    floored = ufl.max_value(pressure, 1e-300)  # mu and I at P = 0 and |gamma_dot| = 0 would be 0/0
     expressions = {
         "Omega": sol.omega,
         "u_theta": r * sol.omega,
         "strain_rate": rate,
-        "inertial_number": law.inertial_number(rate, ufl.max_value(pressure, 1e-300)),
-        "mu": law.friction(rate, pressure),
+        "inertial_number": ufl.min_value(law.inertial_number(rate, floored), INERTIAL_NUMBER_CAP),
+        "mu": law.friction(rate, floored),
         "eta": sol.viscosity,
         "pressure": pressure,
     }
@@ -45,6 +54,27 @@ def output_fields(sol) -> list[dolfinx.fem.Function]:
         f.interpolate(dolfinx.fem.Expression(expr, V1.element.interpolation_points))
         fields.append(f)
     return fields
+
+
+def declare_precision(xdmf: Path) -> None:
+    """Add the byte sizes DOLFINx leaves out of the XDMF <DataItem>s.
+
+    Xdmf's default Float precision is 4 bytes: without Precision="8" ParaView (5.11) reads the float64
+    datasets as float32 (Omega_0 = 0.16 came back as 0.1599999964). Geometry and functions are float64,
+    topologies int64, mesh-tag values int32.
+    """
+    def declare(match):
+        attributes, dataset = match.group(1), match.group(2)
+        if "Precision=" not in attributes:
+            if dataset.startswith(f"{xdmf.stem}.h5:/MeshTags/") and dataset.endswith("/Values"):
+                attributes = attributes.replace(' NumberType="Int"', "") + ' NumberType="Int" Precision="4"'
+            elif 'NumberType="Int"' in attributes:
+                attributes += ' Precision="8"'
+            else:
+                attributes += ' NumberType="Float" Precision="8"'
+        return f"<DataItem{attributes}>{dataset}</DataItem>"
+
+    xdmf.write_text(re.sub(r"<DataItem([^>]*)>([^<]*)</DataItem>", declare, xdmf.read_text()))
 
 
 def results(sol) -> dict:
@@ -110,6 +140,7 @@ def write_solution(sol, directory: Path) -> Path:
             for f in fields:
                 xdmf.write_function(f)
         if comm.rank == 0:
+            declare_precision(tmp / "solution.xdmf")
             r, z, field = sol.qoi["_grid"]
             omega_map(r, z, field, sol.scene, tmp / "omega.png", contours=sol.qoi["band_contours"].values())
         sol.timings.output = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)

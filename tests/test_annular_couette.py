@@ -57,9 +57,14 @@ def solve_annulus(n_r: int, degree: int, eps_rel: float):
     assert result.stages[-1].converged
     indicator = dolfinx.fem.Function(V)
     indicator.x.array[inner_dofs] = 1.0
-    torque = 2 * math.pi * mesh.comm.allreduce(
-        dolfinx.fem.assemble_scalar(dolfinx.fem.form(ufl.replace(F, {w: indicator}))), op=MPI.SUM)
-    return omega, torque
+    tags = dolfinx.mesh.meshtags(mesh, 1, np.sort(inner), np.ones(len(inner), dtype=np.int32))
+    ds = ufl.Measure("ds", domain=mesh, subdomain_data=tags, metadata={"quadrature_degree": 2 * degree})
+    torques = {}
+    for name, form in (("reaction", ufl.replace(F, {w: indicator})),
+                       ("boundary", weakform.boundary_torque(omega, eta, ds(1)))):
+        torques[name] = 2 * math.pi * mesh.comm.allreduce(
+            dolfinx.fem.assemble_scalar(dolfinx.fem.form(form)), op=MPI.SUM)
+    return omega, torques
 
 
 @pytest.fixture(scope="module")
@@ -85,9 +90,12 @@ def test_band_edge_where_mu_equals_mu_s(profiles):
     assert abs(edge - R_C) < 0.005 * R_I  # Omega ~ (r_c - r)^2: the 1e-4 threshold sits 0.002 R_i inside
 
 
-def test_torque_is_mu_i_times_pressure(profiles):
+@pytest.mark.parametrize("method", ["reaction", "boundary"])
+def test_torque_is_mu_i_times_pressure(profiles, method):
+    """Both torque measures converge to 2 pi R_i^2 mu_i P H; the reaction is the more accurate."""
     exact = 2 * math.pi * R_I**2 * MU_I * PRESSURE * HEIGHT
-    errors = {n: abs(t / exact - 1) for n, (_, t) in profiles.items()}
-    print("torque relative errors:", errors)
-    assert errors[100] < 1e-5  # measured 1.0e-6
+    errors = {n: abs(t[method] / exact - 1) for n, (_, t) in profiles.items()}
+    print(f"{method} torque relative errors:", errors)
+    bound = {"reaction": 1e-5, "boundary": 1e-3}[method]  # measured 1.0e-6 and 1.1e-4 at 100 cells
+    assert errors[100] < bound
     assert errors[100] < errors[25]

@@ -90,3 +90,6 @@ def test_solution_opens_in_paraview(solved, reader):
     assert bottom == pytest.approx(0.6 * 2450 * 9.81 * 0.06325, rel=1e-15)
     lo, hi = seen["ranges"]["pressure"]
     assert lo == 0 and abs(hi - bottom) <= 1e-9 * bottom, (lo, hi, bottom)
+    # every field finite everywhere, the free surface (P = 0, I -> infinity) and the axis included
+    assert all(seen["nonfinite"].get(n, 0) == 0 for n in FIELDS), seen["nonfinite"]
+    assert seen["ranges"]["mu"][0] >= scene.material.mu_s - 1e-12 and seen["ranges"]["mu"][1] <= scene.material.mu_2
