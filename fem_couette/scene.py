@@ -115,7 +115,8 @@ class Solver:
     """
 
     degree: int = 2
-    quadrature_degree: int = 0  # 0: 2 * degree, enough for the rational mu(I) at these degrees (see tests)
+    quadrature_degree: int = 0  # 0: 2 * degree; benchmarks/quadrature.md: 2 * degree + 6 changes no QoI
+    #                             beyond 0.2 %, far below the P1-P2 difference, at 2-3x the assembly cost
     regularisation_start: float = 1.0
     continuation_factor: float = 0.1
     easy_iterations: int = 4

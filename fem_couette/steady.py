@@ -55,19 +55,21 @@ class Timings:
     solve: float = 0.0  # the whole continuation
     residual_assembly: float = 0.0
     jacobian_assembly: float = 0.0
-    factorisation: float = 0.0
-    linear_solve: float = 0.0
+    factorisation: float = 0.0  # MUMPS symbolic + numeric LU
+    linear_solve: float = 0.0  # forward and backward substitution
     analysis: float = 0.0
     output: float = 0.0
     total: float = 0.0
 
 
-_EVENTS = {"residual_assembly": "SNESFunctionEval", "jacobian_assembly": "SNESJacobianEval",
-           "factorisation": "MatLUFactorNum", "linear_solve": "KSPSolve"}
+_EVENTS = ("SNESFunctionEval", "SNESJacobianEval", "MatLUFactorSym", "MatLUFactorNum", "KSPSolve")
 
 
 def _event_times() -> dict[str, float]:
-    return {key: PETSc.Log.Event(name).getPerfInfo().get("time", 0.0) for key, name in _EVENTS.items()}
+    """Cumulative PETSc event times (SNES sets up the LU before KSPSolve, so KSPSolve is the substitutions)."""
+    t = {name: PETSc.Log.Event(name).getPerfInfo().get("time", 0.0) for name in _EVENTS}
+    return {"residual_assembly": t["SNESFunctionEval"], "jacobian_assembly": t["SNESJacobianEval"],
+            "factorisation": t["MatLUFactorSym"] + t["MatLUFactorNum"], "linear_solve": t["KSPSolve"]}
 
 
 @dataclass
@@ -164,8 +166,8 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
     timings.analysis = time.perf_counter() - t0
 
     events = _event_times()
-    for key in _EVENTS:
-        setattr(timings, key, events[key] - events0[key])
+    for key, value in events.items():
+        setattr(timings, key, value - events0[key])
     timings.total = time.perf_counter() - t_start
     for key in vars(timings):
         setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
