@@ -1,0 +1,27 @@
+"""The demos double as regression tests: run each one serial and with mpiexec -n 2 (coarse)."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MPIEXEC = Path(sys.executable).parent / "mpiexec"
+
+
+@pytest.mark.parametrize("processes", [1, 2])
+def test_open_band_demo(processes, tmp_path):
+    command = [sys.executable, str(ROOT / "demos" / "demo_open_band.py"), "--coarse"]
+    if processes > 1:
+        command = [str(MPIEXEC), "-n", str(processes), *command]
+    (tmp_path / "demos").symlink_to(ROOT / "demos")
+    done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=True)
+    lines = done.stdout.splitlines()
+    assert lines[0].startswith("H/R_s = 0.500: open")
+    centre = float(lines[1].split("r_c/R_s = ")[1].split()[0])
+    fenistein = float(lines[1].split("Fenistein: ")[1].split(")")[0])
+    assert fenistein == pytest.approx(1 - 0.5**2.5, abs=5e-5)  # printed to 4 decimals
+    # the local mu(I) band sits near the experimental scaling, not on it (coarse P1: 0.87 against 0.82)
+    assert abs(centre - fenistein) < 0.1
+    assert (tmp_path / "runs" / "demo_open_band" / "results.json").exists()
