@@ -78,8 +78,9 @@ def band_levels(omega_disc: float, omega_top: float, kind: str) -> dict[str, flo
     return {"main": 0.5 * omega_disc}
 
 
-def quantities(omega, scene, samples_per_grain: float = 1.0) -> dict:
-    """Precession, surface and axis erf bands, band contours and regime (no torque: see torques())."""
+def quantities(omega, scene, samples_per_grain: float = 1.0, contours: bool = True) -> dict:
+    """Precession, regime, surface and axis erf bands and (``contours``) the band contours; torques are
+    computed from the forms by steady.torques()."""
     g, d = scene.geometry, scene.material.grain_diameter
     Rs, Ro, H = g.disc_radius, g.outer_radius, g.fill_height
     omega0 = scene.drive.disc_angular_velocity
@@ -103,6 +104,8 @@ def quantities(omega, scene, samples_per_grain: float = 1.0) -> dict:
         centre, width = fit_band(z, axis, Rs)
         out["axis_band"] = {"centre/R_s": centre / Rs, "width/R_s": width / Rs}
 
+    if not contours:
+        return out
     field = grid(omega, r, z)
     contours = {}
     for name, level in band_levels(omega0, omega_top, kind).items():

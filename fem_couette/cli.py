@@ -48,6 +48,12 @@ def _parser() -> argparse.ArgumentParser:
     solve.add_argument("--out", type=Path, help="output folder (default runs/<scene name>)")
     solve.add_argument("--petsc", help='raw PETSc options, e.g. "-snes_monitor -snes_linesearch_type l2"')
     solve.add_argument("--quiet", action="store_true", help="no progress lines")
+    spin = sub.add_parser("spinup", parents=[common],
+                          help="time-dependent solve from rest to the steady state (scene section [spinup]); "
+                               "writes DIR/spinup.xdmf (time series), history.csv, solution.xdmf, results.json")
+    spin.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_spinup)")
+    spin.add_argument("--petsc", help="raw PETSc options")
+    spin.add_argument("--quiet", action="store_true", help="no progress lines")
     sub.add_parser("show", parents=[common], help="print the resolved scene and derived numbers")
     return parser
 
@@ -67,13 +73,22 @@ def main(argv: list[str] | None = None) -> int:
 
         comm = MPI.COMM_WORLD
         rank = comm.rank
-        out = args.out or Path("runs") / scene.name
+        out = args.out or Path("runs") / (scene.name + ("_spinup" if args.command == "spinup" else ""))
         check_output_folder(out)
 
         def log(message):
             if rank == 0 and not args.quiet:
                 print(message, flush=True)
 
+        if args.command == "spinup":
+            from .transient import spinup
+
+            result = spinup(scene, comm, out=out, log=log)
+            q = result.solution.qoi
+            log(f"{scene.name}: {'steady' if result.steady else 'NOT steady'} at t = {result.history[-1]['t']:.4g} s "
+                f"after {result.accepted} steps ({result.rejected} rejected), {result.newton_iterations} Newton "
+                f"iterations, {result.wall_time:.1f} s; omega_p = {q['precession']:.4f} -> {out}")
+            return 0
         sol = solve(scene, comm, log=log)
         sol.write(out)
         q = sol.qoi

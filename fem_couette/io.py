@@ -6,6 +6,7 @@ DIR holds either the previous good result or the new complete one, never a half-
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -120,39 +121,60 @@ def write_json(path: Path, data: dict) -> None:
     path.write_text(json.dumps(clean(data), indent=2, default=_json_default) + "\n")
 
 
-def write_solution(sol, directory: Path) -> Path:
-    """Write all outputs to ``directory`` atomically (collective in MPI)."""
-    from .plots import omega_map
-
-    t0 = time.perf_counter()
-    comm = sol.omega.function_space.mesh.comm
+@contextlib.contextmanager
+def atomic_directory(directory: Path, comm):
+    """Yield a fresh sibling folder; on success it replaces ``directory``, on any error it is removed."""
     directory = Path(directory).absolute()
     tmp = comm.bcast(directory.parent / f".{directory.name}.partial-{uuid.uuid4().hex[:8]}" if comm.rank == 0 else None)
     try:
         if comm.rank == 0:
             tmp.mkdir(parents=True)
         comm.barrier()
-        fields = output_fields(sol)
-        with dolfinx.io.XDMFFile(comm, tmp / "solution.xdmf", "w") as xdmf:
-            xdmf.write_mesh(sol.section.mesh)
-            sol.section.mesh.topology.create_connectivity(1, 2)
-            xdmf.write_meshtags(sol.section.facet_tags, sol.section.mesh.geometry)
-            for f in fields:
-                xdmf.write_function(f)
+        yield tmp
+        comm.barrier()
         if comm.rank == 0:
-            declare_precision(tmp / "solution.xdmf")
-            r, z, field = sol.qoi["_grid"]
-            omega_map(r, z, field, sol.scene, tmp / "omega.png", contours=sol.qoi["band_contours"].values())
-        sol.timings.output = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
-        if comm.rank == 0:
-            write_json(tmp / "results.json", results(sol))
             replace_directory(tmp, directory)
         comm.barrier()
     except BaseException:
         if comm.rank == 0 and tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return directory
+
+
+def write_fields(sol, path: Path) -> None:
+    """solution.xdmf (+ .h5): mesh, facet tags and the P1 output fields (collective)."""
+    comm = sol.omega.function_space.mesh.comm
+    fields = output_fields(sol)
+    with dolfinx.io.XDMFFile(comm, path, "w") as xdmf:
+        xdmf.write_mesh(sol.section.mesh)
+        sol.section.mesh.topology.create_connectivity(1, 2)
+        xdmf.write_meshtags(sol.section.facet_tags, sol.section.mesh.geometry)
+        for f in fields:
+            xdmf.write_function(f)
+    if comm.rank == 0:
+        declare_precision(path)
+
+
+def write_picture(sol, path: Path) -> None:
+    """omega.png (rank 0 only: the sampled grid is the same on every rank)."""
+    from .plots import omega_map
+
+    if sol.omega.function_space.mesh.comm.rank == 0:
+        r, z, field = sol.qoi["_grid"]
+        omega_map(r, z, field, sol.scene, path, contours=sol.qoi["band_contours"].values())
+
+
+def write_solution(sol, directory: Path) -> Path:
+    """Write all outputs to ``directory`` atomically (collective in MPI)."""
+    t0 = time.perf_counter()
+    comm = sol.omega.function_space.mesh.comm
+    with atomic_directory(directory, comm) as tmp:
+        write_fields(sol, tmp / "solution.xdmf")
+        write_picture(sol, tmp / "omega.png")
+        sol.timings.output = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+        if comm.rank == 0:
+            write_json(tmp / "results.json", results(sol))
+    return Path(directory).absolute()
 
 
 def replace_directory(new: Path, target: Path) -> None:

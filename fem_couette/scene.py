@@ -127,6 +127,27 @@ class Solver:
 
 
 @dataclass
+class Spinup:
+    """Time-dependent solve from rest (``fem-couette spinup``): phi rho_s r^2 dOmega/dt + momentum = 0.
+
+    Variable-step BDF2 (backward Euler for the first step), step size from a local error estimate
+    (predictor-corrector difference) kept below ``time_tolerance`` x Omega_0 per step, at most ``max_step``.
+    The disc starts impulsively (ramp_time = 0) or ramps linearly over ``ramp_time``. Steady when the relative
+    change of Omega (max |dOmega| / Omega_0) and of the disc torque per unit time both fall below
+    ``steady_tolerance`` (1/s) on two successive steps. XDMF frames every ``output_every`` steps.
+    """
+
+    ramp_time: float = 0.0
+    initial_step: float = 1e-4
+    max_step: float = 1.0
+    time_tolerance: float = 1e-3
+    steady_tolerance: float = 1e-4
+    end_time: float = 1000.0
+    max_steps: int = 5000
+    output_every: int = 5
+
+
+@dataclass
 class Scene:
     geometry: Geometry = field(default_factory=Geometry)
     material: Material = field(default_factory=Material)
@@ -134,6 +155,7 @@ class Scene:
     physics: Physics = field(default_factory=Physics)
     mesh: Mesh = field(default_factory=Mesh)
     solver: Solver = field(default_factory=Solver)
+    spinup: Spinup = field(default_factory=Spinup)
     name: str = "scene"
 
     def to_dict(self) -> dict[str, Any]:
@@ -146,7 +168,7 @@ class Scene:
 
 _SECTION_CLASSES = {
     "geometry": Geometry, "material": Material, "drive": Drive,
-    "physics": Physics, "mesh": Mesh, "solver": Solver,
+    "physics": Physics, "mesh": Mesh, "solver": Solver, "spinup": Spinup,
 }
 
 
@@ -278,6 +300,16 @@ def validate(scene: Scene) -> None:
     if s.max_cuts < 0:
         raise SceneError(f"solver.max_cuts = {s.max_cuts!r}: must be >= 0")
     _positive("solver.torque_tolerance", s.torque_tolerance)
+    sp = scene.spinup
+    if not (sp.ramp_time >= 0 and math.isfinite(sp.ramp_time)):
+        raise SceneError(f"spinup.ramp_time = {sp.ramp_time!r}: must be non-negative and finite")
+    for key in ("initial_step", "max_step", "time_tolerance", "steady_tolerance", "end_time"):
+        _positive(f"spinup.{key}", getattr(sp, key))
+    if sp.initial_step > sp.max_step:
+        raise SceneError(f"spinup.initial_step = {sp.initial_step!r}: must not exceed spinup.max_step = {sp.max_step!r}")
+    for key in ("max_steps", "output_every"):
+        if getattr(sp, key) < 1:
+            raise SceneError(f"spinup.{key} = {getattr(sp, key)!r}: must be at least 1")
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:

@@ -107,16 +107,32 @@ def torque_scale(scene: Scene) -> float:
     return m.mu_s * p_bottom * g.disc_radius**3
 
 
-def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
-    """Steady state of ``scene``; raises ConvergenceError (never returns an unconverged field)."""
-    PETSc.Log.begin()
-    events0 = _event_times()
-    timings = Timings()
-    t_start = time.perf_counter()
-    section = build_mesh(scene, comm)
-    timings.mesh = time.perf_counter() - t_start
+@dataclass
+class FlowProblem:
+    """Everything the steady and the transient solvers share: mesh, space, boundary data, pressure,
+    regularised viscosity and the steady residual F(Omega; w) (the weak form, named "momentum")."""
 
-    t0 = time.perf_counter()
+    scene: Scene
+    section: SectionMesh
+    omega: dolfinx.fem.Function
+    w: object
+    bc: object
+    disc_values: dolfinx.fem.Function  # boundary data of a disc at 1 rad/s, ring and wall at rest
+    rest_values: dolfinx.fem.Function  # boundary data of the ring and wall, disc at rest
+    pressure: object
+    centripetal: CentripetalPressure | None
+    eps: dolfinx.fem.Constant
+    viscosity: object
+    dx: object
+    residual: object
+
+    def set_disc_velocity(self, value: float) -> None:
+        """Dirichlet data for a disc turning at ``value`` (the ramped start of the transient)."""
+        g = self.bc.g
+        g.x.array[:] = value * self.disc_values.x.array + self.rest_values.x.array
+
+
+def build_problem(scene: Scene, section: SectionMesh) -> FlowProblem:
     mesh = section.mesh
     m, g, dr, ph, s = scene.material, scene.geometry, scene.drive, scene.physics, scene.solver
     V = dolfinx.fem.functionspace(mesh, ("Lagrange", s.degree))
@@ -124,6 +140,9 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
     w = ufl.TestFunction(V)
     g_bc, bc_dofs = boundary_values(V, section, dr.disc_angular_velocity, dr.ring_angular_velocity,
                                     dr.wall_angular_velocity, g.disc_radius, g.outer_radius)
+    disc, _ = boundary_values(V, section, 1.0, 0.0, 0.0, g.disc_radius, g.outer_radius)
+    rest, _ = boundary_values(V, section, 0.0, dr.ring_angular_velocity, dr.wall_angular_velocity,
+                              g.disc_radius, g.outer_radius)
     bc = dolfinx.fem.dirichletbc(g_bc, bc_dofs)
 
     pressure = weakform.hydrostatic_pressure(mesh, m.volume_fraction, m.grain_density, dr.gravity,
@@ -137,32 +156,44 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
                                           g.fill_height, spacing)
         pressure = pressure + centripetal.field
 
-    omega_scale = abs(dr.disc_angular_velocity)
-    eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(s.regularisation_start * omega_scale))
+    eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(s.regularisation_start * abs(dr.disc_angular_velocity)))
     viscosity = weakform.Viscosity(MuI.from_material(m), ph.regularisation, eps)(omega, pressure)
     dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": scene.quadrature_degree})
-    F = weakform.momentum(omega, w, viscosity, dx)
-    newton = Newton(F, omega, [bc], atol=s.torque_tolerance * torque_scale(scene),
+    residual = weakform.momentum(omega, w, viscosity, dx)
+    return FlowProblem(scene, section, omega, w, bc, disc, rest, pressure, centripetal, eps, viscosity, dx, residual)
+
+
+def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
+    """Steady state of ``scene``; raises ConvergenceError (never returns an unconverged field)."""
+    PETSc.Log.begin()
+    events0 = _event_times()
+    timings = Timings()
+    t_start = time.perf_counter()
+    section = build_mesh(scene, comm)
+    timings.mesh = time.perf_counter() - t_start
+
+    t0 = time.perf_counter()
+    s, ph = scene.solver, scene.physics
+    problem = build_problem(scene, section)
+    newton = Newton(problem.residual, problem.omega, [problem.bc], atol=s.torque_tolerance * torque_scale(scene),
                     max_iterations=s.max_iterations, petsc_options=s.petsc_options)
     timings.setup = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     fixed_point = {"iterations": 0}
-
-    def update_pressure(stage):
-        if centripetal is not None:
-            centripetal.update()
-
-    result = continuation(newton, eps, s.regularisation_start * omega_scale, ph.regularisation_size * omega_scale,
-                          s.continuation_factor, s.easy_iterations, s.max_cuts,
-                          after_stage=update_pressure if centripetal is not None else None, log=log)
+    centripetal = problem.centripetal
+    omega_scale = abs(scene.drive.disc_angular_velocity)
+    result = continuation(newton, problem.eps, s.regularisation_start * omega_scale,
+                          ph.regularisation_size * omega_scale, s.continuation_factor, s.easy_iterations,
+                          s.max_cuts, after_stage=(lambda stage: centripetal.update()) if centripetal else None,
+                          log=log)
     if centripetal is not None:
         _converge_centripetal(newton, centripetal, result, scene, fixed_point, ph.regularisation_size * omega_scale)
     timings.solve = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    qoi = analysis.quantities(omega, scene)
-    qoi.update(torques(omega, w, viscosity, F, section, scene))
+    qoi = analysis.quantities(problem.omega, scene)
+    qoi.update(torques(problem.omega, problem.w, problem.viscosity, problem.residual, section, scene))
     timings.analysis = time.perf_counter() - t0
 
     events = _event_times()
@@ -171,7 +202,8 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
     timings.total = time.perf_counter() - t_start
     for key in vars(timings):
         setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
-    return Solution(scene, section, omega, pressure, viscosity, result, qoi, timings, fixed_point["iterations"])
+    return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity, result, qoi, timings,
+                    fixed_point["iterations"])
 
 
 def _converge_centripetal(newton, centripetal, result, scene, counter, eps_value, max_iterations=50):

@@ -63,9 +63,15 @@ def main(argv):
     )
     reader = getattr(simple, reader_name)(FileName=[path])
     reader.UpdatePipeline()
-    steps = reader.TimestepValues  # a list, a single number, or None
-    record["timesteps"] = [number(t) for t in (steps if isinstance(steps, (list, tuple)) else
-                                                [] if steps is None else [steps])]
+    steps = reader.TimestepValues  # a VectorProperty for a series, a single number, or None
+    if steps is None:
+        steps = []
+    elif isinstance(steps, (int, float)):
+        steps = [steps]
+    record["timesteps"] = [number(t) for t in list(steps)]
+    if len(record["timesteps"]) > 1:  # a time series: read its last frame
+        reader.UpdatePipeline(time=float(record["timesteps"][-1]))
+        simple.GetAnimationScene().AnimationTime = float(record["timesteps"][-1])
 
     data = servermanager.Fetch(reader)
     if data is None:

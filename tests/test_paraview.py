@@ -93,3 +93,23 @@ def test_solution_opens_in_paraview(solved, reader):
     # every field finite everywhere, the free surface (P = 0, I -> infinity) and the axis included
     assert all(seen["nonfinite"].get(n, 0) == 0 for n in FIELDS), seen["nonfinite"]
     assert seen["ranges"]["mu"][0] >= scene.material.mu_s - 1e-12 and seen["ranges"]["mu"][1] <= scene.material.mu_2
+
+
+def test_spinup_series_plays_in_paraview(tmp_path):
+    """fem-couette spinup writes an XDMF time series that ParaView steps through, and a history CSV."""
+    import csv
+
+    sets = ["mesh.kind=\"uniform\"", "mesh.cells=[16, 8]", "solver.degree=1", "physics.regularisation_size=1e-2",
+            "spinup.output_every=4"]
+    command = [sys.executable, "-m", "fem_couette", "spinup", "demos/scenes/paper_open.toml", "--out",
+               str(tmp_path / "spin"), "--quiet", *[f"--set={s}" for s in sets]]
+    subprocess.run(command, check=True, timeout=600, cwd=Path(__file__).resolve().parents[1])
+    history = list(csv.DictReader(open(tmp_path / "spin" / "history.csv")))
+    results = json.loads((tmp_path / "spin" / "results.json").read_text())
+    assert results["spinup"]["steady"] and results["spinup"]["accepted_steps"] == len(history)
+    seen = _pvpython(tmp_path / "spin" / "spinup.xdmf", "Xdmf3ReaderT")
+    frames = len(history) // 4 + (len(history) % 4 > 0)  # every 4th accepted step, and the final state
+    assert len(seen["timesteps"]) == frames
+    assert seen["timesteps"][-1] == pytest.approx(float(history[-1]["t"]), rel=1e-12)
+    lo, hi = seen["ranges"]["Omega"]
+    assert abs(lo) <= 1e-12 and abs(hi - 0.16) <= 1e-12
