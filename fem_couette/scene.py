@@ -131,7 +131,8 @@ class Spinup:
     """Time-dependent solve from rest (``fem-couette spinup``): phi rho_s r^2 dOmega/dt + momentum = 0.
 
     Variable-step BDF2 (backward Euler for the first step), step size from a local error estimate
-    (predictor-corrector difference) kept below ``time_tolerance`` x Omega_0 per step, at most ``max_step``.
+    (predictor-corrector difference, root mean square over the free dofs) kept below ``time_tolerance`` x Omega_0
+    per step, at most ``max_step``.
     The disc starts impulsively (ramp_time = 0) or ramps linearly over ``ramp_time``. Steady when the relative
     change of Omega (max |dOmega| / Omega_0) and of the disc torque per unit time both fall below
     ``steady_tolerance`` (1/s) on two successive steps. XDMF frames every ``output_every`` steps.

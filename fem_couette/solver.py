@@ -118,11 +118,30 @@ class Newton:
         history, _ = self.snes.getConvergenceHistory()
         residuals = [float(v) for v in history]
         finite = np.all(np.isfinite(self.u.x.array)) and all(math.isfinite(v) for v in residuals)
-        converged = reason > 0 and bool(self.u.function_space.mesh.comm.allreduce(finite, op=_land()))
+        finite = bool(self.u.function_space.mesh.comm.allreduce(finite, op=_land()))
+        if finite and reason == PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH and residuals \
+                and residuals[-1] <= self.roundoff_floor():
+            reason = ROUNDOFF  # the residual cannot be evaluated more accurately than this
+        converged = reason > 0 and finite
         stage = Stage(eps, converged, int(self.snes.getIterationNumber()), reason_name(reason), residuals)
         if not converged:
             self.reset()
         return stage
+
+
+    def roundoff_floor(self) -> float:
+        """64 machine epsilons x ||J||_inf x ||Omega||_inf: below this a residual norm is round-off.
+
+        With regularisations ~1e-9 Omega_0 the rigid zones have eta ~ mu_s P / eps ~ 1e12 Pa s, and the residual
+        stalls at this level before reaching the torque tolerance; the line search then fails on noise.
+        """
+        jacobian = self.problem.A.norm(PETSc.NormType.NORM_INFINITY)
+        size = self.problem.x.norm(PETSc.NormType.NORM_INFINITY)
+        return 64 * np.finfo(float).eps * jacobian * size
+
+
+ROUNDOFF = 100  # a converged reason of our own, beyond PETSc's: CONVERGED_ROUNDOFF
+_REASONS[ROUNDOFF] = "CONVERGED_ROUNDOFF"
 
 
 def _land():
@@ -136,7 +155,8 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
                  log: Callable[[str], None] | None = None) -> ContinuationResult:
     """Solve for eps = start, ..., target with automatic step control.
 
-    Each stage divides eps by 1/factor. Easy stage (<= easy_iterations): factor <- factor^2 (bounded by 1e-4).
+    Each stage divides eps by 1/factor. Easy stage (<= easy_iterations): factor <- factor^2, fairly easy
+    (<= 2 easy_iterations): factor <- factor^1.5 (both bounded by 1e-4), so that a step cut is recovered.
     Failed stage: the field goes back to the last converged one and the step is shortened, factor <-
     sqrt(factor); after ``max_cuts`` cuts in a row, ConvergenceError. ``after_stage`` runs after each
     converged stage (e.g. a fixed-point update of the pressure).
@@ -160,6 +180,8 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
                 return result
             if stage.iterations <= easy_iterations:
                 factor = max(factor**2, 1e-4)
+            elif stage.iterations <= 2 * easy_iterations:
+                factor = max(factor**1.5, 1e-4)
             previous, current = current, max(target, current * factor)
             continue
         u.x.array[:] = last_good

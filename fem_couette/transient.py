@@ -142,6 +142,10 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
     def global_max(values):
         return comm.allreduce(float(np.max(values, initial=0.0)), op=MPI.MAX)
 
+    def global_rms(values):  # the usual norm of ODE error control: a max would be ruled by the disc edge
+        total = comm.allreduce(np.array([np.sum(values**2), len(values)], dtype=float), op=MPI.SUM)
+        return math.sqrt(total[0] / max(total[1], 1.0))
+
     problem.set_disc_velocity(0.0)
     omega.x.array[:] = problem.bc.g.x.array  # rest: the ring and the wall as given, grains still
     times, states = [0.0], [omega.x.array.copy()]
@@ -181,8 +185,7 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
                         f"spinup.initial_step or a larger spinup.ramp_time.")
                 continue
             # the error of the step: BDF2 against the quadratic predictor (only from the third state on)
-            error = (MILNE * global_max(np.abs(omega.x.array - predicted)[free]) / abs(omega0)
-                     if len(states) >= 3 else 0.0)
+            error = MILNE * global_rms((omega.x.array - predicted)[free]) / abs(omega0) if len(states) >= 3 else 0.0
             factor = 2.0 if error == 0 else min(2.0, max(0.2, 0.9 * (sp.time_tolerance / error) ** (1 / 3)))
             if error > sp.time_tolerance:
                 result.rejected += 1
