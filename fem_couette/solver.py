@@ -64,11 +64,15 @@ class Newton:
 
     Convergence is declared on the absolute residual norm ``atol`` (the caller scales it physically),
     with the relative tests switched off so that a warm start is not judged against its own small residual.
+    ``bounds``: a converged field outside them is a failure (DIVERGED_OUT_OF_BOUNDS). Omega obeys a maximum
+    principle, so a "solution" beyond the boundary values is spurious: with mu(I) saturating at mu_2 the law
+    is rate-independent at large I, and Newton can land on fields with |Omega| ~ 1e150 and a small residual.
     """
 
     def __init__(self, F, u, bcs, atol: float, max_iterations: int = 30, petsc_options: dict | None = None,
-                 jit_options: dict | None = None):
+                 jit_options: dict | None = None, bounds: tuple[float, float] | None = None):
         self.u = u
+        self.bounds = bounds
         prefix = f"fem_couette_{next(_prefix_counter)}_"
         options = {
             "snes_type": "newtonls",
@@ -122,6 +126,8 @@ class Newton:
         if finite and reason == PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH and residuals \
                 and residuals[-1] <= self.roundoff_floor():
             reason = ROUNDOFF  # the residual cannot be evaluated more accurately than this
+        if reason > 0 and finite and self.bounds is not None and not self._within_bounds():
+            reason = OUT_OF_BOUNDS
         converged = reason > 0 and finite
         stage = Stage(eps, converged, int(self.snes.getIterationNumber()), reason_name(reason), residuals)
         if not converged:
@@ -140,8 +146,19 @@ class Newton:
         return 64 * np.finfo(float).eps * jacobian * size
 
 
-ROUNDOFF = 100  # a converged reason of our own, beyond PETSc's: CONVERGED_ROUNDOFF
+    def _within_bounds(self) -> bool:
+        lo, hi = self.bounds
+        values = self.u.x.array
+        comm = self.u.function_space.mesh.comm
+        from mpi4py import MPI
+        return (comm.allreduce(float(values.min(initial=np.inf)), op=MPI.MIN) >= lo
+                and comm.allreduce(float(values.max(initial=-np.inf)), op=MPI.MAX) <= hi)
+
+
+ROUNDOFF = 100  # reasons of our own, beyond PETSc's
+OUT_OF_BOUNDS = -100
 _REASONS[ROUNDOFF] = "CONVERGED_ROUNDOFF"
+_REASONS[OUT_OF_BOUNDS] = "DIVERGED_OUT_OF_BOUNDS"
 
 
 def _land():

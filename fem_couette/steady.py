@@ -100,6 +100,15 @@ class Solution:
         return write_solution(self, Path(directory))
 
 
+def omega_bounds(scene: Scene, margin: float = 0.05) -> tuple[float, float]:
+    """The range of the boundary values, widened by ``margin`` of it (P2/P3 may overshoot slightly at a band):
+    the maximum principle puts every correct discrete solution inside."""
+    d = scene.drive
+    values = (d.disc_angular_velocity, d.ring_angular_velocity, d.wall_angular_velocity)
+    spread = max(max(values) - min(values), abs(d.disc_angular_velocity))
+    return min(values) - margin * spread, max(values) + margin * spread
+
+
 def torque_scale(scene: Scene) -> float:
     """mu_s P_bottom R_s^3: the frictional torque scale of the disc, per radian (N m)."""
     m, g = scene.material, scene.geometry
@@ -176,7 +185,7 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
     s, ph = scene.solver, scene.physics
     problem = build_problem(scene, section)
     newton = Newton(problem.residual, problem.omega, [problem.bc], atol=s.torque_tolerance * torque_scale(scene),
-                    max_iterations=s.max_iterations, petsc_options=s.petsc_options)
+                    max_iterations=s.max_iterations, petsc_options=s.petsc_options, bounds=omega_bounds(scene))
     timings.setup = time.perf_counter() - t0
 
     t0 = time.perf_counter()

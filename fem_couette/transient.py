@@ -25,7 +25,7 @@ from . import analysis
 from ._backend import MPI, PETSc, dolfinx, ufl
 from .mesh import build_mesh
 from .solver import ContinuationResult, ConvergenceError, Newton, Stage
-from .steady import Solution, Timings, build_problem, torque_scale, torques
+from .steady import Solution, Timings, build_problem, omega_bounds, torque_scale, torques
 from .weakform import radius
 
 MILNE = 2.0 / 11.0
@@ -63,7 +63,7 @@ class TimeStepper:
     """One implicit step of  M dOmega/dt + F_steady(Omega; w) = 0  with M = mass_density r^2 (measure r)."""
 
     def __init__(self, omega, w, steady_residual, mass_density, bcs, dx, atol: float,
-                 max_iterations: int = 30, petsc_options: dict | None = None):
+                 max_iterations: int = 30, petsc_options: dict | None = None, bounds=None):
         mesh = omega.function_space.mesh
         V = omega.function_space
         self.omega = omega
@@ -75,7 +75,7 @@ class TimeStepper:
         r = radius(mesh)
         self.residual = mass_density * r**2 * rate * w * r * dx + steady_residual
         self.newton = Newton(self.residual, omega, bcs, atol=atol, max_iterations=max_iterations,
-                             petsc_options=petsc_options)
+                             petsc_options=petsc_options, bounds=bounds)
 
     def set_history(self, current: np.ndarray, before: np.ndarray | None) -> None:
         self.previous[0].x.array[:] = current
@@ -129,7 +129,8 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
     omega = problem.omega
     stepper = TimeStepper(omega, problem.w, problem.residual, m.volume_fraction * m.grain_density, [problem.bc],
                           problem.dx, atol=scene.solver.torque_tolerance * torque_scale(scene),
-                          max_iterations=scene.solver.max_iterations, petsc_options=scene.solver.petsc_options)
+                          max_iterations=scene.solver.max_iterations, petsc_options=scene.solver.petsc_options,
+                          bounds=omega_bounds(scene, margin=1.0))  # consistent mass: small steps overshoot
     V = omega.function_space
     n_owned = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
     free = np.ones(len(omega.x.array), dtype=bool)
