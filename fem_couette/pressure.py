@@ -38,6 +38,7 @@ class CentripetalPressure:
         coords = V.tabulate_dof_coordinates()[:, :2]
         self.dof_r = np.clip(coords[:, 0], self.r[0], self.r[-1])
         self.dof_z = np.clip(coords[:, 1], self.z[0], self.z[-1])
+        self.restart()
 
     def values(self) -> np.ndarray:
         """phi rho_s int_0^r Omega^2 r' dr' at the dofs, for the current Omega."""
@@ -57,11 +58,28 @@ class CentripetalPressure:
 
         return self.density * ((1 - s) * row(j) + s * row(j + 1))
 
+    def restart(self, relaxation: float = 0.5) -> None:
+        """Start a new fixed-point loop (forget the previous residual of Aitken's relaxation)."""
+        self._relaxation, self._residual = relaxation, None
+
     def update(self) -> float:
-        """Recompute P_c from Omega; returns max |change| over all ranks (Pa)."""
-        new = self.values()
-        change = np.max(np.abs(new - self.field.x.array), initial=0.0)
-        self.field.x.array[:] = new
-        comm = self.omega.function_space.mesh.comm
+        """One relaxed Picard step P_c <- P_c + w (G(Omega) - P_c); returns max |G(Omega) - P_c| (Pa).
+
+        w by Aitken's dynamic relaxation (Irons & Tuck): w_k = -w_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2.
+        Plain Picard (w = 1) diverges once the Froude number Omega_0^2 R_s / g nears 1 (measured at Omega_0 =
+        10 rad/s, R_s = 0.09 m: the change grew from 97 to 333 Pa in four steps); relaxed, it converges.
+        """
         from mpi4py import MPI
-        return comm.allreduce(change, op=MPI.MAX)
+
+        comm = self.omega.function_space.mesh.comm
+        residual = self.values() - self.field.x.array
+        if self._residual is not None:
+            n_owned = self.field.function_space.dofmap.index_map.size_local
+            dr = residual[:n_owned] - self._residual[:n_owned]
+            numerator = comm.allreduce(float(self._residual[:n_owned] @ dr), op=MPI.SUM)
+            denominator = comm.allreduce(float(dr @ dr), op=MPI.SUM)
+            if denominator > 0:
+                self._relaxation = float(np.clip(-self._relaxation * numerator / denominator, 0.05, 1.5))
+        self._residual = residual
+        self.field.x.array[:] += self._relaxation * residual
+        return comm.allreduce(float(np.max(np.abs(residual), initial=0.0)), op=MPI.MAX)

@@ -169,7 +169,8 @@ def _land():
 def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target: float, factor: float,
                  easy_iterations: int = 4, max_cuts: int = 6,
                  after_stage: Callable[[Stage], None] | None = None,
-                 log: Callable[[str], None] | None = None) -> ContinuationResult:
+                 log: Callable[[str], None] | None = None,
+                 result: ContinuationResult | None = None) -> ContinuationResult:
     """Solve for eps = start, ..., target with automatic step control.
 
     Each stage divides eps by 1/factor. Easy stage (<= easy_iterations): factor <- factor^2, fairly easy
@@ -178,7 +179,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
     sqrt(factor); after ``max_cuts`` cuts in a row, ConvergenceError. ``after_stage`` runs after each
     converged stage (e.g. a fixed-point update of the pressure).
     """
-    result = ContinuationResult()
+    result = ContinuationResult() if result is None else result
     u = newton.u
     last_good = u.x.array.copy()
     current, previous, cuts = start, None, 0

@@ -192,12 +192,16 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
     fixed_point = {"iterations": 0}
     centripetal = problem.centripetal
     omega_scale = abs(scene.drive.disc_angular_velocity)
+    result = ContinuationResult()
+
+    def converge_pressure(stage, final=False):
+        _converge_centripetal(newton, centripetal, result, scene, fixed_point, stage.eps, final)
+
     result = continuation(newton, problem.eps, s.regularisation_start * omega_scale,
                           ph.regularisation_size * omega_scale, s.continuation_factor, s.easy_iterations,
-                          s.max_cuts, after_stage=(lambda stage: centripetal.update()) if centripetal else None,
-                          log=log)
+                          s.max_cuts, after_stage=converge_pressure if centripetal else None, log=log, result=result)
     if centripetal is not None:
-        _converge_centripetal(newton, centripetal, result, scene, fixed_point, ph.regularisation_size * omega_scale)
+        converge_pressure(result.stages[-1], final=True)
     timings.solve = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -215,25 +219,27 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
                     fixed_point["iterations"])
 
 
-def _converge_centripetal(newton, centripetal, result, scene, counter, eps_value, max_iterations=50):
-    """Picard on P_c: Newton at fixed P_c, then P_c from the new Omega, until P_c changes by less than
-    torque_tolerance times the bottom pressure."""
+def _converge_centripetal(newton, centripetal, result, scene, counter, eps_value, final, max_iterations=100):
+    """Relaxed Picard on P_c (Aitken): P_c from Omega, Newton at fixed P_c, until P_c changes by less than
+    1e-4 (between continuation stages) or torque_tolerance (at the end) times the pressure scale
+    phi rho_s (g H + Omega_0^2 R_s^2)."""
     m, g = scene.material, scene.geometry
     p_scale = m.volume_fraction * m.grain_density * (scene.drive.gravity * g.fill_height
                                                      + scene.drive.disc_angular_velocity**2 * g.disc_radius**2)
-    tolerance = max(scene.solver.torque_tolerance, 1e-13) * p_scale
+    tolerance = (max(scene.solver.torque_tolerance, 1e-13) if final else 1e-4) * p_scale
+    centripetal.restart()
     change = math.inf
     for _ in range(max_iterations):
-        stage = newton.solve(eps_value)
-        result.stages.append(stage)
-        if not stage.converged:
-            raise ConvergenceError(
-                f"Newton failed in centripetal-pressure fixed point iteration {counter['iterations'] + 1}: "
-                f"{stage.reason}; residuals {stage.residuals}")
-        counter["iterations"] += 1
         change = centripetal.update()
         if change <= tolerance:
             return
+        stage = newton.solve(eps_value)
+        result.stages.append(stage)
+        counter["iterations"] += 1
+        if not stage.converged:
+            raise ConvergenceError(
+                f"Newton failed in centripetal-pressure fixed point iteration {counter['iterations']} "
+                f"(regularisation {eps_value:.3e} 1/s): {stage.reason}; residuals {stage.residuals}")
     raise ConvergenceError(
         f"centripetal-pressure fixed point did not converge in {max_iterations} iterations "
         f"(last change {change:.3e} Pa > {tolerance:.3e} Pa)")

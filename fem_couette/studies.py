@@ -1,0 +1,80 @@
+"""Studies: many solves of one scene family, each recorded as a row whether it converged or not."""
+
+from __future__ import annotations
+
+import math
+import resource
+import time
+import traceback
+from collections.abc import Iterable
+from pathlib import Path
+
+from .scene import Scene, SceneError, replace
+from .solver import ConvergenceError
+
+
+def run_case(scene: Scene, label: str = "", changes: dict | None = None) -> dict:
+    """Solve one scene; a failure becomes a row with its diagnosis (reason, stage, message), never a crash."""
+    from . import solve
+
+    row = {"case": label or scene.name, "changes": changes or {}, "converged": False}
+    t0 = time.perf_counter()
+    try:
+        sol = solve(scene)
+    except ConvergenceError as err:
+        row.update(wall_s=time.perf_counter() - t0, diagnosis=str(err))
+        return row
+    except (SceneError, MemoryError) as err:  # pragma: no cover - a bad case definition or too big a mesh
+        row.update(wall_s=time.perf_counter() - t0, diagnosis=f"{type(err).__name__}: {err}")
+        return row
+    except Exception as err:  # noqa: BLE001 - the suite must report every failure, whatever it is
+        row.update(wall_s=time.perf_counter() - t0,
+                   diagnosis=f"{type(err).__name__}: {err} | {traceback.format_exc(limit=3)}")
+        return row
+    stages = sol.continuation.stages
+    q = sol.qoi
+    row.update(
+        converged=sol.converged, wall_s=time.perf_counter() - t0, dofs=sol.dofs,
+        newton_iterations=sol.continuation.iterations, stages=len(stages),
+        failed_stages=sum(not s.converged for s in stages),
+        final_residual=stages[-1].residuals[-1] if stages[-1].residuals else math.nan,
+        final_reason=stages[-1].reason, precession=q["precession"], regime=q["regime"],
+        surface_centre=(q["surface_band"] or {}).get("centre/R_s"),
+        surface_width=(q["surface_band"] or {}).get("width/R_s"),
+        axis_centre=(q["axis_band"] or {}).get("centre/R_s"),
+        axis_width=(q["axis_band"] or {}).get("width/R_s"),
+        torque=q["torque"]["reaction"],
+        max_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    )
+    return row
+
+
+def run_cases(base: Scene, cases: Iterable[tuple[str, dict]], log=print) -> list[dict]:
+    """Each case is (label, {dotted key: value}) applied to ``base``."""
+    rows = []
+    for label, changes in cases:
+        row = run_case(replace(base, **changes), label, changes)
+        rows.append(row)
+        if log:
+            status = "ok" if row["converged"] else "FAILED"
+            log(f"{label}: {status} in {row['wall_s']:.1f} s"
+                + (f", {row['newton_iterations']} Newton iterations, omega_p = {row['precession']:.4f}"
+                   if row["converged"] else f": {row['diagnosis'][:200]}"))
+    return rows
+
+
+def markdown_table(rows: list[dict], keys: list[str]) -> str:
+    def cell(value):
+        if isinstance(value, float):
+            return f"{value:.4g}"
+        if value is None:
+            return "-"
+        return str(value).replace("|", "/")
+
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(cell(r.get(k)) for k in keys) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_table(rows: list[dict], keys: list[str], path: Path, title: str) -> None:
+    path.write_text(f"# {title}\n\n{markdown_table(rows, keys)}\n")
