@@ -172,7 +172,9 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
             t_new = t + dt
             problem.set_disc_velocity(disc_velocity(t_new))
             predicted = extrapolate(times, states, t_new)
-            omega.x.array[:] = predicted
+            # Newton starts from the last state, not the predictor: in the rigid zones (eta ~ mu_s P / eps)
+            # the extrapolation's noise costs twice the Newton iterations (measured: 2439 against 1330)
+            omega.x.array[:] = states[-1]
             stepper.set_history(states[-1], states[-2] if len(states) > 1 else None)
             stage = stepper.step(dt, dt_previous)
             result.newton_iterations += stage.iterations
