@@ -4,11 +4,10 @@ the command line's ``show`` and its refusal of bad input, and the atomic output 
 No test here reaches a solve: ``solve``/``spinup`` are only run on scenes that ``load_scene`` refuses (checked
 first), with the solvers replaced by a tripwire.
 
-Known bugs, each pinned by a strict xfail test at the end of this file, are steered clear of by the strategies
-and the ``_steer_clear`` checks, so that the properties guard everything else. Run with
-``FEM_COUETTE_HUNT=1`` to drop the steering (full float and integer ranges, line breaks in keys, dates in
-petsc_options): the properties then find those bugs again. When a bug is fixed, its xfail test turns into a
-failure (strict); delete it and the matching steering.
+Known bugs, each pinned by a strict xfail test at the end of this file (BUG 1 to 5), are steered clear of by
+the strategies and by ``_steer_clear``, so that the properties guard everything else. ``FEM_COUETTE_HUNT=3,5``
+(or ``all``) drops the steering for those bugs, with 10x the examples: the properties then find them again.
+When a bug is fixed its xfail test fails (strict): delete it and the steering for it (``hunting(n)``).
 """
 
 from __future__ import annotations
@@ -38,7 +37,11 @@ import fem_couette.transient
 from fem_couette import cli, scene
 from fem_couette.scene import SceneError
 
-HUNT = os.environ.get("FEM_COUETTE_HUNT") == "1"
+HUNT = {b.strip() for b in os.environ.get("FEM_COUETTE_HUNT", "").split(",") if b.strip()}
+
+
+def hunting(bug: int) -> bool:
+    return "all" in HUNT or str(bug) in HUNT
 
 
 def _settings(n: int):
@@ -58,7 +61,7 @@ LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"  # what str.splitlines spli
 
 # Magnitudes of the numbers fed to `show`: derived_numbers overflows (Omega_0**2) or divides by an underflowed
 # zero beyond these (BUG 4). Integers: beyond 64 bits (TOML's range) float() and repr() fail (BUGs 1, 2).
-TINY, BIG = (5e-324, sys.float_info.max) if HUNT else (1e-60, 1e60)
+TINY, BIG = (5e-324, sys.float_info.max) if hunting(4) else (1e-60, 1e60)
 MAX_INT = 2**63 - 1
 
 
@@ -70,12 +73,12 @@ def _text(**kw):
 
 def _key_text(max_size=12):
     """Garbage keys; line breaks only when hunting (BUG 3: the error line quotes keys raw)."""
-    chars = st.characters(exclude_categories=("Cs",), exclude_characters="" if HUNT else LINE_BREAKS)
+    chars = st.characters(exclude_categories=("Cs",), exclude_characters="" if hunting(3) else LINE_BREAKS)
     return st.text(chars, max_size=max_size)
 
 
 any_int = st.integers(-(2**63), MAX_INT)
-if HUNT:
+if hunting(1):
     # (not 10**5000, BUG 2: hypothesis itself cannot repr it; the xfail tests pin that one)
     any_int = st.one_of(any_int, st.sampled_from([2**63, -(2**63) - 1, 2**1024, 10**400, -(10**400)]))
 
@@ -113,7 +116,7 @@ MAX_STEP, INITIAL_STEP = DEFAULTS["spinup.max_step"], DEFAULTS["spinup.initial_s
 
 bare_keys = st.from_regex(r"[A-Za-z0-9_-]{1,12}", fullmatch=True)
 petsc_values = st.one_of(st.text(max_size=10), st.booleans(), any_int, num(), special_floats)
-if HUNT:
+if hunting(5):
     petsc_values = st.one_of(petsc_values, st.dates())  # BUG 5: json.dumps cannot show a date
 plain_names = _text(min_size=1, max_size=20).filter(
     lambda s: s not in (".", "..") and not set(s) & set("/\\\0"))
@@ -237,13 +240,11 @@ def toml_document(data: dict) -> str:
 # ------------------------------------------------------------------------------------------- helpers
 
 def _hazards(value, path=()) -> list[str]:
-    """The known bugs a parsed value would run into (see the xfail tests); empty when hunting."""
-    if HUNT:
-        return []
+    """The known bugs (not hunted) that a parsed value would run into; see the xfail tests."""
     found = []
     if isinstance(value, dict):
         for k, v in value.items():
-            if isinstance(k, str) and set(k) & set(LINE_BREAKS):
+            if isinstance(k, str) and set(k) & set(LINE_BREAKS) and not hunting(3):
                 found.append(f"BUG 3: line break in key {k!r}")
             found += _hazards(v, (*path, k))
     elif isinstance(value, list):
@@ -252,13 +253,14 @@ def _hazards(value, path=()) -> list[str]:
     elif isinstance(value, bool):
         pass
     elif isinstance(value, int):
-        if not -(2**63) <= value <= MAX_INT:
-            found.append("BUGs 1, 2: integer beyond 64 bits")
+        if not -(2**63) <= value <= MAX_INT and not hunting(1):
+            found.append("BUG 1: integer beyond 64 bits")
     elif isinstance(value, float):
         if math.isfinite(value) and value != 0 and not TINY <= abs(value) <= BIG:
-            found.append(f"BUG 4: {value!r} may overflow derived_numbers")
+            found.append(f"BUG 4: {value!r} may break derived_numbers")
     elif isinstance(value, datetime.date | datetime.time) and path[:2] == ("solver", "petsc_options"):
-        found.append("BUG 5: a date in solver.petsc_options")
+        if not hunting(5):
+            found.append("BUG 5: a date in solver.petsc_options")
     return found
 
 
@@ -446,7 +448,7 @@ def test_show_scene_file(content):
         except (UnicodeDecodeError, scene.tomllib.TOMLDecodeError):
             parsed = None
         except ValueError:  # BUG 2: an integer of over 4300 digits
-            assume(HUNT)
+            assume(hunting(2))
             parsed = None
         if parsed is not None:
             _steer_clear(parsed)
@@ -515,7 +517,7 @@ def test_show_set_anything(assignments):
         except SceneError:
             continue
         except ValueError:  # BUG 2
-            assume(HUNT)
+            assume(hunting(2))
             continue
         nested = value
         for part in reversed(key.split(".")):  # as set_value will place it (line breaks in the key: BUG 3)

@@ -75,8 +75,9 @@ def test_newtonian_transient_matches_series_with_second_order_in_time():
     assert errors[-1] < 1e-4
 
 
-def test_long_time_limit_is_the_steady_solution():
-    scene = coarse_scene(**{"geometry.fill_height": 0.5 * 0.09})
+@pytest.mark.parametrize("ramp_time", [0.0, 0.05])
+def test_long_time_limit_is_the_steady_solution(ramp_time):
+    scene = coarse_scene(**{"geometry.fill_height": 0.5 * 0.09, "spinup.ramp_time": ramp_time})
     result = spinup(scene)
     steady = fem_couette.solve(scene)
     assert result.steady
@@ -86,3 +87,7 @@ def test_long_time_limit_is_the_steady_solution():
     assert result.solution.qoi["torque"]["reaction"] == pytest.approx(steady.qoi["torque"]["reaction"], rel=1e-5)
     history = result.history
     assert history[0]["precession"] > 0.99 and history[-1]["precession"] < 0.03  # the band opens to the top
+    if ramp_time > 0:  # the disc follows the ramp: the top cannot turn faster than the disc
+        during = [h for h in history if h["t"] < ramp_time]
+        assert during and all(0.16 * (1 - h["precession"]) <= 0.16 * h["t"] / ramp_time * 1.001 for h in during)
+        assert history[-1]["t"] > ramp_time
