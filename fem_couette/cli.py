@@ -66,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scene = _scene(args)
         if args.command == "show":
-            print(json.dumps({"scene": scene.to_dict(), "derived": derived_numbers(scene)}, indent=2))
+            print(json.dumps({"scene": scene.to_dict(), "derived": derived_numbers(scene)}, indent=2,
+                             allow_nan=False))
             return 0
         from . import solve
         from ._backend import MPI
@@ -119,7 +120,8 @@ def check_output_folder(out: Path) -> None:
 
 def _fail(rank: int, err, code: int) -> int:
     if rank == 0:
-        print(f"fem-couette: error: {err}", file=sys.stderr, flush=True)
+        message = " ".join(str(err).splitlines())  # one line, whatever a key or a PETSc message held
+        print(f"fem-couette: error: {message}", file=sys.stderr, flush=True)
     return code
 
 

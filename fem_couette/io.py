@@ -126,6 +126,10 @@ def atomic_directory(directory: Path, comm):
     """Yield a fresh sibling folder; on success it replaces ``directory``, on any error it is removed."""
     directory = Path(directory).absolute()
     tmp = comm.bcast(directory.parent / f".{directory.name}.partial-{uuid.uuid4().hex[:8]}" if comm.rank == 0 else None)
+    created = directory.parent  # the outermost parent folder this call creates, removed again on failure
+    while not created.parent.exists():
+        created = created.parent
+    created = None if created.exists() else created
     try:
         if comm.rank == 0:
             tmp.mkdir(parents=True)
@@ -138,6 +142,8 @@ def atomic_directory(directory: Path, comm):
     except BaseException:
         if comm.rank == 0 and tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+        if comm.rank == 0 and created is not None and created.exists():
+            shutil.rmtree(created, ignore_errors=True)
         raise
 
 

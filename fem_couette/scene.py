@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -173,11 +174,22 @@ _SECTION_CLASSES = {
 }
 
 
-def _fmt(value: Any) -> str:
-    """A value as TOML spells it (true, not True)."""
+def _fmt(value: Any, limit: int = 60) -> str:
+    """A value as TOML spells it (true, not True), on one line and at most ``limit`` characters."""
     if isinstance(value, bool):
         return "true" if value else "false"
-    return repr(value)
+    if isinstance(value, int) and abs(value) >= 10**limit:  # repr() of a 5000-digit int raises
+        return f"<integer of about {int(value.bit_length() * math.log10(2)) + 1} digits>"
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+INT64 = 2**63  # TOML integers are 64-bit
+
+
+def _number(key: str, value: Any) -> None:
+    if isinstance(value, int) and not -INT64 <= value < INT64:
+        raise SceneError(f"{key} = {_fmt(value)}: out of the 64-bit range of TOML integers")
 
 
 def _coerce(key: str, value: Any, default: Any) -> Any:
@@ -189,10 +201,12 @@ def _coerce(key: str, value: Any, default: Any) -> Any:
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise SceneError(f"{key} = {_fmt(value)}: expected a number")
+        _number(key, value)
         return float(value)
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
             raise SceneError(f"{key} = {_fmt(value)}: expected an integer")
+        _number(key, value)
         return value
     if isinstance(default, str):
         if not isinstance(value, str):
@@ -201,10 +215,16 @@ def _coerce(key: str, value: Any, default: Any) -> Any:
     if isinstance(default, list):
         if not isinstance(value, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in value):
             raise SceneError(f"{key} = {_fmt(value)}: expected a list of integers")
+        for v in value:
+            _number(key, v)
         return list(value)
-    if isinstance(default, dict):
+    if isinstance(default, dict):  # PETSc options: names to strings, numbers or booleans
         if not isinstance(value, dict):
             raise SceneError(f"{key} = {_fmt(value)}: expected a table")
+        for option, v in value.items():
+            if not isinstance(v, str | int | float | bool) or (isinstance(v, float) and not math.isfinite(v)):
+                raise SceneError(f"{key}.{_fmt(option)} = {_fmt(v)}: expected a string, a number or true/false")
+            _number(f"{key}.{_fmt(option)}", v)
         return dict(value)
     raise SceneError(f"{key}: unsupported type")  # pragma: no cover
 
@@ -212,23 +232,23 @@ def _coerce(key: str, value: Any, default: Any) -> Any:
 def from_dict(data: dict[str, Any], name: str = "scene") -> Scene:
     """Build and validate a Scene from nested dicts (as read from TOML); unknown keys are errors."""
     if not isinstance(data, dict):
-        raise SceneError(f"scene must be a table, got {data!r}")
+        raise SceneError(f"scene must be a table, got {_fmt(data)}")
     sections = {}
     for section, values in data.items():
         if section == "name":
             name = values
             continue
         if section not in _SECTION_CLASSES:
-            raise SceneError(f"unknown section '{section}' = {_fmt(values)} (known: {', '.join(_SECTION_CLASSES)})")
+            raise SceneError(f"unknown section {_fmt(section)} = {_fmt(values)} (known: {', '.join(_SECTION_CLASSES)})")
         if not isinstance(values, dict):
-            raise SceneError(f"{section} = {values!r}: expected a table")
+            raise SceneError(f"{section} = {_fmt(values)}: expected a table")
         cls = _SECTION_CLASSES[section]
         defaults = cls()
         known = {f.name for f in dataclasses.fields(cls)}
         kwargs = {}
         for key, value in values.items():
             if key not in known:
-                raise SceneError(f"unknown key '{section}.{key}' = {_fmt(value)} (known: {', '.join(sorted(known))})")
+                raise SceneError(f"unknown key {f'{section}.{key}'!r} = {_fmt(value)} (known: {', '.join(sorted(known))})")
             kwargs[key] = _coerce(f"{section}.{key}", value, getattr(defaults, key))
         sections[section] = cls(**kwargs)
     check_name(name)
@@ -242,12 +262,12 @@ def check_name(name: Any) -> None:
     if not isinstance(name, str):
         raise SceneError(f"name = {_fmt(name)}: expected a string")
     if name in ("", ".", "..") or "/" in name or "\\" in name or "\0" in name:
-        raise SceneError(f"name = {name!r}: must be a plain file name (no '/', not empty, '.' or '..')")
+        raise SceneError(f"name = {_fmt(name)}: must be a plain file name (no '/', not empty, '.' or '..')")
 
 
 def _positive(key: str, value: float) -> None:
     if not (value > 0 and math.isfinite(value)):
-        raise SceneError(f"{key} = {value!r}: must be positive and finite")
+        raise SceneError(f"{key} = {_fmt(value)}: must be positive and finite")
 
 
 def validate(scene: Scene) -> None:
@@ -258,70 +278,75 @@ def validate(scene: Scene) -> None:
             _positive(f"{section}.{f.name}", getattr(obj, f.name))
     if g.disc_radius >= g.outer_radius:
         raise SceneError(
-            f"geometry.disc_radius = {g.disc_radius!r}: must be smaller than geometry.outer_radius = {g.outer_radius!r}")
+            f"geometry.disc_radius = {_fmt(g.disc_radius)}: must be smaller than geometry.outer_radius = {_fmt(g.outer_radius)}")
     if m.volume_fraction > 1:
-        raise SceneError(f"material.volume_fraction = {m.volume_fraction!r}: must be at most 1")
+        raise SceneError(f"material.volume_fraction = {_fmt(m.volume_fraction)}: must be at most 1")
     if m.mu_2 <= m.mu_s:
-        raise SceneError(f"material.mu_2 = {m.mu_2!r}: must be larger than material.mu_s = {m.mu_s!r}")
+        raise SceneError(f"material.mu_2 = {_fmt(m.mu_2)}: must be larger than material.mu_s = {_fmt(m.mu_s)}")
     for f in dataclasses.fields(d):
         v = getattr(d, f.name)
         if not math.isfinite(v):
-            raise SceneError(f"drive.{f.name} = {v!r}: must be finite")
+            raise SceneError(f"drive.{f.name} = {_fmt(v)}: must be finite")
     if d.disc_angular_velocity == 0:
         raise SceneError("drive.disc_angular_velocity = 0.0: must be non-zero (it sets the scales)")
     if d.gravity < 0:
-        raise SceneError(f"drive.gravity = {d.gravity!r}: must not be negative")
+        raise SceneError(f"drive.gravity = {_fmt(d.gravity)}: must not be negative")
     if p.regularisation not in REGULARISATIONS:
-        raise SceneError(f"physics.regularisation = {p.regularisation!r}: must be one of {', '.join(REGULARISATIONS)}")
+        raise SceneError(f"physics.regularisation = {_fmt(p.regularisation)}: must be one of {', '.join(REGULARISATIONS)}")
     _positive("physics.regularisation_size", p.regularisation_size)
     if not (p.surface_pressure >= 0 and math.isfinite(p.surface_pressure)):
-        raise SceneError(f"physics.surface_pressure = {p.surface_pressure!r}: must be non-negative and finite")
+        raise SceneError(f"physics.surface_pressure = {_fmt(p.surface_pressure)}: must be non-negative and finite")
     if d.gravity == 0 and p.surface_pressure == 0:
         raise SceneError("drive.gravity = 0.0 with physics.surface_pressure = 0.0: the pressure would vanish")
     if me.kind not in MESH_KINDS:
-        raise SceneError(f"mesh.kind = {me.kind!r}: must be one of {', '.join(MESH_KINDS)}")
+        raise SceneError(f"mesh.kind = {_fmt(me.kind)}: must be one of {', '.join(MESH_KINDS)}")
     for key in ("size", "disc_edge_size", "disc_edge_zone", "band_size", "band_zone", "surface_size", "surface_zone"):
         _positive(f"mesh.{key}", getattr(me, key))
     if len(me.cells) != 2 or min(me.cells) < 1:
-        raise SceneError(f"mesh.cells = {me.cells!r}: must be two positive integers [n_r, n_z]")
+        raise SceneError(f"mesh.cells = {_fmt(me.cells)}: must be two positive integers [n_r, n_z]")
     if s.degree not in (1, 2, 3):
-        raise SceneError(f"solver.degree = {s.degree!r}: must be 1, 2 or 3")
+        raise SceneError(f"solver.degree = {_fmt(s.degree)}: must be 1, 2 or 3")
     if s.quadrature_degree < 0:
-        raise SceneError(f"solver.quadrature_degree = {s.quadrature_degree!r}: must be >= 0 (0 = automatic)")
+        raise SceneError(f"solver.quadrature_degree = {_fmt(s.quadrature_degree)}: must be >= 0 (0 = automatic)")
     _positive("solver.regularisation_start", s.regularisation_start)
     if s.regularisation_start < p.regularisation_size:
         raise SceneError(
-            f"solver.regularisation_start = {s.regularisation_start!r}: must be at least "
-            f"physics.regularisation_size = {p.regularisation_size!r}")
+            f"solver.regularisation_start = {_fmt(s.regularisation_start)}: must be at least "
+            f"physics.regularisation_size = {_fmt(p.regularisation_size)}")
     if not 0 < s.continuation_factor < 1:
-        raise SceneError(f"solver.continuation_factor = {s.continuation_factor!r}: must lie in (0, 1)")
+        raise SceneError(f"solver.continuation_factor = {_fmt(s.continuation_factor)}: must lie in (0, 1)")
     for key in ("easy_iterations", "max_iterations"):
         if getattr(s, key) < 1:
-            raise SceneError(f"solver.{key} = {getattr(s, key)!r}: must be at least 1")
+            raise SceneError(f"solver.{key} = {_fmt(getattr(s, key))}: must be at least 1")
     if s.max_cuts < 0:
-        raise SceneError(f"solver.max_cuts = {s.max_cuts!r}: must be >= 0")
+        raise SceneError(f"solver.max_cuts = {_fmt(s.max_cuts)}: must be >= 0")
     _positive("solver.torque_tolerance", s.torque_tolerance)
     sp = scene.spinup
     if not (sp.ramp_time >= 0 and math.isfinite(sp.ramp_time)):
-        raise SceneError(f"spinup.ramp_time = {sp.ramp_time!r}: must be non-negative and finite")
+        raise SceneError(f"spinup.ramp_time = {_fmt(sp.ramp_time)}: must be non-negative and finite")
     for key in ("initial_step", "max_step", "time_tolerance", "steady_tolerance", "end_time"):
         _positive(f"spinup.{key}", getattr(sp, key))
     if sp.initial_step > sp.max_step:
-        raise SceneError(f"spinup.initial_step = {sp.initial_step!r}: must not exceed spinup.max_step = {sp.max_step!r}")
+        raise SceneError(f"spinup.initial_step = {_fmt(sp.initial_step)}: must not exceed spinup.max_step = {_fmt(sp.max_step)}")
     for key in ("max_steps", "output_every"):
         if getattr(sp, key) < 1:
-            raise SceneError(f"spinup.{key} = {getattr(sp, key)!r}: must be at least 1")
+            raise SceneError(f"spinup.{key} = {_fmt(getattr(sp, key))}: must be at least 1")
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
-    """``"section.key=value"`` -> (key, value); the value is read as TOML (number, bool, list, "string")."""
+    """``"section.key=value"`` -> (key, value); the value is read as TOML (number, bool, list, "string"),
+    or taken as a bare word (``--set physics.regularisation=sqrt``)."""
     if "=" not in text:
-        raise SceneError(f"--set {text!r}: expected section.key=value")
+        raise SceneError(f"--set {_fmt(text)}: expected section.key=value")
     key, raw = (t.strip() for t in text.split("=", 1))
+    if any(c in raw for c in "\n\r"):
+        raise SceneError(f"--set {_fmt(text)}: the value must be on one line")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw  # a bare word, e.g. --set physics.regularisation=sqrt
+    except (tomllib.TOMLDecodeError, ValueError):  # ValueError: tomllib refuses ints of > 4300 digits
+        if not re.fullmatch(r"[A-Za-z0-9_.+-]+", raw):
+            raise SceneError(f"--set {_fmt(text)}: {_fmt(raw)} is neither a TOML value nor a bare word") from None
+        value = raw
     return key, value
 
 
@@ -332,14 +357,14 @@ def set_value(data: dict[str, Any], key: str, value: Any) -> None:
         data["name"] = value
         return
     if len(parts) < 2:
-        raise SceneError(f"--set {key!r}: expected section.key")
+        raise SceneError(f"--set {_fmt(key)}: expected section.key")
     node = data.setdefault(parts[0], {})
     for part in parts[1:-1]:
         if not isinstance(node, dict):
-            raise SceneError(f"--set {key!r}: {part} is not a table")
+            raise SceneError(f"--set {_fmt(key)}: {part} is not a table")
         node = node.setdefault(part, {})
     if not isinstance(node, dict):
-        raise SceneError(f"--set {key!r}: not a table")
+        raise SceneError(f"--set {_fmt(key)}: not a table")
     node[parts[-1]] = value
 
 
@@ -355,8 +380,8 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise SceneError(f"cannot read scene file {path}: {err.strerror}") from None
     try:
         return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise SceneError(f"{path}: not valid TOML ({err})") from None
+    except (tomllib.TOMLDecodeError, ValueError) as err:  # ValueError: ints of > 4300 digits
+        raise SceneError(f"{path}: not valid TOML ({str(err)[:200]})") from None
 
 
 def load_scene(path: str | Path | None = None, overrides: dict[str, Any] | list[str] | None = None) -> Scene:
@@ -384,24 +409,33 @@ def replace(scene: Scene, **changes: Any) -> Scene:
     return from_dict(data, name=data.pop("name", name))
 
 
-def derived_numbers(scene: Scene) -> dict[str, float]:
-    """Dimensionless numbers a granular physicist checks before a run."""
+def derived_numbers(scene: Scene) -> dict[str, float | None]:
+    """Dimensionless numbers a granular physicist checks before a run (None where one is not defined,
+    e.g. a pressure that underflows to 0)."""
     g, m, d = scene.geometry, scene.material, scene.drive
     omega0 = d.disc_angular_velocity
-    p_mid = m.volume_fraction * m.grain_density * d.gravity * g.fill_height / 2 + scene.physics.surface_pressure
-    out = {
-        "H/R_s": g.fill_height / g.disc_radius,
-        "R_o/R_s": g.outer_radius / g.disc_radius,
-        "R_s/d": g.disc_radius / m.grain_diameter,
-        "H/d": g.fill_height / m.grain_diameter,
-        "typical_strain_rate": abs(omega0),
+    mesh_size = g.outer_radius / scene.mesh.cells[0] / m.grain_diameter
+    formulas = {
+        "H/R_s": lambda: g.fill_height / g.disc_radius,
+        "R_o/R_s": lambda: g.outer_radius / g.disc_radius,
+        "R_s/d": lambda: g.disc_radius / m.grain_diameter,
+        "H/d": lambda: g.fill_height / m.grain_diameter,
+        "typical_strain_rate": lambda: abs(omega0),
         # I at mid-depth for |gamma_dot| = Omega_0
-        "typical_inertial_number": abs(omega0) * m.grain_diameter / math.sqrt(p_mid / m.grain_density),
-        "regularisation_rate": scene.physics.regularisation_size * abs(omega0),
-        "mesh_size/d": scene.mesh.size if scene.mesh.kind == "graded" else g.outer_radius / scene.mesh.cells[0] / m.grain_diameter,
-        "disc_edge_size/d": scene.mesh.disc_edge_size if scene.mesh.kind == "graded" else g.outer_radius / scene.mesh.cells[0] / m.grain_diameter,
+        "typical_inertial_number": lambda: abs(omega0) * m.grain_diameter / math.sqrt(
+            (m.volume_fraction * m.grain_density * d.gravity * g.fill_height / 2 + scene.physics.surface_pressure)
+            / m.grain_density),
+        "regularisation_rate": lambda: scene.physics.regularisation_size * abs(omega0),
+        "mesh_size/d": lambda: scene.mesh.size if scene.mesh.kind == "graded" else mesh_size,
+        "disc_edge_size/d": lambda: scene.mesh.disc_edge_size if scene.mesh.kind == "graded" else mesh_size,
+        "Omega_0/sqrt(g/d)": lambda: omega0 / math.sqrt(d.gravity / m.grain_diameter),
+        "Froude Omega_0^2 R_s/g": lambda: omega0**2 * g.disc_radius / d.gravity,
     }
-    if d.gravity > 0:
-        out["Omega_0/sqrt(g/d)"] = omega0 / math.sqrt(d.gravity / m.grain_diameter)
-        out["Froude Omega_0^2 R_s/g"] = omega0**2 * g.disc_radius / d.gravity
+    out = {}
+    for name, formula in formulas.items():
+        try:
+            value = formula()
+        except (ArithmeticError, ValueError):  # overflow, or a division by a quantity that underflowed
+            value = None
+        out[name] = value if value is None or math.isfinite(value) else None
     return out

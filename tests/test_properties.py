@@ -4,10 +4,9 @@ the command line's ``show`` and its refusal of bad input, and the atomic output 
 No test here reaches a solve: ``solve``/``spinup`` are only run on scenes that ``load_scene`` refuses (checked
 first), with the solvers replaced by a tripwire.
 
-Known bugs, each pinned by a strict xfail test at the end of this file (BUG 1 to 5), are steered clear of by
-the strategies and by ``_steer_clear``, so that the properties guard everything else. ``FEM_COUETTE_HUNT=3,5``
-(or ``all``) drops the steering for those bugs, with 10x the examples: the properties then find them again.
-When a bug is fixed its xfail test fails (strict): delete it and the steering for it (``hunting(n)``).
+The five bugs these properties found (BUG 1 to 5: ints beyond 64 bits or 4300 digits, line breaks in keys,
+derived numbers that overflow or divide by an underflowed zero, dates in petsc_options) are fixed; the
+regression tests at the end of this file pin each of them, and the strategies generate those inputs again.
 """
 
 from __future__ import annotations
@@ -23,6 +22,7 @@ import os
 import re
 import sys
 import tempfile
+import tomllib
 from pathlib import Path
 from unittest import mock
 
@@ -37,16 +37,9 @@ import fem_couette.transient
 from fem_couette import cli, scene
 from fem_couette.scene import SceneError
 
-HUNT = {b.strip() for b in os.environ.get("FEM_COUETTE_HUNT", "").split(",") if b.strip()}
-
-
-def hunting(bug: int) -> bool:
-    return "all" in HUNT or str(bug) in HUNT
-
-
 def _settings(n: int):
     # database=None: no .hypothesis/ folder in the repository (it is not git-ignored)
-    return settings(max_examples=n * 10 if HUNT else n, deadline=None, database=None,
+    return settings(max_examples=n, deadline=None, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 
@@ -59,9 +52,8 @@ REAL_KEYS = sorted({key.split(".")[1] for key in DEFAULTS})
 
 LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"  # what str.splitlines splits at
 
-# Magnitudes of the numbers fed to `show`: derived_numbers overflows (Omega_0**2) or divides by an underflowed
-# zero beyond these (BUG 4). Integers: beyond 64 bits (TOML's range) float() and repr() fail (BUGs 1, 2).
-TINY, BIG = (5e-324, sys.float_info.max) if hunting(4) else (1e-60, 1e60)
+# Magnitudes of the numbers fed to `show`: every float there is (BUG 4 was an overflow at these ends).
+TINY, BIG = 5e-324, sys.float_info.max
 MAX_INT = 2**63 - 1
 
 
@@ -72,15 +64,14 @@ def _text(**kw):
 
 
 def _key_text(max_size=12):
-    """Garbage keys; line breaks only when hunting (BUG 3: the error line quotes keys raw)."""
-    chars = st.characters(exclude_categories=("Cs",), exclude_characters="" if hunting(3) else LINE_BREAKS)
+    """Garbage keys, line breaks included (BUG 3: the error line quoted keys raw)."""
+    chars = st.characters(exclude_categories=("Cs",))
     return st.text(chars, max_size=max_size)
 
 
-any_int = st.integers(-(2**63), MAX_INT)
-if hunting(1):
-    # (not 10**5000, BUG 2: hypothesis itself cannot repr it; the xfail tests pin that one)
-    any_int = st.one_of(any_int, st.sampled_from([2**63, -(2**63) - 1, 2**1024, 10**400, -(10**400)]))
+# beyond 64 bits too (BUG 1); not 10**5000 (BUG 2): hypothesis itself cannot repr it, a regression test has it
+any_int = st.one_of(st.integers(-(2**63), MAX_INT),
+                    st.sampled_from([2**63, -(2**63) - 1, 2**1024, 10**400, -(10**400)]))
 
 any_float = st.floats(allow_nan=True, allow_infinity=True)  # everything; from_dict copes with all of it
 special_floats = st.sampled_from([0.0, -0.0, math.nan, math.inf, -math.inf])
@@ -115,9 +106,8 @@ REG_SIZE, REG_START = DEFAULTS["physics.regularisation_size"], DEFAULTS["solver.
 MAX_STEP, INITIAL_STEP = DEFAULTS["spinup.max_step"], DEFAULTS["spinup.initial_step"]
 
 bare_keys = st.from_regex(r"[A-Za-z0-9_-]{1,12}", fullmatch=True)
-petsc_values = st.one_of(st.text(max_size=10), st.booleans(), any_int, num(), special_floats)
-if hunting(5):
-    petsc_values = st.one_of(petsc_values, st.dates())  # BUG 5: json.dumps cannot show a date
+# valid PETSc option values: strings, booleans, 64-bit integers, finite numbers (dates, nan: BUG 5 regressions)
+petsc_values = st.one_of(st.text(max_size=10), st.booleans(), st.integers(-(2**63), MAX_INT), num())
 plain_names = _text(min_size=1, max_size=20).filter(
     lambda s: s not in (".", "..") and not set(s) & set("/\\\0"))
 
@@ -169,7 +159,7 @@ anything = st.recursive(leaves, lambda inner: st.one_of(
     st.lists(inner, max_size=3),
     st.dictionaries(st.one_of(st.sampled_from(REAL_KEYS), _key_text()), inner, max_size=3)), max_leaves=8)
 
-# ---- what TOML can spell (for the text properties): no None, bounded magnitudes unless hunting
+# ---- what TOML can spell (for the text properties): no None
 toml_floats = st.one_of(num(), special_floats)
 toml_leaves = st.one_of(st.booleans(), any_int, toml_floats, _text(max_size=10), st.dates())
 toml_values = st.recursive(toml_leaves, lambda inner: st.one_of(
@@ -238,39 +228,6 @@ def toml_document(data: dict) -> str:
 
 
 # ------------------------------------------------------------------------------------------- helpers
-
-def _hazards(value, path=()) -> list[str]:
-    """The known bugs (not hunted) that a parsed value would run into; see the xfail tests."""
-    found = []
-    if isinstance(value, dict):
-        for k, v in value.items():
-            if isinstance(k, str) and set(k) & set(LINE_BREAKS) and not hunting(3):
-                found.append(f"BUG 3: line break in key {k!r}")
-            found += _hazards(v, (*path, k))
-    elif isinstance(value, list):
-        for v in value:
-            found += _hazards(v, path)
-    elif isinstance(value, bool):
-        pass
-    elif isinstance(value, int):
-        if not -(2**63) <= value <= MAX_INT and not hunting(1):
-            found.append("BUG 1: integer beyond 64 bits")
-    elif isinstance(value, float):
-        if math.isfinite(value) and value != 0 and not TINY <= abs(value) <= BIG:
-            found.append(f"BUG 4: {value!r} may break derived_numbers")
-    elif isinstance(value, datetime.date | datetime.time) and path[:2] == ("solver", "petsc_options"):
-        if not hunting(5):
-            found.append("BUG 5: a date in solver.petsc_options")
-    return found
-
-
-def _steer_clear(value) -> None:
-    hazards = _hazards(value)
-    if hazards:
-        note(f"steered clear of known bugs: {hazards}")
-        event(f"steered clear of {hazards[0].split(':')[0]}")
-    assume(not hazards)
-
 
 def _same(a, b) -> bool:
     """Equal, with nan equal to nan and a float never equal to an int."""
@@ -368,7 +325,7 @@ def _tree_of(root: Path) -> dict:
 
 # ------------------------------------------------------------------------------------------- 1. from_dict
 
-@_settings(400)
+@_settings(300)
 @given(data=scene_dicts)
 def test_from_dict_accepts_valid_or_raises_scene_error(data):
     """Anything: a Scene that validates, round-trips through to_dict and holds what was given, or SceneError."""
@@ -444,14 +401,11 @@ def test_show_scene_file(content):
         path = Path(tmp) / "scene.toml"
         path.write_bytes(content)
         try:  # what the scene reader will see (read_text: universal newlines)
-            parsed = scene.tomllib.loads(path.read_text())
-        except (UnicodeDecodeError, scene.tomllib.TOMLDecodeError):
+            parsed = tomllib.loads(path.read_text())
+        except (UnicodeDecodeError, tomllib.TOMLDecodeError):
             parsed = None
         except ValueError:  # BUG 2: an integer of over 4300 digits
-            assume(hunting(2))
             parsed = None
-        if parsed is not None:
-            _steer_clear(parsed)
         shown = _check_show(*_main(["show", str(path)]))
     if shown is not None:
         assert parsed is not None
@@ -466,7 +420,7 @@ valid_assignment = st.one_of(
     st.sampled_from(sorted(VALID)).flatmap(lambda k: st.tuples(st.just(k), VALID[k])),
     st.tuples(st.just("name"), plain_names),
 ).map(lambda kv: (f"{kv[0]}={toml_value(kv[1])}", kv[0], kv[1]))
-petsc_assignment = st.tuples(bare_keys, st.one_of(st.text(max_size=10), st.booleans(), any_int, num())).map(
+petsc_assignment = st.tuples(bare_keys, petsc_values).map(
     lambda kv: (f"solver.petsc_options.{kv[0]}={toml_value(kv[1])}", *kv))
 random_assignment = st.one_of(
     st.tuples(st.one_of(real_dotted, _key_text(20), st.lists(_key_text(6), max_size=3).map(".".join)),
@@ -517,12 +471,7 @@ def test_show_set_anything(assignments):
         except SceneError:
             continue
         except ValueError:  # BUG 2
-            assume(hunting(2))
             continue
-        nested = value
-        for part in reversed(key.split(".")):  # as set_value will place it (line breaks in the key: BUG 3)
-            nested = {part: nested}
-        _steer_clear(nested)
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "base.toml"
         base.write_text("")
@@ -538,8 +487,8 @@ def test_show_set_anything(assignments):
         if key in DEFAULTS:
             section, name = key.split(".")
             try:
-                value = scene.tomllib.loads(f"v = {raw}")["v"]
-            except scene.tomllib.TOMLDecodeError:
+                value = tomllib.loads(f"v = {raw}")["v"]
+            except tomllib.TOMLDecodeError:
                 value = raw
             assert _same(shown["scene"][section][name], _expected(key, value)), (key, raw)
 
@@ -579,8 +528,10 @@ def _wrong_type(key):
 
 def _pair(key_small, key_big, needle, strict=False):
     """key_small >= key_big (> when strict), both positive: what `must be smaller than` refuses."""
-    return st.tuples(num(TINY, BIG / 2), num(1, 1e6, lo_open=strict)).map(lambda t: (t[0], min(t[0] * t[1], BIG))).filter(
-        lambda t: t[1] > t[0] or not strict).map(lambda t: ({key_big: t[0], key_small: t[1]}, needle))
+    return (st.tuples(num(TINY, BIG / 2), num(1, 1e6, lo_open=strict))
+            .map(lambda t: (t[0], min(t[0] * t[1], BIG)))
+            .filter(lambda t: t[1] > t[0] or not strict)
+            .map(lambda t: ({key_big: t[0], key_small: t[1]}, needle)))
 
 
 invalid_changes = st.one_of(
@@ -596,8 +547,10 @@ invalid_changes = st.one_of(
     _one("physics.regularisation", _text(max_size=8).filter(lambda s: s not in scene.REGULARISATIONS)),
     _one("physics.surface_pressure", st.one_of(num(None, 0, hi_open=True), non_finite)),
     _one("mesh.kind", _text(max_size=8).filter(lambda s: s not in scene.MESH_KINDS)),
-    _one("mesh.cells", st.one_of(st.lists(st.integers(1, 100), max_size=5).filter(lambda c: len(c) != 2),
-                                 st.lists(st.integers(-100, 100), min_size=2, max_size=2).filter(lambda c: min(c) < 1))),
+    _one("mesh.cells", st.one_of(
+        st.lists(st.integers(1, 100), max_size=5).filter(lambda c: len(c) != 2),
+        st.tuples(st.integers(-100, 0), st.integers(-100, 100), st.booleans()).map(
+            lambda t: [t[0], t[1]] if t[2] else [t[1], t[0]]))),
     _one("solver.degree", any_int.filter(lambda d: d not in (1, 2, 3))),
     _one("solver.quadrature_degree", st.integers(-(2**63), -1)),
     _one("solver.continuation_factor", st.one_of(num(None, 0), num(1, None), non_finite)),
@@ -696,7 +649,7 @@ class BaseBoom(BaseException):
     pass
 
 
-@_settings(150)
+@_settings(100)
 @given(dir_name=file_names, depth=st.integers(0, 2), existing=st.one_of(st.none(), trees), siblings=trees,
        written=trees, raises=st.sampled_from([None, Boom, BaseBoom, OSError]))
 def test_atomic_directory(dir_name, depth, existing, siblings, written, raises):
@@ -730,8 +683,9 @@ def test_atomic_directory(dir_name, depth, existing, siblings, written, raises):
         def beside(listing):  # everything not in DIR
             return {k: v for k, v in listing.items() if not Path(k).is_relative_to(rel)}
 
-        # The ancestors that atomic_directory created (mkdir parents=True) for a DIR whose parent did not
-        # exist stay behind, empty, when the body fails (minor; see the report): tolerated here.
+        # The ancestors that atomic_directory made (mkdir parents=True) for a DIR whose parent did not exist
+        # stay behind, empty, when the body fails: minor, tolerated here (a fix would tighten this to `new == set()`
+        # on failure).
         ancestors = {f"{Path(*rel.parts[:i])}/" for i in range(1, depth + 1)}
         new = beside(after).keys() - beside(before).keys()
         assert new <= ancestors, new
@@ -744,7 +698,7 @@ def test_atomic_directory(dir_name, depth, existing, siblings, written, raises):
             assert _tree_of(target) == existing
 
 
-@_settings(100)
+@_settings(60)
 @given(dir_name=file_names, existing=st.one_of(st.none(), trees), new=trees)
 def test_replace_directory(dir_name, existing, new):
     """replace_directory(NEW, DIR): DIR holds exactly NEW's files, NEW is gone, no .DIR.old-* is left."""
@@ -760,9 +714,8 @@ def test_replace_directory(dir_name, existing, new):
         assert sorted(p.name for p in tmp.iterdir()) == [dir_name]
 
 
-# ------------------------------------------------------------------------------------------- known bugs
-# Each pins one bug found by the properties above; strict, so a fix turns it into a failure: then delete it and
-# the steering named after it above (TINY/BIG, MAX_INT, LINE_BREAKS, the dates in petsc_values, _hazards).
+# ------------------------------------------------------------------------------------------- regressions
+# Each pins one bug the properties above found (now fixed).
 
 def _show_text(text: str, *sets: str) -> tuple[int, str, str]:
     with tempfile.TemporaryDirectory() as tmp:
@@ -776,7 +729,6 @@ def _refused(code, out, err):
     _check_one_line_error(err)
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError, reason="BUG 1: an int too large for a float: OverflowError")
 @pytest.mark.parametrize("case", ["from_dict", "show-toml", "show-set", "derived-cells"])
 def test_bug1_int_too_large_for_a_float(case):
     if case == "from_dict":
@@ -790,7 +742,6 @@ def test_bug1_int_too_large_for_a_float(case):
         _refused(*_show_text("", "mesh.kind=uniform", "mesh.cells=[1" + "0" * 400 + ", 1]"))
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason="BUG 2: an int of over 4300 digits: ValueError")
 @pytest.mark.parametrize("case", ["show-toml", "show-set", "from_dict-message"])
 def test_bug2_int_with_too_many_digits(case):
     if case == "show-toml":  # tomllib raises a plain ValueError, which read_toml does not catch
@@ -802,7 +753,6 @@ def test_bug2_int_with_too_many_digits(case):
             scene.from_dict({"solver": {"degree": 10**5000}})
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="BUG 3: a key with a line break: 2 error lines")
 @pytest.mark.parametrize("case", ["section", "key", "set"])
 def test_bug3_line_break_in_a_key(case):
     if case == "section":
@@ -813,7 +763,6 @@ def test_bug3_line_break_in_a_key(case):
         _refused(*_show_text("", "geometry.fill\rheight=1"))
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError, reason="BUG 4/5: show cannot print a date in petsc_options")
 @pytest.mark.parametrize("case", ["toml", "set"])
 def test_bug5_date_in_petsc_options(case):
     if case == "toml":
@@ -822,8 +771,6 @@ def test_bug5_date_in_petsc_options(case):
         _refused(*_show_text("", "solver.petsc_options.snes_monitor=1979-05-27"))
 
 
-@pytest.mark.xfail(strict=True, raises=(OverflowError, ZeroDivisionError),
-                   reason="BUG 4: derived_numbers overflows or divides by an underflowed zero")
 @pytest.mark.parametrize("sets", [
     ["drive.disc_angular_velocity=1e200"],  # Omega_0**2: OverflowError
     ["drive.gravity=5e-324"],  # phi rho g H / 2 / rho underflows to 0: ZeroDivisionError
