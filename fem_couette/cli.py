@@ -54,6 +54,13 @@ def _parser() -> argparse.ArgumentParser:
     spin.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_spinup)")
     spin.add_argument("--petsc", help="raw PETSc options")
     spin.add_argument("--quiet", action="store_true", help="no progress lines")
+    conv = sub.add_parser("converge", parents=[common],
+                          help="mesh-refinement (and regularisation) convergence study of the quantities of interest")
+    conv.add_argument("--degrees", default="1,2", help="element degrees, e.g. 1,2,3 (default 1,2)")
+    conv.add_argument("--levels", type=int, default=3, help="meshes per degree, h halving (default 3)")
+    conv.add_argument("--regularisation", help="regularisation sizes on the finest mesh, e.g. 1e-2:1e-6 (decades)")
+    conv.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_convergence)")
+    conv.add_argument("--quiet", action="store_true", help="no progress lines")
     sub.add_parser("show", parents=[common], help="print the resolved scene and derived numbers")
     return parser
 
@@ -74,13 +81,16 @@ def main(argv: list[str] | None = None) -> int:
 
         comm = MPI.COMM_WORLD
         rank = comm.rank
-        out = args.out or Path("runs") / (scene.name + ("_spinup" if args.command == "spinup" else ""))
+        suffix = {"spinup": "_spinup", "converge": "_convergence"}.get(args.command, "")
+        out = args.out or Path("runs") / (scene.name + suffix)
         check_output_folder(out)
 
         def log(message):
             if rank == 0 and not args.quiet:
                 print(message, flush=True)
 
+        if args.command == "converge":
+            return _converge(args, scene, comm, out, log)
         if args.command == "spinup":
             from .transient import spinup
 
@@ -105,6 +115,30 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(rank, err, EXIT_CONVERGENCE)
     except OSError as err:
         return _fail(rank, f"{err.strerror or err}: {err.filename or ''}".rstrip(": "), EXIT_INPUT)
+
+
+def _converge(args, scene, comm, out, log) -> int:
+    from . import convergence
+
+    try:
+        degrees = tuple(int(d) for d in args.degrees.split(","))
+        regularisations = convergence.parse_range(args.regularisation) if args.regularisation else []
+    except ValueError:
+        raise SceneError(f"--degrees {args.degrees!r} / --regularisation {args.regularisation!r}: "
+                         "expected e.g. --degrees 1,2 --regularisation 1e-2:1e-6") from None
+    if not all(d in (1, 2, 3) for d in degrees) or args.levels < 2:
+        raise SceneError(f"--degrees {args.degrees!r} --levels {args.levels}: degrees 1-3 and at least 2 levels")
+    if any(not eps > 0 for eps in regularisations):
+        raise SceneError(f"--regularisation {args.regularisation!r}: sizes must be positive")
+    study = convergence.run(scene, degrees, args.levels, regularisations, comm, log=log)
+    convergence.write(study, out, comm)
+    for name, ref in study.reference.items():
+        if ref["value"] is not None:
+            order = study.richardson[degrees[-1]][name]["order"]
+            log(f"{name}: {ref['value']:.6g} +- {ref['error'] if ref['error'] is not None else float('nan'):.2g} "
+                f"({ref['source']}" + (f", observed order {order:.2f})" if order else ")"))
+    log(f"-> {out}")
+    return 0
 
 
 def check_output_folder(out: Path) -> None:

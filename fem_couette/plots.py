@@ -32,3 +32,38 @@ def omega_map(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, path: Path
     plotter.screenshot(str(path))
     plotter.close()
     return path
+
+
+def convergence_plot(study, path: Path) -> Path:
+    """Error of each quantity of interest against dofs, one line per degree, with the fitted log-log slope
+    (error ~ dofs^-s, i.e. h^(2s) in 2D)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .convergence import QUANTITIES
+
+    names = [n for n in QUANTITIES if any(r.get(f"{n}_error") for r in study.rows)]
+    fig, axes = plt.subplots(1, max(1, len(names)), figsize=(3.2 * max(1, len(names)), 3.2), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for degree in sorted({r["degree"] for r in study.rows}):
+            rows = [r for r in study.rows if r["degree"] == degree and r.get(f"{name}_error")]
+            if not rows:
+                continue
+            dofs = np.array([r["dofs"] for r in rows], dtype=float)
+            err = np.array([r[f"{name}_error"] for r in rows])
+            label = f"P{degree}"
+            if len(rows) >= 2:
+                slope = -np.polyfit(np.log(dofs), np.log(err), 1)[0]
+                label += f" (slope {slope:.2f})"
+            ax.loglog(dofs, err, "o-", label=label)
+        ref = study.reference[name]
+        ax.set_title(f"{name}\nref {ref['value']:.5g} ({ref['source']})", fontsize=8)
+        ax.set_xlabel("degrees of freedom")
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("|q - q_ref|")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
