@@ -116,8 +116,8 @@ class Solver:
     """
 
     degree: int = 2
-    quadrature_degree: int = 0  # 0: 2 * degree; benchmarks/quadrature.md: 2 * degree + 6 changes no QoI
-    #                             beyond 0.2 %, far below the P1-P2 difference, at 2-3x the assembly cost
+    quadrature_degree: int = 0  # 0: 3 * degree. benchmarks/quadrature.md (paper_open): P2 at 4 points needed
+    #   126 Newton iterations, at 6 only 88 (10: 84); QoIs move by < 2 % of their own discretisation error
     regularisation_start: float = 1.0
     continuation_factor: float = 0.1
     easy_iterations: int = 4
@@ -165,7 +165,7 @@ class Scene:
 
     @property
     def quadrature_degree(self) -> int:
-        return self.solver.quadrature_degree or 2 * self.solver.degree
+        return self.solver.quadrature_degree or 3 * self.solver.degree
 
 
 _SECTION_CLASSES = {
