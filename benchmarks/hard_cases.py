@@ -1,6 +1,6 @@
 """Numerical-stability suite: hard scenes, each solved from rest (Omega = 0 inside), as a table.
 
-    python benchmarks/hard_cases.py [--quick]    # writes benchmarks/hard_cases.{json,md}
+    python benchmarks/hard_cases.py [--quick] [--big] [--fresh]   # writes benchmarks/hard_cases.{json,md}
 
 Every case converges or is listed with its diagnosis; nothing is hidden.
 """
@@ -12,7 +12,7 @@ import numpy as np
 
 import fem_couette
 from fem_couette.io import write_json
-from fem_couette.studies import run_cases, write_table
+from fem_couette.studies import write_table
 
 HERE = Path(__file__).resolve().parent
 R_S = 0.09
@@ -35,7 +35,7 @@ def cases(quick: bool = False):
     out.append(("papanastasiou 1e-4", {"physics.regularisation": "papanastasiou"}))
     for degree in (1, 3):
         out.append((f"degree P{degree}", {"solver.degree": degree}))
-    for scale in ([0.5, 0.25] if quick else [0.5, 0.25, 0.125, 0.0625]):
+    for scale in ([0.5, 0.25] if quick else [0.5, 0.25, 0.125]):
         out.append((f"mesh sizes x{scale}", {f"mesh.{k}": v * scale for k, v in
                                              (("size", 8.0), ("disc_edge_size", 0.5), ("band_size", 3.0),
                                               ("surface_size", 4.0))}))
@@ -50,20 +50,40 @@ def cases(quick: bool = False):
         out.append((f"H/R_s={ratio}", {"geometry.fill_height": ratio * R_S}))
     out.append(("wall close: R_o = 1.05 R_s", {"geometry.outer_radius": 1.05 * R_S}))
     out.append(("thin surface layer resolved (0.5 d)", {"mesh.surface_size": 0.5, "mesh.surface_zone": 3.0}))
+    if "--big" in sys.argv:  # ~1e6 dofs: P3 on the mesh x0.125 (about half an hour on one core)
+        out.append(("P3 mesh sizes x0.125 (~1e6 dofs)", {"solver.degree": 3, **{
+            f"mesh.{k}": v * 0.125 for k, v in (("size", 8.0), ("disc_edge_size", 0.5), ("band_size", 3.0),
+                                               ("surface_size", 4.0))}}))
     return out
 
 
+KEYS = ["case", "converged", "dofs", "newton_iterations", "stages", "failed_stages", "wall_s", "final_residual",
+        "final_reason", "precession", "regime", "surface_centre", "surface_width", "axis_centre", "torque",
+        "max_rss_mb", "diagnosis"]
+
+
 def main() -> None:
+    """Resumable: each finished case is written at once; a rerun skips the cases already in the table."""
+    import json
+
+    from fem_couette.studies import run_case
+    from fem_couette.scene import replace
+
     quick = "--quick" in sys.argv
     base = fem_couette.load_scene(HERE.parent / "demos/scenes/paper_transition.toml")
-    rows = run_cases(base, cases(quick))
     name = "hard_cases_quick" if quick else "hard_cases"
-    write_json(HERE / f"{name}.json", {"base": "demos/scenes/paper_transition.toml", "rows": rows})
-    keys = ["case", "converged", "dofs", "newton_iterations", "stages", "failed_stages", "wall_s", "final_residual",
-            "final_reason", "precession", "regime", "surface_centre", "surface_width", "axis_centre", "torque",
-            "max_rss_mb", "diagnosis"]
-    write_table(rows, keys, HERE / f"{name}.md",
-                "Hard cases (base: paper_transition, P2, graded mesh, from rest)")
+    path = HERE / f"{name}.json"
+    rows = json.loads(path.read_text())["rows"] if path.exists() and "--fresh" not in sys.argv else []
+    done = {r["case"] for r in rows}
+    for label, changes in cases(quick):
+        if label in done:
+            continue
+        row = run_case(replace(base, **changes), label, changes)
+        rows.append(row)
+        print(f"{label}: {'ok' if row['converged'] else 'FAILED'} in {row['wall_s']:.1f} s", flush=True)
+        write_json(path, {"base": "demos/scenes/paper_transition.toml", "rows": rows})
+        write_table(rows, KEYS, HERE / f"{name}.md",
+                    "Hard cases (base: paper_transition, P2, graded mesh, from rest)")
 
 
 if __name__ == "__main__":

@@ -6,10 +6,9 @@ import math
 import resource
 import time
 import traceback
-from collections.abc import Iterable
 from pathlib import Path
 
-from .scene import Scene, SceneError, replace
+from .scene import Scene, SceneError
 from .solver import ConvergenceError
 
 
@@ -47,20 +46,6 @@ def run_case(scene: Scene, label: str = "", changes: dict | None = None) -> dict
         max_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     )
     return row
-
-
-def run_cases(base: Scene, cases: Iterable[tuple[str, dict]], log=print) -> list[dict]:
-    """Each case is (label, {dotted key: value}) applied to ``base``."""
-    rows = []
-    for label, changes in cases:
-        row = run_case(replace(base, **changes), label, changes)
-        rows.append(row)
-        if log:
-            status = "ok" if row["converged"] else "FAILED"
-            log(f"{label}: {status} in {row['wall_s']:.1f} s"
-                + (f", {row['newton_iterations']} Newton iterations, omega_p = {row['precession']:.4f}"
-                   if row["converged"] else f": {row['diagnosis'][:200]}"))
-    return rows
 
 
 def markdown_table(rows: list[dict], keys: list[str]) -> str:
