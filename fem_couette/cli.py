@@ -37,9 +37,16 @@ def _scene(args):
     return scene
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one-line error of every other bad input (usage stays under --help)."""
+
+    def error(self, message):
+        self.exit(EXIT_INPUT, f"fem-couette: error: {' '.join(message.splitlines())} (see fem-couette --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fem-couette", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="fem-couette", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("scene", type=Path, help="scene file (TOML)")
     common.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -66,7 +73,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args, extra = parser.parse_known_args(argv)
+    # PETSc users write options as they are: fem-couette solve SCENE -snes_monitor -snes_linesearch_type l2
+    if extra and (args.command == "show" or any(t.startswith("--") for t in extra) or not extra[0].startswith("-")):
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    if extra:
+        args.petsc = " ".join(filter(None, [getattr(args, "petsc", None), shlex.join(extra)]))
     from .solver import ConvergenceError, SolverOptionError
 
     rank = 0

@@ -376,3 +376,18 @@ def test_empty_name_does_not_clobber_runs(capsys, tiny, tmp_path, monkeypatch):
     code = cli.main(["solve", str(tiny), "--quiet", "--set", 'name=""'])
     assert (other / "results.json").exists(), "runs/other_run was deleted"
     assert code == 2
+
+
+@pytest.mark.parametrize("argv", [["bogus"], ["show"], ["show", "x.toml", "-x"], ["solve", "x.toml", "--levels", "2"]])
+def test_bad_command_line_is_one_line(argv, tmp_path):
+    proc = _run_cli(*argv, cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("fem-couette: error:"), proc.stderr
+
+
+def test_petsc_options_pass_through_as_they_are(tmp_path, tiny):
+    """fem-couette solve SCENE -snes_monitor: PETSc's own spelling reaches SNES."""
+    proc = _run_cli("solve", str(tiny), "--out", str(tmp_path / "out"), "--quiet", "-snes_monitor", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "SNES Function norm" in proc.stdout
