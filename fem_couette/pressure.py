@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from ._backend import dolfinx
-from .sampling import grid
+from .sampling import PointSampler, tensor_points
 
 
 class CentripetalPressure:
@@ -35,6 +35,7 @@ class CentripetalPressure:
         n_z = max(2, math.ceil(fill_height / spacing))
         self.r = np.linspace(inner_radius, outer_radius, n_r + 1)
         self.z = np.linspace(0.0, fill_height, n_z + 1)
+        self.sampler = PointSampler(V.mesh, tensor_points(self.r, self.z))
         coords = V.tabulate_dof_coordinates()[:, :2]
         self.dof_r = np.clip(coords[:, 0], self.r[0], self.r[-1])
         self.dof_z = np.clip(coords[:, 1], self.z[0], self.z[-1])
@@ -43,7 +44,7 @@ class CentripetalPressure:
     def values(self) -> np.ndarray:
         """phi rho_s int_0^r Omega^2 r' dr' at the dofs, for the current Omega."""
         r, z = self.r, self.z
-        integrand = grid(self.omega, r, z) ** 2 * r[None, :]  # (n_z+1, n_r+1)
+        integrand = self.sampler(self.omega).reshape(len(z), len(r)) ** 2 * r[None, :]  # (n_z+1, n_r+1)
         cumulative = np.zeros_like(integrand)
         cumulative[:, 1:] = np.cumsum(0.5 * (integrand[:, 1:] + integrand[:, :-1]) * np.diff(r)[None, :], axis=1)
         i = np.clip(np.searchsorted(r, self.dof_r, side="right") - 1, 0, len(r) - 2)

@@ -1,4 +1,4 @@
-"""Point evaluation of a dolfinx Function at global points, answered identically on every rank."""
+"""Point evaluation of dolfinx Functions at global points, answered identically on every rank."""
 
 from __future__ import annotations
 
@@ -7,45 +7,62 @@ import numpy as np
 from ._backend import MPI, dolfinx
 
 
-def evaluate(u: dolfinx.fem.Function, points: np.ndarray) -> np.ndarray:
-    """Values of scalar ``u`` at ``points`` (N x 2, the same on all ranks); NaN outside the mesh.
+class PointSampler:
+    """The cells holding a fixed set of points (N x 2, the same on all ranks), found once; calling it with a
+    scalar Function on that mesh returns its values there (NaN outside the mesh) on every rank.
 
-    Each rank evaluates the points in its cells; a point on a process boundary is found by several ranks
-    with the same (continuous) value, so the values are summed and divided by the count.
+    Each rank evaluates the points in its own cells; a point on a process boundary is found by several ranks
+    with the same (continuous) value, so the values are summed and divided by the count. Finding the cells
+    is what costs (0.45 s of 0.49 s for 15 000 points): the centripetal pressure reuses one sampler.
     """
-    mesh = u.function_space.mesh
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    pts = np.zeros((len(points), 3))
-    pts[:, :2] = points
-    tdim = mesh.topology.dim
-    n_local = mesh.topology.index_map(tdim).size_local
-    tree = dolfinx.geometry.bb_tree(mesh, tdim, entities=np.arange(n_local, dtype=np.int32))
-    candidates = dolfinx.geometry.compute_collisions_points(tree, pts)
-    colliding = dolfinx.geometry.compute_colliding_cells(mesh, candidates, pts)
-    counts = np.diff(colliding.offsets)
-    found = np.flatnonzero(counts > 0)
-    # compute_colliding_cells also returns cells the point misses by its tolerance; evaluating there
-    # extrapolates, differently on each partition, so take the nearest cell (distance 0 when inside).
-    pair_point = np.repeat(np.arange(len(points)), counts)
-    pair_cell = colliding.array.astype(np.int32)
-    distance = dolfinx.geometry.squared_distance(mesh, tdim, pair_cell, pts[pair_point]) if len(pair_cell) else []
-    best = {}
-    for k in np.argsort(distance, kind="stable")[::-1]:
-        best[pair_point[k]] = pair_cell[k]
-    cells = np.array([best[i] for i in found], dtype=np.int32)
-    total = np.zeros(len(points))
-    count = np.zeros(len(points))
-    if len(found):
-        total[found] = u.eval(pts[found], cells).reshape(len(found), -1)[:, 0]
-        count[found] = 1.0
-    comm = mesh.comm
-    total = comm.allreduce(total, op=MPI.SUM) if comm.size > 1 else total
-    count = comm.allreduce(count, op=MPI.SUM) if comm.size > 1 else count
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+    def __init__(self, mesh, points: np.ndarray):
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        self.n = len(points)
+        self.comm = mesh.comm
+        pts = np.zeros((self.n, 3))
+        pts[:, :2] = points
+        tdim = mesh.topology.dim
+        n_local = mesh.topology.index_map(tdim).size_local
+        tree = dolfinx.geometry.bb_tree(mesh, tdim, entities=np.arange(n_local, dtype=np.int32))
+        candidates = dolfinx.geometry.compute_collisions_points(tree, pts)
+        colliding = dolfinx.geometry.compute_colliding_cells(mesh, candidates, pts)
+        counts = np.diff(colliding.offsets)
+        self.found = np.flatnonzero(counts > 0)
+        # compute_colliding_cells also returns cells the point misses by its tolerance; evaluating there
+        # extrapolates, differently on each partition, so take the nearest cell (distance 0 when inside).
+        pair_point = np.repeat(np.arange(self.n), counts)
+        pair_cell = colliding.array.astype(np.int32)
+        distance = dolfinx.geometry.squared_distance(mesh, tdim, pair_cell, pts[pair_point]) if len(pair_cell) else []
+        best = {}
+        for k in np.argsort(distance, kind="stable")[::-1]:
+            best[pair_point[k]] = pair_cell[k]
+        self.cells = np.array([best[i] for i in self.found], dtype=np.int32)
+        self.points = pts[self.found]
+        count = np.zeros(self.n)
+        count[self.found] = 1.0
+        self.count = self.comm.allreduce(count, op=MPI.SUM) if self.comm.size > 1 else count
+
+    def __call__(self, u: dolfinx.fem.Function) -> np.ndarray:
+        total = np.zeros(self.n)
+        if len(self.found):
+            total[self.found] = u.eval(self.points, self.cells).reshape(len(self.found), -1)[:, 0]
+        if self.comm.size > 1:
+            total = self.comm.allreduce(total, op=MPI.SUM)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.count > 0, total / np.maximum(self.count, 1), np.nan)
+
+
+def tensor_points(r: np.ndarray, z: np.ndarray) -> np.ndarray:
+    rr, zz = np.meshgrid(r, z)
+    return np.column_stack([rr.ravel(), zz.ravel()])
+
+
+def evaluate(u: dolfinx.fem.Function, points: np.ndarray) -> np.ndarray:
+    """Values of scalar ``u`` at ``points`` (N x 2, the same on all ranks); NaN outside the mesh."""
+    return PointSampler(u.function_space.mesh, points)(u)
 
 
 def grid(u: dolfinx.fem.Function, r: np.ndarray, z: np.ndarray) -> np.ndarray:
     """Values on the tensor grid r x z, shape (len(z), len(r))."""
-    rr, zz = np.meshgrid(r, z)
-    return evaluate(u, np.column_stack([rr.ravel(), zz.ravel()])).reshape(len(z), len(r))
+    return evaluate(u, tensor_points(r, z)).reshape(len(z), len(r))
