@@ -1,6 +1,6 @@
 """Numerical-stability suite: hard scenes, each solved from rest (Omega = 0 inside), as a table.
 
-    python benchmarks/hard_cases.py [--quick] [--big] [--fresh]   # writes benchmarks/hard_cases.{json,md}
+    python benchmarks/hard_cases.py [--quick] [--big] [--fresh] [--skip TEXT]   # -> benchmarks/hard_cases.{json,md}
 
 Every case converges or is listed with its diagnosis; nothing is hidden.
 """
@@ -75,8 +75,9 @@ def main() -> None:
     path = HERE / f"{name}.json"
     rows = json.loads(path.read_text())["rows"] if path.exists() and "--fresh" not in sys.argv else []
     done = {r["case"] for r in rows}
+    skip = [sys.argv[i + 1] for i, a in enumerate(sys.argv[:-1]) if a == "--skip"]
     for label, changes in cases(quick):
-        if label in done:
+        if label in done or any(text in label for text in skip):
             continue
         row = run_case(replace(base, **changes), label, changes)
         rows.append(row)
