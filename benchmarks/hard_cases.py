@@ -84,7 +84,8 @@ def main() -> None:
         print(f"{label}: {'ok' if row['converged'] else 'FAILED'} in {row['wall_s']:.1f} s", flush=True)
         write_json(path, {"base": "demos/scenes/paper_transition.toml", "rows": rows})
         write_table(rows, KEYS, HERE / f"{name}.md",
-                    "Hard cases (base: paper_transition, P2, graded mesh, from rest)")
+                    "Hard cases (base: paper_transition, P2, graded mesh, from rest; max_rss_mb is the peak of "
+                    "the process so far)")
 
 
 if __name__ == "__main__":
