@@ -7,7 +7,6 @@ Times are wall seconds on the machine that ran it (see machine in the JSON); com
 
 from __future__ import annotations
 
-import json
 import platform
 import sys
 import tempfile

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import toml_document
 
 from fem_couette import cli
 
@@ -33,15 +34,6 @@ NEWTON_FAILURE_SCENE = {
 }
 
 
-def _toml(scene: dict) -> str:
-    """Nested dicts of numbers, bools, strings and lists as TOML (JSON spells these values as TOML does)."""
-    lines = [f"{key} = {json.dumps(value)}" for key, value in scene.items() if not isinstance(value, dict)]
-    for section, values in scene.items():
-        if isinstance(values, dict):
-            lines += ["", f"[{section}]"] + [f"{key} = {json.dumps(value)}" for key, value in values.items()]
-    return "\n".join(lines) + "\n"
-
-
 def _tiny_with(changes: dict) -> dict:
     """The tiny scene with sections or keys added or replaced (so that a missed check still solves cheaply)."""
     scene = {section: dict(values) for section, values in TINY_SCENE.items()}
@@ -53,8 +45,8 @@ def _tiny_with(changes: dict) -> dict:
     return scene
 
 
-TINY = _toml(TINY_SCENE)
-NEWTON_FAILURE = _toml(NEWTON_FAILURE_SCENE)
+TINY = toml_document(TINY_SCENE)
+NEWTON_FAILURE = toml_document(NEWTON_FAILURE_SCENE)
 
 
 def _write(path: Path, text: str) -> Path:
@@ -199,7 +191,7 @@ def test_bad_set_value(capsys, tiny, previous, assignments, needles):
 
 @pytest.mark.parametrize("changes, needles", [c[1:] for c in TOML_CASES], ids=[c[0] for c in TOML_CASES])
 def test_bad_scene_file(capsys, tmp_path, previous, changes, needles):
-    scene = _write(tmp_path / "bad.toml", _toml(_tiny_with(changes)))
+    scene = _write(tmp_path / "bad.toml", toml_document(_tiny_with(changes)))
     code, _, err = _solve(capsys, scene, previous.dir)
     assert code == 2
     _check_one_line_error(err, *needles)
@@ -309,7 +301,7 @@ def _run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 SUBPROCESS_CASES = [
     ("set-disc_radius", None, ["--set", "geometry.disc_radius=-0.1"], 2, ["geometry.disc_radius", "-0.1"]),
-    ("toml-unknown-key", _toml(_tiny_with({"geometry": {"fil_height": 0.1}})), [], 2, ["geometry.fil_height"]),
+    ("toml-unknown-key", toml_document(_tiny_with({"geometry": {"fil_height": 0.1}})), [], 2, ["geometry.fil_height"]),
     ("invalid-toml", INVALID_TOML, [], 2, ["not valid TOML"]),
     ("newton-failure", NEWTON_FAILURE, [], 3, []),
 ]

@@ -1,7 +1,6 @@
 """mpiexec -n 2 gives the serial quantities of interest to 1e-8 relative."""
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path

@@ -14,12 +14,10 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
-import datetime
 import io
 import json
 import math
 import os
-import re
 import sys
 import tempfile
 import tomllib
@@ -27,7 +25,7 @@ from pathlib import Path
 from unittest import mock
 
 import pytest
-from hypothesis import HealthCheck, assume, event, given, note, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 import fem_couette
@@ -36,6 +34,7 @@ import fem_couette.steady
 import fem_couette.transient
 from fem_couette import cli, scene
 from fem_couette.scene import SceneError
+from conftest import toml_document, toml_value
 
 def _settings(n: int):
     # database=None: no .hypothesis/ folder in the repository (it is not git-ignored)
@@ -191,41 +190,6 @@ scene_dicts = st.one_of(
 
 
 # ------------------------------------------------------------------------------------------- TOML spelling
-
-def toml_key(key: str) -> str:
-    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else toml_string(key)
-
-
-def toml_string(s: str) -> str:
-    # JSON's escapes are TOML's; DEL is a control character to TOML but not to JSON
-    return json.dumps(s, ensure_ascii=False).replace("\x7f", "\\u007f")
-
-
-def toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else "inf" if v == math.inf else "-inf" if v == -math.inf else repr(v)
-    if isinstance(v, str):
-        return toml_string(v)
-    if isinstance(v, datetime.date | datetime.time):
-        return v.isoformat()
-    if isinstance(v, list):
-        return "[" + ", ".join(toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{toml_key(k)} = {toml_value(x)}" for k, x in v.items()) + "}"
-    raise TypeError(v)
-
-
-def toml_document(data: dict) -> str:
-    lines = [f"{toml_key(k)} = {toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for section, values in data.items():
-        if isinstance(values, dict):
-            lines += ["", f"[{toml_key(section)}]"] + [f"{toml_key(k)} = {toml_value(v)}" for k, v in values.items()]
-    return "\n".join(lines) + "\n"
-
 
 # ------------------------------------------------------------------------------------------- helpers
 
@@ -430,16 +394,22 @@ random_assignment = st.one_of(
 )
 
 
-@_settings(150)
-@given(assignment=valid_assignment)
-def test_show_set_valid_value(assignment):
-    """`--set KEY=VALUE` with a value the key accepts: exit 0 and `show` holds exactly that value."""
-    text, key, value = assignment
+def _show_with_set(text: str) -> dict:
+    """`show` of an empty scene file with one --set, which must be accepted."""
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "base.toml"
         base.write_text("")
         shown = _check_show(*_main(["show", str(base), *_set_args([text])]))
     assert shown is not None, f"--set {text!r} was refused"
+    return shown
+
+
+@_settings(150)
+@given(assignment=valid_assignment)
+def test_show_set_valid_value(assignment):
+    """`--set KEY=VALUE` with a value the key accepts: exit 0 and `show` holds exactly that value."""
+    text, key, value = assignment
+    shown = _show_with_set(text)
     if key == "name":
         assert shown["scene"]["name"] == value
     else:
@@ -452,11 +422,7 @@ def test_show_set_valid_value(assignment):
 @given(assignment=petsc_assignment)
 def test_show_set_petsc_option(assignment):
     text, key, value = assignment
-    with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "base.toml"
-        base.write_text("")
-        shown = _check_show(*_main(["show", str(base), *_set_args([text])]))
-    assert shown is not None, f"--set {text!r} was refused"
+    shown = _show_with_set(text)
     assert _same(shown["scene"]["solver"]["petsc_options"], {key: value})
 
 
