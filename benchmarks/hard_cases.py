@@ -50,10 +50,10 @@ def cases(quick: bool = False):
         out.append((f"H/R_s={ratio}", {"geometry.fill_height": ratio * R_S}))
     out.append(("wall close: R_o = 1.05 R_s", {"geometry.outer_radius": 1.05 * R_S}))
     out.append(("thin surface layer resolved (0.5 d)", {"mesh.surface_size": 0.5, "mesh.surface_zone": 3.0}))
-    if "--big" in sys.argv:  # ~1e6 dofs: P3 on the mesh x0.125 (about an hour on one core, by the x0.25 and x0.125 rows)
-        out.append(("P3 mesh sizes x0.125 (~1e6 dofs)", {"solver.degree": 3, **{
-            f"mesh.{k}": v * 0.125 for k, v in (("size", 8.0), ("disc_edge_size", 0.5), ("band_size", 3.0),
-                                               ("surface_size", 4.0))}}))
+    if "--big" in sys.argv:  # >= 1e6 dofs (~1.4e6): P3 on the mesh x0.1 (hours on one core, by the x0.25/x0.125 rows)
+        out.append(("P3 mesh sizes x0.1 (~1.4e6 dofs)", {"solver.degree": 3, **{
+            f"mesh.{k}": v * 0.1 for k, v in (("size", 8.0), ("disc_edge_size", 0.5), ("band_size", 3.0),
+                                             ("surface_size", 4.0))}}))
     return out
 
 
