@@ -27,7 +27,7 @@ def omega_map(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, path: Path
             plotter.add_mesh(pv.lines_from_points(pts), color="white", line_width=3)
     plotter.add_text(f"{scene.name}: H/R_s = {scene.geometry.fill_height / Rs:.3f}, "
                      f"Omega_0 = {omega0:g} rad/s", font_size=10)
-    plotter.show_bounds(xtitle="r / R_s", ytitle="z / R_s", location="outer", font_size=10)
+    plotter.show_bounds(xtitle="r / R_s", ytitle="z / R_s", location="outer", font_size=10, fmt="%.2f")  # %.1f mislabelled 0.375 as 0.4
     plotter.view_xy()
     plotter.screenshot(str(path))
     plotter.close()
