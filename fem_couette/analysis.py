@@ -12,7 +12,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import erf
 
-from .sampling import evaluate, grid
+from .sampling import PointSampler, grid
 
 OPEN_BELOW = 0.03  # omega_p below: the band reaches the free surface (Jop 2008)
 CLOSED_ABOVE = 0.97  # omega_p above: the band closes into a dome under a resting surface
@@ -78,30 +78,43 @@ def band_levels(omega_disc: float, omega_top: float, kind: str) -> dict[str, flo
     return {"main": 0.5 * omega_disc}
 
 
-def quantities(omega, scene, samples_per_grain: float = 1.0, contours: bool = True) -> dict:
+class Probes:
+    """The points the quantities of interest are read at (top of the axis, free surface, axis), with their
+    cells found once: a spin-up reads them after every step."""
+
+    def __init__(self, mesh, scene, samples_per_grain: float = 1.0):
+        g, d = scene.geometry, scene.material.grain_diameter
+        H = g.fill_height
+        self.r = np.linspace(0.0, g.outer_radius, max(64, math.ceil(samples_per_grain * g.outer_radius / d)) + 1)
+        self.z = np.linspace(0.0, H, max(32, math.ceil(samples_per_grain * H / d)) + 1)
+        points = np.vstack([[[0.0, H]], np.column_stack([self.r, np.full_like(self.r, H)]),
+                            np.column_stack([np.zeros_like(self.z), self.z])])
+        self.sampler = PointSampler(mesh, points)
+
+    def __call__(self, omega) -> tuple[float, np.ndarray, np.ndarray]:
+        """Omega at the top of the axis, along the free surface and along the axis."""
+        values = self.sampler(omega)
+        return float(values[0]), values[1:1 + len(self.r)], values[1 + len(self.r):]
+
+
+def quantities(omega, scene, contours: bool = True, probes: Probes | None = None) -> dict:
     """Precession, regime, surface and axis erf bands and (``contours``) the band contours; torques are
     computed from the forms by steady.torques()."""
-    g, d = scene.geometry, scene.material.grain_diameter
-    Rs, Ro, H = g.disc_radius, g.outer_radius, g.fill_height
+    Rs = scene.geometry.disc_radius
     omega0 = scene.drive.disc_angular_velocity
-    omega_top = float(evaluate(omega, np.array([[0.0, H]]))[0])
+    probes = probes or Probes(omega.function_space.mesh, scene)
+    r, z = probes.r, probes.z
+    omega_top, surface, axis = probes(omega)
     omega_p = precession(omega_top, omega0)
     kind = regime(omega_p)
     out = {"omega_top": omega_top, "precession": omega_p, "regime": kind}
-
-    n_r = max(64, math.ceil(samples_per_grain * Ro / d)) + 1
-    n_z = max(32, math.ceil(samples_per_grain * H / d)) + 1
-    r = np.linspace(0.0, Ro, n_r)
-    z = np.linspace(0.0, H, n_z)
-    surface = evaluate(omega, np.column_stack([r, np.full_like(r, H)])) / omega0
-    axis = evaluate(omega, np.column_stack([np.zeros_like(z), z])) / omega0
     out["surface_band"] = None
     out["axis_band"] = None
     if kind != "closed":
-        centre, width = fit_band(r, surface, Rs)
+        centre, width = fit_band(r, surface / omega0, Rs)
         out["surface_band"] = {"centre/R_s": centre / Rs, "width/R_s": width / Rs}
     if kind != "open":
-        centre, width = fit_band(z, axis, Rs)
+        centre, width = fit_band(z, axis / omega0, Rs)
         out["axis_band"] = {"centre/R_s": centre / Rs, "width/R_s": width / Rs}
 
     if not contours:

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from ._backend import dolfinx
+from ._backend import MPI, dolfinx
 from .sampling import PointSampler, tensor_points
 
 
@@ -70,8 +70,6 @@ class CentripetalPressure:
         Plain Picard (w = 1) diverges once the Froude number Omega_0^2 R_s / g nears 1 (measured at Omega_0 =
         10 rad/s, R_s = 0.09 m: the change grew from 97 to 333 Pa in four steps); relaxed, it converges.
         """
-        from mpi4py import MPI
-
         comm = self.omega.function_space.mesh.comm
         residual = self.values() - self.field.x.array
         if self._residual is not None:

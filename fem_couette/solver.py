@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._backend import PETSc, dolfinx, ufl
+from ._backend import MPI, PETSc, dolfinx, ufl
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _prefix_counter = itertools.count()
@@ -122,7 +122,7 @@ class Newton:
         history, _ = self.snes.getConvergenceHistory()
         residuals = [float(v) for v in history]
         finite = np.all(np.isfinite(self.u.x.array)) and all(math.isfinite(v) for v in residuals)
-        finite = bool(self.u.function_space.mesh.comm.allreduce(finite, op=_land()))
+        finite = bool(self.u.function_space.mesh.comm.allreduce(finite, op=MPI.LAND))
         if finite and reason == PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH and residuals \
                 and residuals[-1] <= self.roundoff_floor():
             reason = ROUNDOFF  # the residual cannot be evaluated more accurately than this
@@ -134,7 +134,6 @@ class Newton:
             self.reset()
         return stage
 
-
     def roundoff_floor(self) -> float:
         """64 machine epsilons x ||J||_inf x ||Omega||_inf: below this a residual norm is round-off.
 
@@ -145,12 +144,10 @@ class Newton:
         size = self.problem.x.norm(PETSc.NormType.NORM_INFINITY)
         return 64 * np.finfo(float).eps * jacobian * size
 
-
     def _within_bounds(self) -> bool:
         lo, hi = self.bounds
         values = self.u.x.array
         comm = self.u.function_space.mesh.comm
-        from mpi4py import MPI
         return (comm.allreduce(float(values.min(initial=np.inf)), op=MPI.MIN) >= lo
                 and comm.allreduce(float(values.max(initial=-np.inf)), op=MPI.MAX) <= hi)
 
@@ -159,11 +156,6 @@ ROUNDOFF = 100  # reasons of our own, beyond PETSc's
 OUT_OF_BOUNDS = -100
 _REASONS[ROUNDOFF] = "CONVERGED_ROUNDOFF"
 _REASONS[OUT_OF_BOUNDS] = "DIVERGED_OUT_OF_BOUNDS"
-
-
-def _land():
-    from mpi4py import MPI
-    return MPI.LAND
 
 
 def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target: float, factor: float,

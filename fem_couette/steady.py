@@ -206,7 +206,7 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
 
     t0 = time.perf_counter()
     qoi = analysis.quantities(problem.omega, scene)
-    qoi.update(torques(problem.omega, problem.w, problem.viscosity, problem.residual, section, scene))
+    qoi.update(torques(problem))
     timings.analysis = time.perf_counter() - t0
 
     events = _event_times()
@@ -245,20 +245,23 @@ def _converge_centripetal(newton, centripetal, result, scene, counter, eps_value
         f"(last change {change:.3e} Pa > {tolerance:.3e} Pa)")
 
 
-def torques(omega, w, viscosity, F, section: SectionMesh, scene: Scene) -> dict:
+def disc_reaction(residual, problem: FlowProblem):
+    """F(Omega; w_disc), w_disc = 1 on the disc's boundary dofs (1/2 at the split point), 0 elsewhere: the
+    torque per radian that the disc exerts, i.e. the out-of-balance torque its Dirichlet condition absorbs."""
+    return ufl.replace(residual, {problem.w: problem.disc_values})
+
+
+def torques(problem: FlowProblem) -> dict:
     """Torque the disc exerts on the grains (N m), two ways.
 
     boundary: 2 pi int_disc eta r^3 dOmega/dn dr (the stress on the disc, from the discrete gradient);
-    reaction: 2 pi F(Omega; w_disc) with w_disc = 1 on the disc's boundary dofs (1/2 at the split point),
-    0 elsewhere: the out-of-balance torque that the Dirichlet condition absorbs.
+    reaction: 2 pi F(Omega; w_disc) (disc_reaction).
     """
-    V = omega.function_space
-    g = scene.geometry
+    section, scene = problem.section, problem.scene
     ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
                      metadata={"quadrature_degree": scene.quadrature_degree})
-    boundary = weakform.boundary_torque(omega, viscosity, ds(section.boundaries["bottom_disc"]))
-    w_disc, _ = boundary_values(V, section, 1.0, 0.0, 0.0, g.disc_radius, g.outer_radius)
-    reaction = ufl.replace(F, {w: w_disc})
+    boundary = weakform.boundary_torque(problem.omega, problem.viscosity, ds(section.boundaries["bottom_disc"]))
+    reaction = disc_reaction(problem.residual, problem)
     comm = section.mesh.comm
     values = {}
     for name, form in (("boundary", boundary), ("reaction", reaction)):

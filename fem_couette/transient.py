@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis
-from ._backend import MPI, PETSc, dolfinx, ufl
+from ._backend import MPI, PETSc, dolfinx
 from .mesh import build_mesh
 from .solver import ContinuationResult, ConvergenceError, Newton, Stage
-from .steady import Solution, Timings, build_problem, omega_bounds, torque_scale, torques
+from .steady import Solution, Timings, build_problem, disc_reaction, omega_bounds, torque_scale, torques
 from .weakform import radius
 
 MILNE = 2.0 / 11.0
@@ -150,7 +150,8 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
     problem.set_disc_velocity(0.0)
     omega.x.array[:] = problem.bc.g.x.array  # rest: the ring and the wall as given, grains still
     times, states = [0.0], [omega.x.array.copy()]
-    torque_form = dolfinx.fem.form(_disc_reaction(stepper.residual, problem))
+    probes = analysis.Probes(section.mesh, scene)
+    torque_form = dolfinx.fem.form(disc_reaction(stepper.residual, problem))  # inertia of its boundary layer included
 
     series, frame = None, None
     if folder is not None:
@@ -204,7 +205,7 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
             if problem.centripetal is not None:
                 problem.centripetal.update()  # lagged one step: the pressure is explicit in time
             torque = 2 * math.pi * comm.allreduce(dolfinx.fem.assemble_scalar(torque_form), op=MPI.SUM)
-            q = analysis.quantities(omega, scene, contours=False)
+            q = analysis.quantities(omega, scene, contours=False, probes=probes)
             torque_rate = abs(torque - torque_old) / max(abs(torque), 1e-300) / dt if torque_old is not None else math.inf
             result.history.append({
                 "t": t_new, "dt": dt, "newton_iterations": stage.iterations, "error_estimate": error,
@@ -235,18 +236,13 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
     result.wall_time = comm.allreduce(time.perf_counter() - t_start, op=MPI.MAX)
 
     qoi = analysis.quantities(omega, scene)
-    qoi.update(torques(omega, problem.w, problem.viscosity, problem.residual, section, scene))
+    qoi.update(torques(problem))
     timings = Timings(total=result.wall_time, solve=result.wall_time)
     result.solution = Solution(scene, section, omega, problem.pressure, problem.viscosity,
                                ContinuationResult(stages), qoi, timings)
     if folder is not None:
         _write(result, folder)
     return result
-
-
-def _disc_reaction(residual, problem):
-    """F(Omega; w_disc): the torque per radian that the disc exerts, inertia of its boundary layer included."""
-    return ufl.replace(residual, {problem.w: problem.disc_values})
 
 
 def _write(result: SpinupResult, folder: Path) -> None:
