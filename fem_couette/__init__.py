@@ -4,12 +4,13 @@ from .scene import Scene, SceneError, load_scene
 from .solver import ConvergenceError
 
 
-def solve(scene, comm=None, log=None):
-    """Steady solve of a Scene; see :func:`fem_couette.steady.solve`."""
+def solve(scene, comm=None, log=None, initial=None, section=None):
+    """Steady solve of a Scene (``initial``: a neighbouring solution's Omega to start from); see
+    :func:`fem_couette.steady.solve`."""
     from . import steady
     from ._backend import MPI
 
-    return steady.solve(scene, comm or MPI.COMM_WORLD, log=log)
+    return steady.solve(scene, comm or MPI.COMM_WORLD, log=log, initial=initial, section=section)
 
 
 __all__ = ["ConvergenceError", "Scene", "SceneError", "load_scene", "solve"]

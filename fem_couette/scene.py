@@ -78,6 +78,7 @@ class Physics:
 
 
 MESH_KINDS = ("graded", "uniform")
+NEWTON_KINDS = ("auto", "primal", "primal-dual")
 
 
 @dataclass
@@ -106,10 +107,15 @@ class Mesh:
 class Solver:
     """Discretisation and Newton continuation.
 
-    Newton (PETSc SNES, line search, exact Jacobian) is run for a sequence of regularisation sizes from
-    ``regularisation_start`` down to physics.regularisation_size; each stage divides the size by a factor that
-    starts at ``continuation_factor``, grows when Newton needs at most ``easy_iterations`` and is cut (the stage
-    retried from the last converged field) when Newton fails, at most ``max_cuts`` times in a row.
+    Newton (PETSc SNES, MUMPS LU) is run for a sequence of regularisation sizes from ``regularisation_start``
+    down to physics.regularisation_size; each stage divides the size by a factor that starts at
+    ``continuation_factor``, grows when Newton needs at most ``easy_iterations`` and is cut (the stage retried
+    from the last converged field) when Newton fails, at most ``max_cuts`` times in a row.
+    ``newton``: "primal" is Newton with the exact Jacobian and a backtracking line search; "primal-dual"
+    (fem_couette.primal_dual) carries the yield direction as a bounded dual variable and takes full steps;
+    "auto" picks primal-dual for the sqrt regularisation. Measured on the paper scenes (benchmarks/newton.md):
+    primal-dual with one continuation stage (factor 1e-4) needs 36-42 iterations from rest where primal with
+    factor 0.1 needed 83-110; one warm-started solve from a neighbouring solution needs 18-21.
     Convergence: residual norm (an out-of-balance torque) below ``torque_tolerance`` times the torque scale
     mu_s phi rho_s g H R_s^3.
     ``petsc_options`` are passed to PETSc as they are (e.g. {snes_monitor = ""}).
@@ -119,10 +125,11 @@ class Solver:
     quadrature_degree: int = 0  # 0: 3 * degree. benchmarks/quadrature.md (paper_open): P2 at 4 points needed
     #   126 Newton iterations, at 6 only 88 (10: 84); QoIs move by < 2 % of their own discretisation error
     regularisation_start: float = 1.0
-    continuation_factor: float = 0.1
+    continuation_factor: float = 1e-4
     easy_iterations: int = 4
     max_cuts: int = 6
     torque_tolerance: float = 1e-10
+    newton: str = "auto"  # "primal", "primal-dual" (sqrt regularisation only), "auto": primal-dual where it applies
     max_iterations: int = 30
     petsc_options: dict[str, Any] = field(default_factory=dict)
 
@@ -321,6 +328,11 @@ def validate(scene: Scene) -> None:
     if s.max_cuts < 0:
         raise SceneError(f"solver.max_cuts = {_fmt(s.max_cuts)}: must be >= 0")
     _positive("solver.torque_tolerance", s.torque_tolerance)
+    if s.newton not in NEWTON_KINDS:
+        raise SceneError(f"solver.newton = {_fmt(s.newton)}: must be one of {', '.join(NEWTON_KINDS)}")
+    if s.newton == "primal-dual" and p.regularisation != "sqrt":
+        raise SceneError(f"solver.newton = 'primal-dual': needs physics.regularisation = 'sqrt', "
+                         f"not {_fmt(p.regularisation)}")
     sp = scene.spinup
     if not (sp.ramp_time >= 0 and math.isfinite(sp.ramp_time)):
         raise SceneError(f"spinup.ramp_time = {_fmt(sp.ramp_time)}: must be non-negative and finite")

@@ -70,9 +70,11 @@ class Newton:
     """
 
     def __init__(self, F, u, bcs, atol: float, max_iterations: int = 30, petsc_options: dict | None = None,
-                 jit_options: dict | None = None, bounds: tuple[float, float] | None = None):
+                 jit_options: dict | None = None, bounds: tuple[float, float] | None = None, dual=None):
         self.u = u
         self.bounds = bounds
+        self.atol = atol
+        self.dual = dual  # a primal_dual.DualDirection: its Jacobian, and lambda updated after each step
         prefix = f"fem_couette_{next(_prefix_counter)}_"
         options = {
             "snes_type": "newtonls",
@@ -89,8 +91,13 @@ class Newton:
             "snes_error_if_not_converged": False,
             "ksp_error_if_not_converged": False,
         }
+        if dual is not None:
+            # lambda, not a line search, keeps the primal-dual step in check; bt halves it where it need not
+            # (paper_transition: 64 iterations with full steps, 79 with bt).
+            options["snes_linesearch_type"] = "basic"
         options.update(petsc_options or {})
-        self._args = (F, u, bcs, ufl.derivative(F, u), prefix, options, jit_options, max_iterations)
+        J = dual.jacobian(F, ufl.TestFunction(u.function_space)) if dual is not None else ufl.derivative(F, u)
+        self._args = (F, u, bcs, J, prefix, options, jit_options, max_iterations)
         self.reset()
 
     def reset(self):
@@ -112,8 +119,34 @@ class Newton:
                 f"solver.petsc_options: PETSc rejected {options_text(options)} (PETSc error {err.ierr})") from None
         self.snes = self.problem.solver
         self.snes.setConvergenceHistory(length=max_iterations + 1, reset=True)
+        self.snes.setTolerances(atol=self.atol)
+        self.snes.setConvergenceTest(self._converged)
+        self._roundoff = False
+        if self.dual is not None:
+            self.snes.setUpdate(self._update_dual)
+
+    def _converged(self, snes, iteration, norms):
+        """||F|| <= atol, or (after a step) ||F|| at round-off level: roundoff_floor() explains why a
+        residual can stall above atol; stopping there saves the iterations spent on noise."""
+        fnorm = norms[2]
+        reasons = PETSc.SNES.ConvergedReason
+        if not math.isfinite(fnorm):
+            return reasons.DIVERGED_FNORM_NAN
+        if fnorm <= self.atol:
+            return reasons.CONVERGED_FNORM_ABS
+        if iteration > 0 and fnorm <= self.roundoff_floor():
+            self._roundoff = True
+            return reasons.CONVERGED_FNORM_ABS
+        if iteration >= snes.max_it:
+            return reasons.DIVERGED_MAX_IT
+        return reasons.CONVERGED_ITERATING
+
+    def _update_dual(self, snes, iteration):
+        """Called by SNES before each step's Jacobian."""
+        (self.dual.start if iteration == 0 else self.dual.advance)(snes.getSolution())
 
     def solve(self, eps: float = math.nan) -> Stage:
+        self._roundoff = False
         try:
             self.problem.solve()
             reason = self.snes.getConvergedReason()
@@ -123,8 +156,8 @@ class Newton:
         residuals = [float(v) for v in history]
         finite = np.all(np.isfinite(self.u.x.array)) and all(math.isfinite(v) for v in residuals)
         finite = bool(self.u.function_space.mesh.comm.allreduce(finite, op=MPI.LAND))
-        if finite and reason == PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH and residuals \
-                and residuals[-1] <= self.roundoff_floor():
+        if finite and (self._roundoff or (reason == PETSc.SNES.ConvergedReason.DIVERGED_LINE_SEARCH and residuals
+                                          and residuals[-1] <= self.roundoff_floor())):
             reason = ROUNDOFF  # the residual cannot be evaluated more accurately than this
         if reason > 0 and finite and self.bounds is not None and not self._within_bounds():
             reason = OUT_OF_BOUNDS
@@ -183,9 +216,9 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
             log(f"regularisation {current:.3e} 1/s: {stage.reason} in {stage.iterations} Newton iterations")
         if stage.converged:
             cuts = 0
-            last_good[:] = u.x.array
             if after_stage:
                 after_stage(stage)
+            last_good[:] = u.x.array
             if current <= target:
                 return result
             if stage.iterations <= easy_iterations:

@@ -172,20 +172,38 @@ def build_problem(scene: Scene, section: SectionMesh) -> FlowProblem:
     return FlowProblem(scene, section, omega, w, bc, disc, rest, pressure, centripetal, eps, viscosity, dx, residual)
 
 
-def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
-    """Steady state of ``scene``; raises ConvergenceError (never returns an unconverged field)."""
+def dual_direction(problem: FlowProblem):
+    """The primal-dual linearisation of the yield term (solver.newton), or None for primal Newton."""
+    scene = problem.scene
+    kind = scene.solver.newton
+    if kind == "primal" or (kind == "auto" and scene.physics.regularisation != "sqrt"):
+        return None
+    from .primal_dual import DualDirection
+    return DualDirection(problem.omega, scene.material.mu_s, problem.pressure, problem.eps, scene.quadrature_degree)
+
+
+def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Function | None = None,
+          section: SectionMesh | None = None) -> Solution:
+    """Steady state of ``scene``; raises ConvergenceError (never returns an unconverged field).
+
+    ``initial``: a converged Omega of a neighbouring problem (a coarser mesh, a nearby scene; any mesh of a
+    section that stretches onto this one): Newton starts from it at the target regularisation, and only if
+    that fails runs the continuation (from the same start). ``section``: a prebuilt mesh (adaptivity).
+    """
     PETSc.Log.begin()
     events0 = _event_times()
     timings = Timings()
     t_start = time.perf_counter()
-    section = build_mesh(scene, comm)
+    if section is None:
+        section = build_mesh(scene, comm)
     timings.mesh = time.perf_counter() - t_start
 
     t0 = time.perf_counter()
     s, ph = scene.solver, scene.physics
     problem = build_problem(scene, section)
     newton = Newton(problem.residual, problem.omega, [problem.bc], atol=s.torque_tolerance * torque_scale(scene),
-                    max_iterations=s.max_iterations, petsc_options=s.petsc_options, bounds=omega_bounds(scene))
+                    max_iterations=s.max_iterations, petsc_options=s.petsc_options, bounds=omega_bounds(scene),
+                    dual=dual_direction(problem))
     timings.setup = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -197,9 +215,24 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> Solution:
     def converge_pressure(stage, final=False):
         _converge_centripetal(newton, centripetal, result, scene, fixed_point, stage.eps, final)
 
-    result = continuation(newton, problem.eps, s.regularisation_start * omega_scale,
-                          ph.regularisation_size * omega_scale, s.continuation_factor, s.easy_iterations,
-                          s.max_cuts, after_stage=converge_pressure if centripetal else None, log=log, result=result)
+    target = ph.regularisation_size * omega_scale
+    schedule = dict(factor=s.continuation_factor, easy_iterations=s.easy_iterations, max_cuts=s.max_cuts,
+                    after_stage=converge_pressure if centripetal else None, log=log, result=result)
+    start = s.regularisation_start * omega_scale
+    if initial is not None:
+        from .transfer import transfer
+        transfer(initial, problem.omega)
+        problem.bc.set(problem.omega.x.array)
+        guess = problem.omega.x.array.copy()
+        try:
+            result = continuation(newton, problem.eps, target, target, **schedule)
+            start = None
+        except ConvergenceError:
+            if log:
+                log("warm start failed at the target regularisation: continuation from the same start")
+            problem.omega.x.array[:] = guess
+    if start is not None:
+        result = continuation(newton, problem.eps, start, target, **schedule)
     if centripetal is not None:
         converge_pressure(result.stages[-1], final=True)
     timings.solve = time.perf_counter() - t0
