@@ -1,6 +1,7 @@
 """Numerical-stability suite: hard scenes, each solved from rest (Omega = 0 inside), as a table.
 
-    python benchmarks/hard_cases.py [--quick] [--big] [--fresh] [--skip TEXT]   # -> benchmarks/hard_cases.{json,md}
+    python benchmarks/hard_cases.py [--quick] [--big] [--fresh] [--skip TEXT] [--only TEXT]
+    # -> benchmarks/hard_cases.{json,md}
 
 Every case converges or is listed with its diagnosis; nothing is hidden.
 """
@@ -76,8 +77,9 @@ def main() -> None:
     rows = json.loads(path.read_text())["rows"] if path.exists() and "--fresh" not in sys.argv else []
     done = {r["case"] for r in rows}
     skip = [sys.argv[i + 1] for i, a in enumerate(sys.argv[:-1]) if a == "--skip"]
+    only = [sys.argv[i + 1] for i, a in enumerate(sys.argv[:-1]) if a == "--only"]
     for label, changes in cases(quick):
-        if label in done or any(text in label for text in skip):
+        if label in done or any(text in label for text in skip) or (only and not any(t in label for t in only)):
             continue
         row = run_case(replace(base, **changes), label, changes)
         rows.append(row)

@@ -66,6 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     conv.add_argument("--degrees", default="1,2", help="element degrees, e.g. 1,2,3 (default 1,2)")
     conv.add_argument("--levels", type=int, default=3, help="meshes per degree, h halving (default 3)")
     conv.add_argument("--regularisation", help="regularisation sizes on the finest mesh, e.g. 1e-2:1e-6 (decades)")
+    conv.add_argument("--adaptive", type=int, nargs="?", const=4, default=0, metavar="STEPS",
+                      help="also refine adaptively from the coarsest mesh, STEPS times (default 4)")
     conv.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_convergence)")
     conv.add_argument("--quiet", action="store_true", help="no progress lines")
     sub.add_parser("show", parents=[common], help="print the resolved scene and derived numbers")
@@ -143,7 +145,10 @@ def _converge(args, scene, comm, out, log) -> int:
         raise SceneError(f"--degrees {args.degrees!r} --levels {args.levels}: degrees 1-3 and at least 2 levels")
     if any(not eps > 0 for eps in regularisations):
         raise SceneError(f"--regularisation {args.regularisation!r}: sizes must be positive")
-    study = convergence.run(scene, degrees, args.levels, regularisations, comm, log=log)
+    if not 0 <= args.adaptive <= 20:
+        raise SceneError(f"--adaptive {args.adaptive}: 0 to 20 refinement steps")
+    study = convergence.run(scene, degrees, args.levels, regularisations, comm, log=log,
+                            adaptive_steps=args.adaptive)
     convergence.write(study, out, comm)
     for name, ref in study.reference.items():
         if ref["value"] is not None:

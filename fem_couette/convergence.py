@@ -98,6 +98,7 @@ class Study:
     richardson: dict = field(default_factory=dict)  # degree -> quantity -> richardson()
     reference: dict = field(default_factory=dict)  # quantity -> {value, error, source}
     regularisation: list[dict] = field(default_factory=list)
+    adapted_sections: list = field(default_factory=list)  # the meshes of the adaptive loop
 
     def to_dict(self) -> dict:
         return {"scene": self.scene.to_dict(), "rows": self.rows,
@@ -105,9 +106,12 @@ class Study:
                 "reference": self.reference, "regularisation": self.regularisation}
 
 
-def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=MPI.COMM_WORLD, log=None) -> Study:
+def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=MPI.COMM_WORLD, log=None,
+        adaptive_steps: int = 0) -> Study:
     """Solve each degree on ``levels`` meshes (and each regularisation size on the finest mesh of the last
-    degree); return the rows, the Richardson estimates, the reference values and the field errors."""
+    degree); with ``adaptive_steps``, also the adaptive loop (fem_couette.adapt) of the last degree from the
+    coarsest mesh. Return the rows, the Richardson estimates, the reference values and the field errors
+    (the reference comes from the h-refinement of the last degree, never from the adaptive meshes)."""
     from . import solve
 
     study = Study(scene)
@@ -118,7 +122,7 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
             s = refined(replace(scene, **{"solver.degree": degree}), level)
             t0 = time.perf_counter()
             sol = solve(s, comm)
-            row = {"degree": degree, "level": level, "mesh_size/d": s.mesh.size, "dofs": sol.dofs,
+            row = {"method": "h", "degree": degree, "level": level, "mesh_size/d": s.mesh.size, "dofs": sol.dofs,
                    "wall_s": comm.allreduce(time.perf_counter() - t0, op=MPI.MAX),
                    "newton_iterations": sol.continuation.iterations, "regime": sol.qoi["regime"],
                    **{name: get(sol.qoi) for name, get in QUANTITIES.items()}}
@@ -126,11 +130,23 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
             solutions[(degree, level)] = sol
             if log:
                 log(f"P{degree} level {level}: {sol.dofs} dofs, {row['wall_s']:.1f} s, omega_p = {row['precession']:.5f}")
-        study.richardson[degree] = {name: richardson([r[name] for r in study.rows if r["degree"] == degree])
+        study.richardson[degree] = {name: richardson([r[name] for r in study.rows
+                                                      if r["degree"] == degree and r["method"] == "h"])
                                     for name in QUANTITIES}
         finest[degree] = solutions[(degree, levels - 1)]
 
     best = degrees[-1]
+    if adaptive_steps:
+        from .adapt import adaptive
+
+        result = adaptive(replace(scene, **{"solver.degree": best}), adaptive_steps, comm=comm, log=log)
+        for step, record in enumerate(result.steps):
+            study.rows.append({"method": "adaptive", "degree": best, "level": step, "dofs": record.dofs,
+                               "cells": record.cells, "estimate": record.estimate, "wall_s": record.wall_s,
+                               "newton_iterations": record.newton_iterations, "regime": record.qoi["regime"],
+                               **{name: get(record.qoi) for name, get in QUANTITIES.items()}})
+        study.adapted_sections = result.sections
+        solutions[("adaptive", best)] = result.solution
     for name in QUANTITIES:
         rich = study.richardson[best][name]
         study.reference[name] = {"value": rich["extrapolated"],
@@ -141,6 +157,11 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
         for name in QUANTITIES:
             ref = study.reference[name]["value"]
             row[f"{name}_error"] = abs(row[name] - ref) if row[name] is not None and ref is not None else None
+        if row["method"] == "adaptive":
+            if row["level"] == adaptive_steps:
+                row.update({f"field_{k}": v for k, v in field_errors(solutions[("adaptive", best)].omega,
+                                                                     reference_field, 2 * best + 2).items()})
+            continue
         sol = solutions[(row["degree"], row["level"])]
         if sol is not finest[best]:
             row.update({f"field_{k}": v for k, v in field_errors(sol.omega, reference_field,
@@ -174,7 +195,8 @@ def parse_range(text: str) -> list[float]:
 
 
 def write(study: Study, directory, comm=MPI.COMM_WORLD) -> None:
-    """DIR/convergence.json, convergence.csv (one row per solve) and convergence.png, atomically."""
+    """DIR/convergence.json, convergence.csv (one row per solve), convergence.png and, after an adaptive loop,
+    adapted_meshes.png, atomically."""
     import csv
     from pathlib import Path
 
@@ -190,3 +212,6 @@ def write(study: Study, directory, comm=MPI.COMM_WORLD) -> None:
                 writer.writeheader()
                 writer.writerows(study.rows)
             convergence_plot(study, tmp / "convergence.png")
+        if study.adapted_sections:
+            from .plots import adapted_meshes
+            adapted_meshes(study.adapted_sections, tmp / "adapted_meshes.png", scene=study.scene)

@@ -47,13 +47,14 @@ def convergence_plot(study, path: Path) -> Path:
     names = [n for n in QUANTITIES if any(r.get(f"{n}_error") for r in study.rows)]
     fig, axes = plt.subplots(1, max(1, len(names)), figsize=(3.2 * max(1, len(names)), 3.2), squeeze=False)
     for ax, name in zip(axes[0], names):
-        for degree in sorted({r["degree"] for r in study.rows}):
-            rows = [r for r in study.rows if r["degree"] == degree and r.get(f"{name}_error")]
+        for method, degree in sorted({(r.get("method", "h"), r["degree"]) for r in study.rows}, reverse=True):
+            rows = [r for r in study.rows if r["degree"] == degree and r.get("method", "h") == method
+                    and r.get(f"{name}_error")]
             if not rows:
                 continue
             dofs = np.array([r["dofs"] for r in rows], dtype=float)
             err = np.array([r[f"{name}_error"] for r in rows])
-            label = f"P{degree}"
+            label = f"P{degree}" + (" adaptive" if method == "adaptive" else "")
             if len(rows) >= 2:
                 slope = -np.polyfit(np.log(dofs), np.log(err), 1)[0]
                 label += f" (slope {slope:.2f})"
@@ -65,5 +66,39 @@ def convergence_plot(study, path: Path) -> Path:
     axes[0][0].set_ylabel("|q - q_ref|")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def adapted_meshes(sections, path, scene=None, comm=None):
+    """The meshes of an adaptive loop side by side (r/R_s, z/R_s); in parallel, every rank's cells."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PolyCollection
+
+    scale = scene.geometry.disc_radius if scene is not None else 1.0
+    panels = []
+    for section in sections:
+        mesh = section.mesh
+        n = mesh.topology.index_map(2).size_local
+        nodes = mesh.geometry.dofmap[:n, :3]
+        triangles = mesh.geometry.x[nodes][:, :, :2] / scale
+        gathered = mesh.comm.gather(triangles, root=0)
+        panels.append(None if gathered is None else (np.concatenate(gathered),
+                                                    mesh.topology.index_map(2).size_global))
+    if sections[0].mesh.comm.rank != 0:
+        return path
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.0 * len(panels), 2.6), squeeze=False, sharey=True)
+    for k, (ax, (triangles, cells)) in enumerate(zip(axes[0], panels)):
+        ax.add_collection(PolyCollection(triangles, facecolor="none", edgecolor="k", linewidth=0.15))
+        ax.autoscale()
+        ax.set_aspect("equal")
+        ax.set_title(f"step {k}: {cells} cells", fontsize=8)
+        ax.set_xlabel("r / R_s")
+    axes[0][0].set_ylabel("z / R_s")
+    fig.tight_layout()
+    fig.savefig(path, dpi=160)
     plt.close(fig)
     return path

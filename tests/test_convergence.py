@@ -47,13 +47,17 @@ def test_parse_range():
 def test_converge_command(tmp_path):
     out = tmp_path / "conv"
     code = cli.main(["converge", "demos/scenes/paper_open.toml", "--degrees", "1", "--levels", "3", "--quiet",
-                     "--regularisation", "1e-3:1e-4", "--out", str(out),
+                     "--regularisation", "1e-3:1e-4", "--adaptive", "2", "--out", str(out),
                      "--set", "mesh.size=16", "--set", "mesh.disc_edge_size=2", "--set", "mesh.band_size=8",
                      "--set", "mesh.surface_size=8", "--set", "physics.centripetal_pressure=false"])
     assert code == 0
     data = json.loads((out / "convergence.json").read_text())
-    rows = data["rows"]
-    assert [r["level"] for r in rows] == [0, 1, 2]
+    rows = [r for r in data["rows"] if r["method"] == "h"]
+    adaptive = [r for r in data["rows"] if r["method"] == "adaptive"]
+    assert [r["level"] for r in rows] == [0, 1, 2] and [r["level"] for r in adaptive] == [0, 1, 2]
+    assert adaptive[0]["dofs"] == rows[0]["dofs"]  # the adaptive loop starts from the coarsest mesh
+    assert adaptive[2]["estimate"] < adaptive[1]["estimate"] < adaptive[0]["estimate"]
+    assert adaptive[2]["field_L2"] > 0 and (out / "adapted_meshes.png").exists()
     assert rows[0]["dofs"] < rows[1]["dofs"] < rows[2]["dofs"]
     # h halves: the dofs grow about fourfold per level
     assert 2.5 < rows[2]["dofs"] / rows[1]["dofs"] < 5.5
