@@ -26,18 +26,18 @@ class PointSampler:
         n_local = mesh.topology.index_map(tdim).size_local
         tree = dolfinx.geometry.bb_tree(mesh, tdim, entities=np.arange(n_local, dtype=np.int32))
         candidates = dolfinx.geometry.compute_collisions_points(tree, pts)
-        colliding = dolfinx.geometry.compute_colliding_cells(mesh, candidates, pts)
-        counts = np.diff(colliding.offsets)
-        self.found = np.flatnonzero(counts > 0)
-        # compute_colliding_cells also returns cells the point misses by its tolerance; evaluating there
-        # extrapolates, differently on each partition, so take the nearest cell (distance 0 when inside).
-        pair_point = np.repeat(np.arange(self.n), counts)
-        pair_cell = colliding.array.astype(np.int32)
-        distance = dolfinx.geometry.squared_distance(mesh, tdim, pair_cell, pts[pair_point]) if len(pair_cell) else []
-        best = {}
-        for k in np.argsort(distance, kind="stable")[::-1]:
-            best[pair_point[k]] = pair_cell[k]
-        self.cells = np.array([best[i] for i in self.found], dtype=np.int32)
+        pair_point = np.repeat(np.arange(self.n), np.diff(candidates.offsets))
+        pair_cell = candidates.array.astype(np.int32)
+        # Bounding boxes overlap: keep, per point, the candidate cell it lies deepest in (largest smallest
+        # barycentric coordinate; 0 on an edge). dolfinx's compute_colliding_cells also returns cells the
+        # point misses by its tolerance, and evaluating there extrapolates, differently on each partition;
+        # and its exact distance test was 90 % of the cost of a sampler.
+        depth = _depth(mesh, pair_cell, pts[pair_point]) if len(pair_cell) else np.zeros(0)
+        order = np.lexsort((-depth, pair_point))  # by point, deepest first
+        first = order[np.r_[True, pair_point[order][1:] != pair_point[order][:-1]]] if len(order) else order
+        inside = depth[first] >= -1e-10
+        self.found = pair_point[first][inside]
+        self.cells = pair_cell[first][inside]
         self.points = pts[self.found]
         count = np.zeros(self.n)
         count[self.found] = 1.0
@@ -51,6 +51,18 @@ class PointSampler:
             total = self.comm.allreduce(total, op=MPI.SUM)
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(self.count > 0, total / np.maximum(self.count, 1), np.nan)
+
+
+def _depth(mesh, cells: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Smallest barycentric coordinate of each point in its (affine) triangle: >= 0 inside."""
+    nodes = dolfinx.mesh.entities_to_geometry(mesh, mesh.topology.dim, cells)
+    x = mesh.geometry.x
+    a, b, c = (x[nodes[:, k], :2] for k in range(3))
+    e1, e2, p = b - a, c - a, points[:, :2] - a
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    l1 = (p[:, 0] * e2[:, 1] - p[:, 1] * e2[:, 0]) / det
+    l2 = (e1[:, 0] * p[:, 1] - e1[:, 1] * p[:, 0]) / det
+    return np.minimum(np.minimum(l1, l2), 1.0 - l1 - l2)
 
 
 def tensor_points(r: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -57,6 +57,8 @@ class Timings:
     jacobian_assembly: float = 0.0
     factorisation: float = 0.0  # MUMPS symbolic + numeric LU
     linear_solve: float = 0.0  # forward and backward substitution
+    numeric_factorisations: float = 0.0  # count of MUMPS numeric LUs (one per Newton step)
+    one_factorisation: float = 0.0  # mean time of one numeric LU: the floor for one Newton step
     analysis: float = 0.0
     output: float = 0.0
     total: float = 0.0
@@ -67,9 +69,12 @@ _EVENTS = ("SNESFunctionEval", "SNESJacobianEval", "MatLUFactorSym", "MatLUFacto
 
 def _event_times() -> dict[str, float]:
     """Cumulative PETSc event times (SNES sets up the LU before KSPSolve, so KSPSolve is the substitutions)."""
-    t = {name: PETSc.Log.Event(name).getPerfInfo().get("time", 0.0) for name in _EVENTS}
+    info = {name: PETSc.Log.Event(name).getPerfInfo() for name in _EVENTS}
+    t = {name: i.get("time", 0.0) for name, i in info.items()}
     return {"residual_assembly": t["SNESFunctionEval"], "jacobian_assembly": t["SNESJacobianEval"],
-            "factorisation": t["MatLUFactorSym"] + t["MatLUFactorNum"], "linear_solve": t["KSPSolve"]}
+            "factorisation": t["MatLUFactorSym"] + t["MatLUFactorNum"], "linear_solve": t["KSPSolve"],
+            "numeric_factorisations": float(info["MatLUFactorNum"].get("count", 0)),
+            "_numeric_time": t["MatLUFactorNum"]}
 
 
 @dataclass
@@ -242,9 +247,11 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     qoi.update(torques(problem))
     timings.analysis = time.perf_counter() - t0
 
-    events = _event_times()
+    events = {key: value - events0[key] for key, value in _event_times().items()}
+    numeric_time = events.pop("_numeric_time")
     for key, value in events.items():
-        setattr(timings, key, value - events0[key])
+        setattr(timings, key, value)
+    timings.one_factorisation = numeric_time / max(timings.numeric_factorisations, 1)
     timings.total = time.perf_counter() - t_start
     for key in vars(timings):
         setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
