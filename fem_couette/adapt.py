@@ -125,7 +125,7 @@ def adaptive(scene, steps: int = 4, fraction: float = 0.8, comm=MPI.COMM_WORLD, 
     section, previous = None, None
     for step in range(steps + 1):
         t0 = time.perf_counter()
-        sol = solve(scene, comm, initial=previous, section=section)
+        sol = solve(scene, comm, initial=previous, section=section, log=log)
         estimate = indicator(sol.omega, sol.viscosity, sol.section, scene.quadrature_degree)
         wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
         mesh = sol.section.mesh

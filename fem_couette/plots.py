@@ -78,12 +78,14 @@ def adapted_meshes(sections, path, scene=None, comm=None):
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
 
+    from ._backend import dolfinx
+
     scale = scene.geometry.disc_radius if scene is not None else 1.0
     panels = []
     for section in sections:
         mesh = section.mesh
         n = mesh.topology.index_map(2).size_local
-        nodes = mesh.geometry.dofmap[:n, :3]
+        nodes = dolfinx.mesh.entities_to_geometry(mesh, 2, np.arange(n, dtype=np.int32))[:, :3]
         triangles = mesh.geometry.x[nodes][:, :, :2] / scale
         gathered = mesh.comm.gather(triangles, root=0)
         panels.append(None if gathered is None else (np.concatenate(gathered),

@@ -24,7 +24,11 @@ class PointSampler:
         pts[:, :2] = points
         tdim = mesh.topology.dim
         n_local = mesh.topology.index_map(tdim).size_local
-        tree = dolfinx.geometry.bb_tree(mesh, tdim, entities=np.arange(n_local, dtype=np.int32))
+        # padded boxes: vertices made by bisection (adaptive meshes) can sit an ulp inside a boundary on
+        # which a sampled point lies exactly, and an unpadded box then misses its only cell
+        extent = np.ptp(mesh.geometry.x[:, :2], axis=0).max(initial=0.0) if len(mesh.geometry.x) else 0.0
+        tree = dolfinx.geometry.bb_tree(mesh, tdim, entities=np.arange(n_local, dtype=np.int32),
+                                        padding=1e-12 * extent)
         candidates = dolfinx.geometry.compute_collisions_points(tree, pts)
         pair_point = np.repeat(np.arange(self.n), np.diff(candidates.offsets))
         pair_cell = candidates.array.astype(np.int32)

@@ -232,10 +232,13 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         try:
             result = continuation(newton, problem.eps, target, target, **schedule)
             start = None
-        except ConvergenceError:
+        except ConvergenceError as err:
             if log:
-                log("warm start failed at the target regularisation: continuation from the same start")
+                log(f"warm start failed at the target regularisation ({err}): continuation from the same start")
             problem.omega.x.array[:] = guess
+            if centripetal is not None:  # back to the hydrostatic start: the failed fixed point may hold NaN
+                centripetal.field.x.array[:] = 0.0
+                centripetal.restart()
     if start is not None:
         result = continuation(newton, problem.eps, start, target, **schedule)
     if centripetal is not None:

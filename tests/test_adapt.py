@@ -94,3 +94,17 @@ def test_warm_start_and_primal_dual_reach_the_cold_primal_solution():
     assert dual.continuation.iterations < cold.continuation.iterations
     assert warm.continuation.iterations < dual.continuation.iterations
     assert warm.continuation.stages[0].eps == pytest.approx(1e-4 * 0.16)  # straight to the target
+
+
+def test_sampler_finds_points_on_a_boundary_a_few_ulps_outside_the_mesh():
+    """Bisection leaves vertices a few ulps inside z = H; points sampled at z = H exactly must still be found
+    (they were not with unpadded bounding boxes: the centripetal pressure became NaN on adapted meshes)."""
+    from fem_couette.sampling import PointSampler
+
+    section = _section(9, 5, 1.5, 0.0525)
+    x = section.mesh.geometry.x
+    top = np.isclose(x[:, 1], 0.0525)
+    x[top, 1] = 0.0525 * (1 - 1e-14)  # a few ulps: what the bisected meshes of paper_open had
+    r = np.linspace(0.0, 1.5, 101)
+    sampler = PointSampler(section.mesh, np.column_stack([r, np.full_like(r, 0.0525)]))
+    assert np.all(sampler.count == 1)
