@@ -1,4 +1,5 @@
-"""Command line: ``fem-couette solve|show SCENE``. Knows scenes, files and exit codes; nothing of UFL."""
+"""Command line: ``fem-couette solve|spinup|converge|sweep|coulomb|show SCENE``. Knows scenes, files and exit
+codes; nothing of UFL."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from .scene import SceneError, derived_numbers, load_scene
 
 EXIT_INPUT = 2  # a bad scene, key, value or file
 EXIT_CONVERGENCE = 3  # Newton (or the pressure fixed point) failed
+EXIT_INTERRUPTED = 130  # Ctrl-C (a sweep keeps its finished cases)
 
 
 def petsc_options(text: str | None) -> dict:
@@ -70,6 +72,26 @@ def _parser() -> argparse.ArgumentParser:
                       help="also refine adaptively from the coarsest mesh, STEPS times (default 4)")
     conv.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_convergence)")
     conv.add_argument("--quiet", action="store_true", help="no progress lines")
+    sweep = sub.add_parser("sweep", parents=[common],
+                           help="vary scene keys over lists or ranges, each case warm-started from its neighbour; "
+                                "resumable; writes DIR/sweep.{csv,json,xdmf} and DIR/cases/")
+    sweep.add_argument("--vary", action="append", default=[], metavar="KEY=VALUES",
+                       help="e.g. geometry.fill_height=0.39:0.84:0.01*R_s (a:b:step, b included; a,b,c; units *R_s, "
+                            "*d); repeat for the Cartesian product, the warm-start chain runs along the last key")
+    sweep.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_sweep)")
+    sweep.add_argument("--processes", type=int, default=1, metavar="N",
+                       help="N chains in N processes (contiguous chunks of the cases; default 1)")
+    sweep.add_argument("--cold", action="store_true", help="solve every case from rest")
+    sweep.add_argument("--petsc", help="raw PETSc options")
+    sweep.add_argument("--quiet", action="store_true", help="no progress lines")
+    coul = sub.add_parser("coulomb", parents=[common],
+                          help="rate-independent narrow-band model (Unger et al. 2004) for the scene's surface "
+                               "pressure and outer radius: switch height, coexistence range; writes "
+                               "DIR/coulomb.{json,csv,png}")
+    coul.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_coulomb)")
+    coul.add_argument("--heights", default="0.1:1.5:0.01", metavar="VALUES",
+                      help="H/R_s of the scan, a:b:step or a,b,c (default 0.1:1.5:0.01)")
+    coul.add_argument("--quiet", action="store_true", help="no progress lines")
     sub.add_parser("show", parents=[common], help="print the resolved scene and derived numbers")
     return parser
 
@@ -78,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args, extra = parser.parse_known_args(argv)
     # PETSc users write options as they are: fem-couette solve SCENE -snes_monitor -snes_linesearch_type l2
-    if extra and (args.command == "show" or any(t.startswith("--") for t in extra) or not extra[0].startswith("-")):
+    if extra and (args.command in ("show", "coulomb") or any(t.startswith("--") for t in extra)
+                  or not extra[0].startswith("-")):
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     if extra:
         args.petsc = " ".join(filter(None, [getattr(args, "petsc", None), shlex.join(extra)]))
@@ -96,14 +119,24 @@ def main(argv: list[str] | None = None) -> int:
 
         comm = MPI.COMM_WORLD
         rank = comm.rank
-        suffix = {"spinup": "_spinup", "converge": "_convergence"}.get(args.command, "")
+        suffix = {"spinup": "_spinup", "converge": "_convergence", "sweep": "_sweep",
+                  "coulomb": "_coulomb"}.get(args.command, "")
         out = args.out or Path("runs") / (scene.name + suffix)
+        if args.command == "sweep":
+            from . import sweep
+
+            vary = [sweep.parse_vary(text, scene) for text in args.vary]
+            cases = sweep.plan(scene, vary, not args.cold, args.processes)  # every case valid, before any work
         check_output_folder(out)
 
         def log(message):
             if rank == 0 and not args.quiet:
                 print(message, flush=True)
 
+        if args.command == "sweep":
+            return _sweep(args, scene, vary, len(cases), comm, out, log)
+        if args.command == "coulomb":
+            return _coulomb(args, scene, comm, out, log)
         if args.command == "converge":
             return _converge(args, scene, comm, out, log)
         if args.command == "spinup":
@@ -156,6 +189,50 @@ def _converge(args, scene, comm, out, log) -> int:
             log(f"{name}: {ref['value']:.6g} +- {ref['error'] if ref['error'] is not None else float('nan'):.2g} "
                 f"({ref['source']}" + (f", observed order {order:.2f})" if order else ")"))
     log(f"-> {out}")
+    return 0
+
+
+def _sweep(args, scene, vary, total, comm, out, log) -> int:
+    from . import sweep
+
+    try:
+        rows = sweep.run(scene, vary, out, processes=args.processes, warm=not args.cold, comm=comm, log=log)
+    except sweep.Interrupted as err:
+        return _fail(comm.rank, err, EXIT_INTERRUPTED)
+    failed = [row for row in rows if not row["converged"]]
+    iterations = sum(row["newton_iterations"] or 0 for row in rows)
+    log(f"{scene.name}: {len(rows)} cases, {len(rows) - len(failed)} converged, {iterations} Newton iterations, "
+        f"{sum(row['wall_s'] or 0 for row in rows):.1f} s of solves -> {out}/sweep.csv, sweep.json, sweep.xdmf")
+    if failed:
+        first = failed[0]
+        values = ", ".join(f"{k}={v}" for k, v in first["values"].items())
+        return _fail(comm.rank, f"{len(failed)} of {total} cases did not converge (first: case {first['index']}, "
+                                f"{values}: {(first['diagnosis'] or '')[:300]}); see {out / 'sweep.csv'}",
+                     EXIT_CONVERGENCE)
+    return 0
+
+
+def _coulomb(args, scene, comm, out, log) -> int:
+    from . import sweep
+
+    heights = sweep.parse_values(args.heights, f"--heights {args.heights}")
+    if any(not h > 0 for h in heights):
+        raise SceneError(f"--heights {args.heights}: H/R_s must be positive")
+    study = sweep.coulomb_study(scene, heights, out, comm, log=log)
+    low_high = study["coexistence"]
+    switch = study["switch_height"]
+
+    def say(message):  # the answer, printed even with --quiet
+        if comm.rank == 0:
+            print(message, flush=True)
+
+    say(f"{scene.name}: switch height H/R_s = {switch:.6f}" if switch is not None else
+        f"{scene.name}: no switch height ({study['note']})")
+    say(f"coexistence of open and closed minima: {low_high['low']:.6f} < H/R_s < {low_high['high']:.6f}"
+        if low_high and low_high["low"] < low_high["high"] else f"no coexistence range ({study['note']})")
+    say(f"scene H/R_s = {study['height_ratio']:.4f}: the {study['selected']} band is selected "
+        f"(p_surface / (phi rho_s g R_s) = {study['surface_pressure']:.4g}, R_o/R_s = {study['outer_radius']:.4g}) "
+        f"-> {out}/coulomb.json, coulomb.csv, coulomb.png")
     return 0
 
 
