@@ -93,6 +93,12 @@ def _parser() -> argparse.ArgumentParser:
                       help="H/R_s of the scan, a:b:step or a,b,c (default 0.1:1.5:0.01)")
     coul.add_argument("--quiet", action="store_true", help="no progress lines")
     sub.add_parser("show", parents=[common], help="print the resolved scene and derived numbers")
+    rep = sub.add_parser("reproduce", help="every result of Jop, PRE 77, 032301 (2008): sweeps, figures, "
+                                           "OUT/REPORT.md (resumable: the sweeps are stored under OUT/sweeps)")
+    rep.add_argument("--out", type=Path, default=Path("paper"), help="output folder (default paper/)")
+    rep.add_argument("--quick", action="store_true", help="coarse P1 mesh, few cases, no error bars (CI, < 3 min)")
+    rep.add_argument("--processes", type=int, default=2, help="sweep worker processes (default 2)")
+    rep.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 
 
@@ -109,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
 
     rank = 0
     try:
+        if args.command == "reproduce":
+            return _reproduce(args)
         scene = _scene(args)
         if args.command == "show":
             print(json.dumps({"scene": scene.to_dict(), "derived": derived_numbers(scene)}, indent=2,
@@ -163,6 +171,27 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(rank, err, EXIT_CONVERGENCE)
     except OSError as err:
         return _fail(rank, f"{err.strerror or err}: {err.filename or ''}".rstrip(": "), EXIT_INPUT)
+
+
+def _reproduce(args) -> int:
+    from . import reproduce
+    from ._backend import MPI
+
+    if args.processes < 1:
+        raise SceneError(f"--processes {args.processes}: must be at least 1")
+    check_output_folder(args.out)
+    rank = MPI.COMM_WORLD.rank
+
+    def log(message):
+        if rank == 0 and not args.quiet:
+            print(message, flush=True)
+
+    results = reproduce.run(args.out, quick=args.quick, processes=args.processes, log=log)
+    t = results["transition"]["0.16"]
+    fine = t[max(k for k in t if k.startswith("L"))]
+    log(f"transition at 0.16 rad/s: omega_p = 0.5 at H/R_s = {fine['centre']}, width {fine['width']}; "
+        f"-> {args.out / 'REPORT.md'}")
+    return 0
 
 
 def _converge(args, scene, comm, out, log) -> int:

@@ -15,7 +15,7 @@ from ._backend import MPI, dolfinx
 def _extent(mesh) -> np.ndarray:
     x = mesh.geometry.x[:, :2]
     local = x.max(axis=0) if len(x) else np.full(2, -np.inf)
-    return np.array(mesh.comm.allreduce(local, op=MPI.MAX))
+    return np.array([mesh.comm.allreduce(float(v), op=MPI.MAX) for v in local])
 
 
 def transfer(source: dolfinx.fem.Function, target: dolfinx.fem.Function) -> None:

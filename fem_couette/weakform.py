@@ -26,9 +26,16 @@ def strain_rate_squared(omega, r):
 
 
 def hydrostatic_pressure(mesh, volume_fraction, grain_density, gravity, fill_height, surface_pressure=0.0):
-    """P = phi rho_s g (H - z) + p_surface."""
+    """P = phi rho_s g (H - z) + p_surface.
+
+    The numbers enter as Constants, not literals, so that the compiled kernels do not depend on them: a sweep in
+    H (or in the material) reuses one compilation instead of ~2 s of JIT per case.
+    """
     z = ufl.SpatialCoordinate(mesh)[1]
-    return volume_fraction * grain_density * gravity * (fill_height - z) + surface_pressure
+    weight = dolfinx.fem.Constant(mesh, float(volume_fraction * grain_density * gravity))
+    top = dolfinx.fem.Constant(mesh, float(fill_height))
+    surface = dolfinx.fem.Constant(mesh, float(surface_pressure))
+    return weight * (top - z) + surface
 
 
 @dataclass

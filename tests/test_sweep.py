@@ -357,12 +357,7 @@ def _cli(*args, cwd=ROOT, mpi=0, timeout=600, check=True):
 
 
 @pytest.mark.skipif(not MPIEXEC.exists(), reason="the venv has no mpiexec (the mpich wheel provides it)")
-@pytest.mark.parametrize("mode", [
-    "cold",
-    pytest.param("warm", marks=pytest.mark.xfail(
-        strict=True, reason="fem_couette.transfer._extent reduces a numpy array with comm.allreduce(op=MPI.MAX), "
-                            "which raises in parallel: no warm start works under mpiexec until it is fixed")),
-])
+@pytest.mark.parametrize("mode", ["cold", "warm"])
 def test_mpiexec_equals_serial(reference, cold, tmp_path, mode):
     ref_rows = reference[1] if mode == "warm" else cold[1]
     out = tmp_path / "mpi"

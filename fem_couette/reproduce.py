@@ -1,0 +1,489 @@
+"""``fem-couette reproduce``: every result of Jop, PRE 77, 032301 (2008), with error bars, and a report.
+
+Sweeps (fem_couette.sweep, warm-started, resumable under OUT/sweeps) in H/R_s at Omega_0 = 0.16 and 3.2 rad/s,
+increasing and decreasing; the same sweeps near the transition on the mesh refined once (h/2), whose
+difference from the default mesh is the discretisation error bar of every number taken from them; the
+paper's own grid (uniform P1 72 x 72) for comparison; widths against Omega_0; the R_s-scaling claim; the
+rate-independent companion (fem_couette.coulomb). Figures (PNG + PDF) and OUT/REPORT.md are written from
+the computed numbers only; OUT/reproduction.json holds them all.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import coulomb, figures
+from .analysis import CLOSED_ABOVE, OPEN_BELOW
+from .convergence import refined
+from .scene import Scene, load_scene, replace
+
+PAPER = {  # Jop (2008) as summarised in ../shared/REFERENCES.md
+    "transition_height": 0.70, "exponent": 0.38, "open_case": 105 / 180, "transition_case": 126.5 / 180,
+    "closed_case": 130 / 180,
+}
+FIG2D_HEIGHTS = [0.39, 0.5, 0.59, 0.63, 0.66, 0.700, 0.706, 0.714, 0.73, 0.78, 0.84]
+
+
+def _grid(a: float, b: float, step: float) -> list[float]:
+    return [round(v, 6) for v in np.arange(a, b + step / 2, step)]
+
+
+@dataclass
+class Plan:
+    """What the reproduction runs. ``levels``: refinement levels (h / 2^level) of the error bars."""
+
+    heights: list[float]
+    refined_heights: list[float]
+    width_rates: list[float]
+    limit_rates: list[float]
+    levels: tuple[int, ...] = (0, 1)
+    rates: tuple[float, float] = (0.16, 3.2)
+    base_changes: dict = field(default_factory=dict)
+    paper_grid: bool = True
+    map_level: int = 1
+    coulomb_heights: int = 40
+
+    @classmethod
+    def full(cls) -> Plan:
+        return cls(heights=sorted(set(_grid(0.39, 0.66, 0.03) + _grid(0.68, 0.76, 0.005) + [0.78, 0.81, 0.84])),
+                   refined_heights=_grid(0.68, 0.76, 0.01),
+                   width_rates=[0.01, 0.03, 0.1, 0.16, 0.3, 1.0, 3.2], limit_rates=[1e-3])
+
+    @classmethod
+    def quick(cls) -> Plan:
+        """Coarse P1 mesh, one level: the qualitative results in well under 3 minutes (CI)."""
+        return cls(heights=[0.5, 0.62, 0.68, 0.70, 0.72, 0.74, 0.78, 0.84], refined_heights=[],
+                   width_rates=[0.05, 0.16, 0.5, 1.6], limit_rates=[], levels=(0,), paper_grid=False, map_level=0,
+                   coulomb_heights=8,
+                   base_changes={"mesh.size": 16.0, "mesh.disc_edge_size": 2.0, "mesh.band_size": 8.0,
+                                 "mesh.surface_size": 8.0, "solver.degree": 1})
+
+
+# ---- pure analysis of sweep rows -------------------------------------------------------------------------
+
+def crossing(h: np.ndarray, y: np.ndarray, level: float) -> float | None:
+    """First H where y rises through ``level`` (linear interpolation between samples)."""
+    for k in range(len(h) - 1):
+        if y[k] < level <= y[k + 1]:
+            return float(h[k] + (level - y[k]) * (h[k + 1] - h[k]) / (y[k + 1] - y[k]))
+    return None
+
+
+def transition(rows: list[dict]) -> dict:
+    """Start (omega_p = 0.03), centre (0.5), end (0.97) and width of the open-closed transition in H/R_s."""
+    rows = sorted((r for r in rows if r["converged"]), key=lambda r: r["height_ratio"])
+    h = np.array([r["height_ratio"] for r in rows])
+    wp = np.array([r["precession"] for r in rows])
+    out = {"start": crossing(h, wp, OPEN_BELOW), "centre": crossing(h, wp, 0.5), "end": crossing(h, wp, CLOSED_ABOVE)}
+    out["width"] = out["end"] - out["start"] if out["start"] is not None and out["end"] is not None else None
+    steps = np.diff(wp)
+    out["largest_decrease"] = float(max(0.0, -steps.min())) if len(steps) else 0.0
+    out["largest_step"] = float(steps.max()) if len(steps) else 0.0
+    return out
+
+
+def hysteresis(increasing: list[dict], decreasing: list[dict]) -> float:
+    """max |omega_p(up) - omega_p(down)| over the heights both sweeps solved."""
+    down = {round(r["height_ratio"], 6): r["precession"] for r in decreasing if r["converged"]}
+    diffs = [abs(r["precession"] - down[round(r["height_ratio"], 6)]) for r in increasing
+             if r["converged"] and round(r["height_ratio"], 6) in down]
+    return float(max(diffs)) if diffs else math.nan
+
+
+def power_law(x, y) -> dict:
+    """Least squares of log y = log A + alpha log x; alpha's standard error from the fit's covariance."""
+    x, y = np.log(np.asarray(x, dtype=float)), np.log(np.asarray(y, dtype=float))
+    if len(x) > 2:
+        (alpha, log_a), cov = np.polyfit(x, y, 1, cov=True)
+        error = float(math.sqrt(cov[0, 0]))
+    else:
+        alpha, log_a = np.polyfit(x, y, 1)
+        error = math.nan
+    return {"exponent": float(alpha), "prefactor": float(math.exp(log_a)), "fit_error": error}
+
+
+def difference(fine, coarse):
+    return abs(fine - coarse) if fine is not None and coarse is not None else None
+
+
+# ---- the run ---------------------------------------------------------------------------------------------
+
+def base_scene(plan: Plan) -> Scene:
+    """The paper's model: the default scene (R_s = 180 d, glass beads, 0.16 rad/s) with the centripetal term."""
+    return load_scene(None, {"name": "reproduce", "physics.centripetal_pressure": True, **plan.base_changes})
+
+
+def torque_ratio(row: dict, base: Scene) -> float:
+    """T / (2 pi mu_s P_bottom R_s^3) of a sweep row (P_bottom = phi rho_s g H)."""
+    m, g = base.material, base.geometry
+    p_bottom = m.volume_fraction * m.grain_density * base.drive.gravity * row["height_ratio"] * g.disc_radius
+    return row["torque"] / (2 * math.pi * m.mu_s * p_bottom * g.disc_radius**3)
+
+
+def _height(scene: Scene, ratio: float) -> float:
+    return ratio * scene.geometry.disc_radius
+
+
+def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
+    """Everything: sweeps, figures, OUT/REPORT.md and OUT/reproduction.json."""
+    from . import sweep
+    from .io import write_json
+
+    t_start = time.perf_counter()
+    plan = Plan.quick() if quick else Plan.full()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = base_scene(plan)
+    Rs = base.geometry.disc_radius
+    data = {"plan": plan.__dict__, "sweeps": {}}
+
+    def sweep_rows(name, scene, key, values):
+        rows = sweep.run(scene, [(key, values)], out / "sweeps" / name, processes=processes, log=log)
+        data["sweeps"][name] = rows
+        return rows
+
+    heights = [_height(base, h) for h in plan.heights]
+    for level in plan.levels:
+        for rate in plan.rates:
+            scene = replace(refined(base, level), **{"drive.disc_angular_velocity": rate})
+            values = heights if level == 0 else [_height(base, h) for h in plan.refined_heights]
+            sweep_rows(f"H_up_{rate:g}_L{level}", scene, "geometry.fill_height", values)
+            if level == 0:
+                sweep_rows(f"H_down_{rate:g}_L{level}", scene, "geometry.fill_height", values[::-1])
+    if plan.paper_grid:
+        grid = replace(base, **{"mesh.kind": "uniform", "mesh.cells": [72, 72], "solver.degree": 1})
+        sweep_rows("H_up_0.16_paper_grid", grid, "geometry.fill_height",
+                   [_height(base, h) for h in plan.heights if 0.6 <= h <= 0.8])
+    for ratio in (0.5, 0.84):
+        for level in plan.levels:
+            scene = replace(refined(base, level), **{"geometry.fill_height": _height(base, ratio)})
+            rates = sorted(plan.width_rates + (plan.limit_rates if ratio == 0.5 else []))
+            sweep_rows(f"rate_{ratio:g}_L{level}", scene, "drive.disc_angular_velocity", rates)
+    sweep_rows("fig2d", base, "geometry.fill_height", [_height(base, h) for h in FIG2D_HEIGHTS])
+    if log:
+        log(f"sweeps done in {time.perf_counter() - t_start:.0f} s")
+
+    results = analyse(data, plan, base)
+    results.update(single_solves(base, plan, results, log))
+    results["coulomb"] = coulomb_companion(base, plan)
+    results["wall_s"] = time.perf_counter() - t_start
+    # figures, report and numbers are staged and moved into place only when all are complete
+    import os
+    import shutil
+
+    from .io import replace_directory
+
+    staging = out / ".staging"
+    shutil.rmtree(staging, ignore_errors=True)
+    (staging / "figures").mkdir(parents=True)
+    paths = draw(data, results, plan, base, out, staging / "figures")
+    results["figures"] = [str(Path("figures") / p.name) for p in paths]
+    write_json(staging / "reproduction.json", {"results": results, "sweeps": data["sweeps"]})
+    (staging / "REPORT.md").write_text(report(results, plan, quick))
+    replace_directory(staging / "figures", out / "figures")
+    for name in ("reproduction.json", "REPORT.md"):
+        os.replace(staging / name, out / name)
+    staging.rmdir()
+    if log:
+        log(f"reproduction done in {time.perf_counter() - t_start:.0f} s -> {out}")
+    return results
+
+
+def analyse(data: dict, plan: Plan, base: Scene) -> dict:
+    s = data["sweeps"]
+    res = {"transition": {}, "hysteresis": {}, "exponent": {}}
+    finest = max(plan.levels)
+    for rate in plan.rates:
+        coarse = transition(s[f"H_up_{rate:g}_L0"])
+        fine = transition(s[f"H_up_{rate:g}_L{finest}"]) if finest else coarse
+        res["transition"][f"{rate:g}"] = {
+            "L0": coarse, f"L{finest}": fine,
+            "error": {k: difference(fine[k], coarse[k]) for k in ("start", "centre", "end", "width")} if finest else {}}
+        res["hysteresis"][f"{rate:g}"] = hysteresis(s[f"H_up_{rate:g}_L0"], s[f"H_down_{rate:g}_L0"])
+    if plan.paper_grid:
+        res["transition"]["0.16 paper grid"] = transition(s["H_up_0.16_paper_grid"])
+    for ratio, key in ((0.5, "surface_width"), (0.84, "axis_width")):
+        fits = {}
+        for level in plan.levels:
+            rows = [r for r in s[f"rate_{ratio:g}_L{level}"] if r["converged"] and r[key]
+                    and r["values"]["drive.disc_angular_velocity"] in plan.width_rates]
+            rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
+            fits[level] = power_law([r["values"]["drive.disc_angular_velocity"] / rate_unit for r in rows],
+                                    [r[key] for r in rows])
+        best = fits[finest]
+        mesh_error = abs(best["exponent"] - fits[0]["exponent"]) if finest else math.nan
+        uncertainty = math.sqrt(best["fit_error"] ** 2 + (mesh_error if finest else 0.0) ** 2)
+        res["exponent"][f"{ratio:g}"] = {**best, "mesh_error": mesh_error, "uncertainty": uncertainty,
+                                         "L0": fits[0], "quantity": key}
+    open_rows = [r for r in s["fig2d"] if r["converged"] and r["regime"] == "open" and r["surface_centre"]]
+    res["fenistein"] = [{"height_ratio": r["height_ratio"], "ours": 1 - r["surface_centre"],
+                         "law": r["height_ratio"] ** 2.5} for r in open_rows]
+    for rate in plan.rates:  # Fig. 4 trend: widths grow with H (open, surface) ...
+        rows = [r for r in s[f"H_up_{rate:g}_L0"] if r["converged"]]
+        w = [r["surface_width"] for r in rows if r["regime"] == "open" and r["surface_width"]]
+        res.setdefault("width_trend", {})[f"{rate:g}"] = {
+            "open_surface_width_first_last": [w[0], w[-1]] if w else None,
+            "open_surface_width_monotone": bool(np.all(np.diff(w) > 0)) if len(w) > 1 else None}
+    rows16 = {round(r["height_ratio"], 6): r for r in s["H_up_0.16_L0"] if r["converged"]}
+    rows32 = {round(r["height_ratio"], 6): r for r in s["H_up_3.2_L0"] if r["converged"]}
+    common = [h for h in rows16 if h in rows32 and rows16[h]["surface_width"] and rows32[h]["surface_width"]
+              and rows16[h]["regime"] == "open"]
+    res["broadening"] = {"mean surface width ratio 3.2/0.16 (open heights)":
+                         float(np.mean([rows32[h]["surface_width"] / rows16[h]["surface_width"] for h in common]))
+                         if common else None}
+    return res
+
+
+def _scaled(scene: Scene, factor: float, rate: float, centripetal: bool) -> Scene:
+    """The scene with every length except d multiplied by ``factor`` and Omega_0 by factor^(1/2)."""
+    g, m = scene.geometry, scene.mesh
+    changes = {"geometry.disc_radius": g.disc_radius * factor, "geometry.outer_radius": g.outer_radius * factor,
+               "geometry.fill_height": 0.5 * g.disc_radius * factor,
+               "drive.disc_angular_velocity": rate * math.sqrt(factor), "physics.centripetal_pressure": centripetal}
+    if m.kind == "graded":
+        changes.update({f"mesh.{k}": getattr(m, k) * factor for k in
+                        ("size", "disc_edge_size", "disc_edge_zone", "band_size", "band_zone", "surface_size",
+                         "surface_zone")})
+    return replace(scene, **changes)
+
+
+def single_solves(base: Scene, plan: Plan, results: dict, log=None) -> dict:
+    """Fig. 2a-c maps, the scaling claim, and the causes tested at the transition centre."""
+    from . import solve
+    from .sampling import grid
+
+    out = {"maps": [], "scaling": {}, "causes": {}}
+    rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
+    map_scene = refined(base, plan.map_level)
+    for label, ratio in (("open", PAPER["open_case"]), ("transition", PAPER["transition_case"]),
+                         ("closed", PAPER["closed_case"])):
+        sol = solve(replace(map_scene, **{"geometry.fill_height": _height(base, ratio)}))
+        r, z, f = sol.qoi["_grid"]
+        out["maps"].append({"label": f"H = {ratio * 180:g} d (H/R_s = {ratio:.3f}): {sol.qoi['regime']}, "
+                                     f"omega_p = {sol.qoi['precession']:.3f}",
+                            "r": (r / base.geometry.disc_radius).tolist(), "z": (z / base.geometry.disc_radius).tolist(),
+                            "field": f.tolist(), "contours": list(sol.qoi["band_contours"].values()),
+                            "rate_unit": rate_unit, "precession": sol.qoi["precession"], "regime": sol.qoi["regime"],
+                            "height_ratio": ratio})
+    # Scaling: lengths / R_s and Omega_0 / R_s^(1/2) leave the model without the centripetal term invariant
+    rr, zz = np.linspace(0, 1.5, 61), np.linspace(0, 0.5, 21)
+    for rate, centripetal in ((0.16, False), (3.2, True)):
+        sols = [solve(_scaled(base, factor, rate, centripetal)) for factor in (1.0, 2.0)]
+        fields = [grid(s.omega, rr * s.scene.geometry.disc_radius, zz * s.scene.geometry.disc_radius)
+                  / s.scene.drive.disc_angular_velocity for s in sols]
+        q = [s.qoi for s in sols]
+        out["scaling"][f"Omega_0 = {rate:g} rad/s, centripetal {'on' if centripetal else 'off'}"] = {
+            "max |Omega/Omega_0 difference|": float(np.nanmax(np.abs(fields[0] - fields[1]))),
+            "surface centre R_s=180d, 360d": [x["surface_band"]["centre/R_s"] for x in q],
+            "surface width R_s=180d, 360d": [x["surface_band"]["width/R_s"] for x in q],
+            "torque ratio R_s=180d, 360d": [x["torque"]["reaction/(2 pi mu_s P_bottom R_s^3)"] for x in q]}
+    # Causes, at our transition centre (0.16 rad/s)
+    centre = results["transition"]["0.16"][f"L{max(plan.levels)}"]["centre"]
+    if centre is not None:
+        at = replace(base, **{"geometry.fill_height": _height(base, centre)})
+        cases = {"as in the sweeps (eps 1e-4 Omega_0, R_o 1.5 R_s, phi 0.6)": {},
+                 "regularisation eps = 1e-5 Omega_0": {"physics.regularisation_size": 1e-5},
+                 "outer radius R_o = 1.25 R_s": {"geometry.outer_radius": 1.25 * base.geometry.disc_radius},
+                 "volume fraction phi = 0.62": {"material.volume_fraction": 0.62},
+                 "mesh h/2": None,
+                 "paper grid (uniform P1 72 x 72)": {"mesh.kind": "uniform", "mesh.cells": [72, 72], "solver.degree": 1}}
+        for label, changes in cases.items():
+            scene = refined(at, 1) if changes is None else replace(at, **changes)
+            out["causes"][label] = solve(scene).qoi["precession"]
+        out["causes_height"] = centre
+    return out
+
+
+def coulomb_companion(base: Scene, plan: Plan) -> dict:
+    g = base.geometry
+    p = base.physics.surface_pressure / (base.material.volume_fraction * base.material.grain_density
+                                         * base.drive.gravity * g.disc_radius)
+    ro = g.outer_radius / g.disc_radius
+    low, high = coulomb.coexistence(p, ro)
+    switch = coulomb.switch_height(p, ro, coexistence_range=(low, high))
+    bands = []
+    for h in FIG2D_HEIGHTS:
+        band = coulomb.selected(h, p, ro)
+        bands.append({"height_ratio": h, "branch": band.branch, "r": band.r.tolist(), "z": band.z.tolist(),
+                      "end": band.end})
+    half = coulomb.open_band(0.5, p, ro)
+    return {"coexistence": [low, high], "switch_height": switch, "bands": bands,
+            "open_0.5": {"surface_centre": half.end, "torque_ratio": half.torque_ratio}}
+
+
+def draw(data: dict, res: dict, plan: Plan, base: Scene, out: Path, folder: Path) -> list[Path]:
+    """All figures into ``folder`` (band contours read from OUT's stored fig2d cases)."""
+    import json
+
+    s = data["sweeps"]
+    paths = figures.omega_maps(res["maps"], folder / "fig2abc_omega_maps")
+    bands = []
+    for row in s["fig2d"]:
+        if row["converged"]:
+            case = Path(row["case_dir"])
+            case = case if case.is_absolute() else out / "sweeps" / "fig2d" / case
+            qoi = json.loads((case / "results.json").read_text())["qoi"]
+            bands.append({"height_ratio": row["height_ratio"], "regime": row["regime"],
+                          "contours": [c for c in qoi["band_contours"].values() if c["r/R_s"]]})
+    paths += figures.band_positions(bands, folder / "fig2d_band_positions", fenistein=True,
+                                    coulomb=res["coulomb"]["bands"])
+    curves = []
+    finest = max(plan.levels)
+    for rate in plan.rates:
+        names = [(f"H_up_{rate:g}_L0", "o-", "increasing H"), (f"H_down_{rate:g}_L0", "x--", "decreasing H")]
+        if finest:
+            names.append((f"H_up_{rate:g}_L{finest}", "s-", "mesh h/2"))
+        for name, style, label in names:
+            rows = sorted((r for r in s[name] if r["converged"]), key=lambda r: r["height_ratio"])
+            curves.append({"label": f"Omega_0 = {rate:g} rad/s, {label}", "style": style,
+                           "height_ratio": [r["height_ratio"] for r in rows],
+                           "precession": [r["precession"] for r in rows]})
+    if "H_up_0.16_paper_grid" in s:
+        rows = sorted((r for r in s["H_up_0.16_paper_grid"] if r["converged"]), key=lambda r: r["height_ratio"])
+        curves.append({"label": "0.16 rad/s, paper's grid (uniform P1 72 x 72)", "style": "^:",
+                       "height_ratio": [r["height_ratio"] for r in rows], "precession": [r["precession"] for r in rows]})
+    paths += figures.precession(curves, folder / "fig3_precession", coulomb=res["coulomb"])
+    panels = []
+    for rate, colour in zip(plan.rates, ("tab:blue", "tab:red")):
+        rows = sorted((r for r in s[f"H_up_{rate:g}_L0"] if r["converged"]), key=lambda r: r["height_ratio"])
+        t = res["transition"][f"{rate:g}"]["L0"]
+        panels.append({"label": f"Omega_0 = {rate:g} rad/s", "colour": colour,
+                       "height_ratio": [r["height_ratio"] for r in rows],
+                       "surface_width": [r["surface_width"] for r in rows],
+                       "axis_width": [r["axis_width"] for r in rows],
+                       "zone": (t["start"], t["end"]) if t["start"] is not None and t["end"] is not None else None})
+    paths += figures.widths(panels, folder / "fig4_widths")
+    rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
+    series = []
+    for ratio, colour in ((0.5, "tab:blue"), (0.84, "tab:red")):
+        e = res["exponent"][f"{ratio:g}"]
+        rows = [r for r in s[f"rate_{ratio:g}_L{finest}"] if r["converged"] and r[e["quantity"]]
+                and r["values"]["drive.disc_angular_velocity"] in plan.width_rates]
+        series.append({"label": f"H/R_s = {ratio:g} ({e['quantity'].replace('_', ' ')})", "colour": colour,
+                       "rate": [r["values"]["drive.disc_angular_velocity"] / rate_unit for r in rows],
+                       "width": [r[e["quantity"]] for r in rows], "fit": e})
+    paths += figures.widths_against_rate(series, folder / "fig5_widths_rate")
+    rows = sorted((r for r in s[f"rate_0.5_L{finest}"] if r["converged"] and r["surface_centre"]),
+                  key=lambda r: r["values"]["drive.disc_angular_velocity"])
+    c = res["coulomb"]["open_0.5"]
+    paths += figures.coulomb_limit({
+        "height_ratio": 0.5, "rate": [r["values"]["drive.disc_angular_velocity"] / rate_unit for r in rows],
+        "centre": [r["surface_centre"] for r in rows], "torque": [torque_ratio(r, base) for r in rows],
+        "coulomb_centre": c["surface_centre"], "coulomb_torque": c["torque_ratio"]}, folder / "coulomb_limit")
+    return paths
+
+
+# ---- the report ------------------------------------------------------------------------------------------
+
+def _f(x, fmt=".4f"):
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def report(res: dict, plan: Plan, quick: bool) -> str:
+    finest = max(plan.levels)
+    fine = f"L{finest}"
+    t16, t32 = res["transition"]["0.16"], res["transition"]["3.2"]
+    e16 = t16.get("error", {})
+    resolution = ("graded P2 mesh refined once (h/2; error bar = difference from the default mesh)" if finest
+                  else "coarse P1 mesh (--quick: no error bars)")
+    default = "coarse P1 mesh" if quick else "default graded P2 mesh, eps = 1e-4 Omega_0"
+    rows = []
+
+    def row(claim, paper, ours, used, verdict):
+        rows.append(f"| {claim} | {paper} | {ours} | {used} | {verdict} |")
+
+    c16 = t16[fine]
+    row("Transition height (omega_p = 0.5), 0.16 rad/s", f"~{PAPER['transition_height']:.2f}",
+        f"{_f(c16['centre'])} +- {_f(e16.get('centre'))}", resolution,
+        "agrees to 0.01" if c16["centre"] and abs(c16["centre"] - PAPER["transition_height"]) <= 0.01
+        else f"differs by {_f(c16['centre'] - PAPER['transition_height'] if c16['centre'] else None, '+.4f')}")
+    row("Transition width (0.03 < omega_p < 0.97), 0.16 rad/s",
+        "narrow; 126.5 d (0.703) intermediate, 130 d (0.722) closed",
+        f"{_f(c16['start'])} to {_f(c16['end'])}: {_f(c16['width'])} +- {_f(e16.get('width'))}", resolution,
+        _width_verdict(res, c16))
+    if "0.16 paper grid" in res["transition"]:
+        pg = res["transition"]["0.16 paper grid"]
+        row("... on the paper's grid (uniform P1 72 x 72)", "-",
+            f"centre {_f(pg['centre'])}, width {_f(pg['width'])}", "uniform P1 72 x 72",
+            "the coarse grid shifts and widens the transition" if pg["width"] and c16["width"]
+            and pg["width"] > c16["width"] else "see Fig. 3")
+    row("Continuity (largest omega_p step between neighbouring heights)", "continuous",
+        f"{_f(c16['largest_step'], '.3f')} (0.16), {_f(t32[fine]['largest_step'], '.3f')} (3.2)",
+        f"H steps {_step(plan)}", "continuous at this sampling" if c16["largest_step"] < 0.5 else "jump")
+    row("omega_p monotone in H (largest decrease)", "rising", f"{_f(c16['largest_decrease'], '.2g')}", resolution,
+        "monotone" if c16["largest_decrease"] <= 1e-3 else "not monotone")
+    row("No hysteresis (max |omega_p up - down|)", "none",
+        f"{_f(res['hysteresis']['0.16'], '.2g')} (0.16), {_f(res['hysteresis']['3.2'], '.2g')} (3.2)",
+        f"{default}, warm-started sweeps both ways", "none" if res["hysteresis"]["0.16"] < 1e-3 else "hysteresis")
+    c32 = t32[fine]
+    row("Broader transition at 3.2 rad/s", "broader", f"width {_f(c32['width'])} vs {_f(c16['width'])}; "
+        f"centre {_f(c32['centre'])}", resolution,
+        "broader" if c32["width"] and c16["width"] and c32["width"] > c16["width"] else "not broader")
+    fen = res["fenistein"]
+    if fen:
+        dev = max(abs(f["ours"] - f["law"]) for f in fen)
+        row("Open band surface position vs (H/R_s)^(5/2) (Fenistein 2004)", "follows the law",
+            "; ".join(f"{f['height_ratio']:.2f}: {f['ours']:.3f} vs {f['law']:.3f}" for f in fen),
+            default, f"max deviation {dev:.3f} R_s")
+    wt = res["width_trend"]["0.16"]
+    row("Open surface width grows with H", "grows", f"{_f((wt['open_surface_width_first_last'] or [None])[0])} -> "
+        f"{_f((wt['open_surface_width_first_last'] or [None, None])[-1])}", default,
+        "grows" if wt["open_surface_width_monotone"] else "not monotone")
+    b = res["broadening"]["mean surface width ratio 3.2/0.16 (open heights)"]
+    row("Bands broader at 3.2 rad/s", "broader", f"surface width ratio {_f(b, '.3f')}", default,
+        "broader" if b and b > 1 else "not broader")
+    for ratio in ("0.5", "0.84"):
+        e = res["exponent"][ratio]
+        row(f"Width exponent alpha (W ~ Omega_0^alpha), H/R_s = {ratio}", f"{PAPER['exponent']}",
+            f"{e['exponent']:.3f} +- {_f(e['uncertainty'], '.3f')} (fit {_f(e['fit_error'], '.3f')}, mesh "
+            f"{_f(e['mesh_error'], '.3f')})", resolution,
+            "agrees" if abs(e["exponent"] - PAPER["exponent"]) <= 2 * e["uncertainty"]
+            else f"differs by {e['exponent'] - PAPER['exponent']:+.3f}")
+    a = res["exponent"]["0.5"]["exponent"]
+    for label, sc in res["scaling"].items():
+        row(f"R_s scaling (lengths / R_s, Omega_0 / R_s^(1/2)), {label}", "invariant without centripetal term",
+            f"max field difference {sc['max |Omega/Omega_0 difference|']:.2g} Omega_0; width "
+            f"{sc['surface width R_s=180d, 360d'][0]:.4f} vs {sc['surface width R_s=180d, 360d'][1]:.4f}",
+            "R_s = 180 d and 360 d, geometrically similar meshes",
+            "invariant" if sc["max |Omega/Omega_0 difference|"] < 1e-3 else "broken by the centripetal term"
+            if "on" in label else "NOT invariant")
+    row("W / R_s^beta, beta = 1 - alpha/2", "beta = 1 - alpha/2", f"beta = {1 - a / 2:.3f} from our alpha", "-",
+        "follows from the invariance above")
+    co = res["coulomb"]
+    row("Coulomb limit (Unger 2004): open/closed switch, coexistence", "-",
+        f"switch {co['switch_height']:.4f}; both stable {co['coexistence'][0]:.4f}-{co['coexistence'][1]:.4f}",
+        "polygon N=200/400 + shooting", "FEM centre at 0.16 rad/s: " + _f(c16["centre"]))
+    causes = "\n".join(f"| {k} | {_f(v, '.4f')} |" for k, v in res["causes"].items())
+    return f"""# Reproduction of Jop, PRE 77, 032301 (2008){' (--quick: coarse mesh, qualitative only)' if quick else ''}
+
+Written by `fem-couette reproduce{' --quick' if quick else ''}` in {res['wall_s']:.0f} s; every number below is
+computed by it (`reproduction.json` holds them all, the figures are in `figures/`).
+
+| claim | paper | ours | mesh / regularisation | verdict |
+|---|---|---|---|---|
+{chr(10).join(rows)}
+
+## Causes tested at our transition centre (H/R_s = {_f(res.get('causes_height'))}, 0.16 rad/s): omega_p
+
+| change | omega_p |
+|---|---|
+{causes}
+
+Figures: {', '.join(res['figures'])}.
+"""
+
+
+def _width_verdict(res, c16) -> str:
+    maps = {m["label"].split(":")[0]: m for m in res["maps"]}
+    regimes = ", ".join(f"{m['height_ratio']:.3f}: {m['regime']} ({m['precession']:.3f})" for m in maps.values())
+    return f"ours at the paper's heights: {regimes}"
+
+
+def _step(plan: Plan) -> str:
+    h = np.diff(sorted(plan.heights))
+    return f"{h.min():.3f}-{h.max():.3f}"
