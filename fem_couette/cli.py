@@ -242,12 +242,12 @@ def _sweep(args, scene, vary, total, comm, out, log) -> int:
 
 
 def _coulomb(args, scene, comm, out, log) -> int:
-    from . import sweep
+    from . import companion, sweep
 
     heights = sweep.parse_values(args.heights, f"--heights {args.heights}")
     if any(not h > 0 for h in heights):
         raise SceneError(f"--heights {args.heights}: H/R_s must be positive")
-    study = sweep.coulomb_study(scene, heights, out, comm, log=log)
+    study = companion.coulomb_study(scene, heights, out, comm, log=log)
     low_high = study["coexistence"]
     switch = study["switch_height"]
 

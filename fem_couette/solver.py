@@ -235,6 +235,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
             raise ConvergenceError(
                 f"Newton failed at continuation stage {len(result.stages)} (regularisation {current:.3e} 1/s): "
                 f"{stage.reason} after {stage.iterations} iterations, {cuts - 1} step cuts; residuals [{history}]. "
-                f"Try a smaller solver.continuation_factor, a larger physics.regularisation_size, or a finer mesh.")
+                f"Try gentler continuation steps (a larger solver.continuation_factor, e.g. 0.1), "
+                f"solver.newton = 'primal', a larger physics.regularisation_size, or a finer mesh.")
         factor = math.sqrt(current / previous)
         current = previous * factor

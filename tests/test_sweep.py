@@ -20,7 +20,7 @@ import pytest
 from conftest import COARSE, coarse_scene, toml_document
 
 import fem_couette
-from fem_couette import cli, io, sweep
+from fem_couette import cli, companion, io, sweep
 from fem_couette.scene import SceneError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -543,7 +543,7 @@ def test_coulomb_units_follow_the_scene(tmp_path):
     """A surcharge and a wider cell enter in units of phi rho_s g R_s and R_s."""
     scene = fem_couette.load_scene(None, {"physics.surface_pressure": 0.6 * 2450 * 9.81 * 0.09 * 0.25,
                                           "geometry.outer_radius": 0.18})
-    study = sweep.coulomb_study(scene, [0.5], tmp_path / "c", comm=fem_couette.sweep.MPI.COMM_SELF)
+    study = companion.coulomb_study(scene, [0.5], tmp_path / "c", comm=fem_couette.sweep.MPI.COMM_SELF)
     assert study["surface_pressure"] == pytest.approx(0.25, rel=1e-12) and study["outer_radius"] == 2.0
     from fem_couette import coulomb
 
