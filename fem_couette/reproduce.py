@@ -38,7 +38,7 @@ class Plan:
     """What the reproduction runs. ``levels``: refinement levels (h / 2^level) of the error bars."""
 
     heights: list[float]
-    refined_heights: list[float]
+    refined_heights: dict[float, list[float]]  # per rate: H/R_s of the refined (h/2) sweep
     width_rates: list[float]
     limit_rates: list[float]
     levels: tuple[int, ...] = (0, 1)
@@ -51,13 +51,13 @@ class Plan:
     @classmethod
     def full(cls) -> Plan:
         return cls(heights=sorted(set(_grid(0.39, 0.66, 0.03) + _grid(0.68, 0.76, 0.005) + [0.78, 0.81, 0.84])),
-                   refined_heights=_grid(0.68, 0.76, 0.01),
+                   refined_heights={0.16: _grid(0.70, 0.75, 0.005), 3.2: _grid(0.60, 0.84, 0.02)},
                    width_rates=[0.01, 0.03, 0.1, 0.16, 0.3, 1.0, 3.2], limit_rates=[1e-3])
 
     @classmethod
     def quick(cls) -> Plan:
         """Coarse P1 mesh, one level: the qualitative results in well under 3 minutes (CI)."""
-        return cls(heights=[0.5, 0.62, 0.68, 0.70, 0.72, 0.74, 0.78, 0.84], refined_heights=[],
+        return cls(heights=[0.5, 0.62, 0.68, 0.70, 0.72, 0.74, 0.78, 0.84], refined_heights={},
                    width_rates=[0.05, 0.16, 0.5, 1.6], limit_rates=[], levels=(0,), paper_grid=False, map_level=0,
                    coulomb_heights=8,
                    base_changes={"mesh.size": 16.0, "mesh.disc_edge_size": 2.0, "mesh.band_size": 8.0,
@@ -85,6 +85,13 @@ def transition(rows: list[dict]) -> dict:
     out["largest_decrease"] = float(max(0.0, -steps.min())) if len(steps) else 0.0
     out["largest_step"] = float(steps.max()) if len(steps) else 0.0
     return out
+
+
+def steepest(rows: list[dict]) -> tuple[float, float]:
+    """The interval of H/R_s over which omega_p rises most between neighbouring samples."""
+    rows = sorted((r for r in rows if r["converged"]), key=lambda r: r["height_ratio"])
+    k = int(np.argmax(np.diff([r["precession"] for r in rows])))
+    return rows[k]["height_ratio"], rows[k + 1]["height_ratio"]
 
 
 def hysteresis(increasing: list[dict], decreasing: list[dict]) -> float:
@@ -139,7 +146,6 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     base = base_scene(plan)
-    Rs = base.geometry.disc_radius
     data = {"plan": plan.__dict__, "sweeps": {}}
 
     def sweep_rows(name, scene, key, values):
@@ -151,14 +157,18 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
     for level in plan.levels:
         for rate in plan.rates:
             scene = replace(refined(base, level), **{"drive.disc_angular_velocity": rate})
-            values = heights if level == 0 else [_height(base, h) for h in plan.refined_heights]
+            values = heights if level == 0 else [_height(base, h) for h in plan.refined_heights[rate]]
             sweep_rows(f"H_up_{rate:g}_L{level}", scene, "geometry.fill_height", values)
             if level == 0:
                 sweep_rows(f"H_down_{rate:g}_L{level}", scene, "geometry.fill_height", values[::-1])
+                # continuity: the steepest interval sampled 8 times finer; a jump would not shrink
+                a, b = steepest(data["sweeps"][f"H_up_{rate:g}_L0"])
+                sweep_rows(f"H_bisect_{rate:g}_L0", scene, "geometry.fill_height",
+                           [_height(base, a + (b - a) * k / 8) for k in range(9)])
     if plan.paper_grid:
         grid = replace(base, **{"mesh.kind": "uniform", "mesh.cells": [72, 72], "solver.degree": 1})
         sweep_rows("H_up_0.16_paper_grid", grid, "geometry.fill_height",
-                   [_height(base, h) for h in plan.heights if 0.6 <= h <= 0.8])
+                   [_height(base, h) for h in plan.heights if h >= 0.6])
     for ratio in (0.5, 0.84):
         for level in plan.levels:
             scene = replace(refined(base, level), **{"geometry.fill_height": _height(base, ratio)})
@@ -172,6 +182,9 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
     results.update(single_solves(base, plan, results, log))
     results["coulomb"] = coulomb_companion(base, plan)
     results["wall_s"] = time.perf_counter() - t_start
+    results["case_seconds"] = sum(r["wall_s"] or 0.0 for rows in data["sweeps"].values() for r in rows)
+    results["cases"] = sum(len(rows) for rows in data["sweeps"].values())
+    results["processes"] = processes
     # figures, report and numbers are staged and moved into place only when all are complete
     import os
     import shutil
@@ -183,6 +196,8 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
     (staging / "figures").mkdir(parents=True)
     paths = draw(data, results, plan, base, out, staging / "figures")
     results["figures"] = [str(Path("figures") / p.name) for p in paths]
+    for m in results["maps"]:  # the sampled fields are in the figure; the JSON keeps the numbers
+        del m["field"], m["r"], m["z"]
     write_json(staging / "reproduction.json", {"results": results, "sweeps": data["sweeps"]})
     (staging / "REPORT.md").write_text(report(results, plan, quick))
     replace_directory(staging / "figures", out / "figures")
@@ -205,6 +220,11 @@ def analyse(data: dict, plan: Plan, base: Scene) -> dict:
             "L0": coarse, f"L{finest}": fine,
             "error": {k: difference(fine[k], coarse[k]) for k in ("start", "centre", "end", "width")} if finest else {}}
         res["hysteresis"][f"{rate:g}"] = hysteresis(s[f"H_up_{rate:g}_L0"], s[f"H_down_{rate:g}_L0"])
+        fine_steps = transition(s[f"H_bisect_{rate:g}_L0"])
+        interval = steepest(s[f"H_up_{rate:g}_L0"])
+        res.setdefault("continuity", {})[f"{rate:g}"] = {
+            "interval": interval, "step": coarse["largest_step"], "step_8x_finer": fine_steps["largest_step"],
+            "ratio": fine_steps["largest_step"] / coarse["largest_step"] if coarse["largest_step"] else None}
     if plan.paper_grid:
         res["transition"]["0.16 paper grid"] = transition(s["H_up_0.16_paper_grid"])
     for ratio, key in ((0.5, "surface_width"), (0.84, "axis_width")):
@@ -220,6 +240,10 @@ def analyse(data: dict, plan: Plan, base: Scene) -> dict:
         uncertainty = math.sqrt(best["fit_error"] ** 2 + (mesh_error if finest else 0.0) ** 2)
         res["exponent"][f"{ratio:g}"] = {**best, "mesh_error": mesh_error, "uncertainty": uncertainty,
                                          "L0": fits[0], "quantity": key}
+    slow = sorted((r for r in s[f"rate_0.5_L{finest}"] if r["converged"] and r["surface_centre"]),
+                  key=lambda r: r["values"]["drive.disc_angular_velocity"])
+    res["slowest_open"] = [{"rate": r["values"]["drive.disc_angular_velocity"], "surface_centre": r["surface_centre"],
+                            "torque_ratio": torque_ratio(r, base)} for r in slow[:2]]
     open_rows = [r for r in s["fig2d"] if r["converged"] and r["regime"] == "open" and r["surface_centre"]]
     res["fenistein"] = [{"height_ratio": r["height_ratio"], "ours": 1 - r["surface_centre"],
                          "law": r["height_ratio"] ** 2.5} for r in open_rows]
@@ -400,8 +424,7 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
     c16 = t16[fine]
     row("Transition height (omega_p = 0.5), 0.16 rad/s", f"~{PAPER['transition_height']:.2f}",
         f"{_f(c16['centre'])} +- {_f(e16.get('centre'))}", resolution,
-        "agrees to 0.01" if c16["centre"] and abs(c16["centre"] - PAPER["transition_height"]) <= 0.01
-        else f"differs by {_f(c16['centre'] - PAPER['transition_height'] if c16['centre'] else None, '+.4f')}")
+        _height_verdict(c16["centre"], e16.get("centre")))
     row("Transition width (0.03 < omega_p < 0.97), 0.16 rad/s",
         "narrow; 126.5 d (0.703) intermediate, 130 d (0.722) closed",
         f"{_f(c16['start'])} to {_f(c16['end'])}: {_f(c16['width'])} +- {_f(e16.get('width'))}", resolution,
@@ -409,21 +432,29 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
     if "0.16 paper grid" in res["transition"]:
         pg = res["transition"]["0.16 paper grid"]
         row("... on the paper's grid (uniform P1 72 x 72)", "-",
-            f"centre {_f(pg['centre'])}, width {_f(pg['width'])}", "uniform P1 72 x 72",
+            f"{_f(pg['start'])} to {_f(pg['end'])}: width {_f(pg['width'])}, centre {_f(pg['centre'])}",
+            "uniform P1 72 x 72",
             "the coarse grid shifts and widens the transition" if pg["width"] and c16["width"]
             and pg["width"] > c16["width"] else "see Fig. 3")
-    row("Continuity (largest omega_p step between neighbouring heights)", "continuous",
-        f"{_f(c16['largest_step'], '.3f')} (0.16), {_f(t32[fine]['largest_step'], '.3f')} (3.2)",
-        f"H steps {_step(plan)}", "continuous at this sampling" if c16["largest_step"] < 0.5 else "jump")
+    for rate, c in res["continuity"].items():
+        a, b = c["interval"]
+        row(f"Continuity, {rate} rad/s: largest omega_p step, and in that interval sampled 8x finer", "continuous",
+            f"{c['step']:.3f} over H/R_s {a:.4f}-{b:.4f}; {c['step_8x_finer']:.3f} 8x finer (ratio "
+            f"{_f(c['ratio'], '.3f')})", f"{default}, H steps {_step(plan)}",
+            "continuous: the step shrinks with the sampling" if c["ratio"] is not None and c["ratio"] < 0.5
+            else "a jump: the step does not shrink with the sampling")
     row("omega_p monotone in H (largest decrease)", "rising", f"{_f(c16['largest_decrease'], '.2g')}", resolution,
         "monotone" if c16["largest_decrease"] <= 1e-3 else "not monotone")
     row("No hysteresis (max |omega_p up - down|)", "none",
         f"{_f(res['hysteresis']['0.16'], '.2g')} (0.16), {_f(res['hysteresis']['3.2'], '.2g')} (3.2)",
         f"{default}, warm-started sweeps both ways", "none" if res["hysteresis"]["0.16"] < 1e-3 else "hysteresis")
     c32 = t32[fine]
-    row("Broader transition at 3.2 rad/s", "broader", f"width {_f(c32['width'])} vs {_f(c16['width'])}; "
-        f"centre {_f(c32['centre'])}", resolution,
-        "broader" if c32["width"] and c16["width"] and c32["width"] > c16["width"] else "not broader")
+    e32 = t32.get("error", {})
+    row("Broader transition at 3.2 rad/s", "broader",
+        f"{_f(c32['start'])} to {_f(c32['end'])}: width {_f(c32['width'])} +- {_f(e32.get('width'))} "
+        f"(0.16 rad/s: {_f(c16['width'])}); centre {_f(c32['centre'])} +- {_f(e32.get('centre'))}", resolution,
+        "broader" if c32["width"] and c16["width"] and c32["width"] > c16["width"] else
+        "not broader" if c32["width"] and c16["width"] else "transition not complete in the swept range")
     fen = res["fenistein"]
     if fen:
         dev = max(abs(f["ours"] - f["law"]) for f in fen)
@@ -458,11 +489,21 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
     row("Coulomb limit (Unger 2004): open/closed switch, coexistence", "-",
         f"switch {co['switch_height']:.4f}; both stable {co['coexistence'][0]:.4f}-{co['coexistence'][1]:.4f}",
         "polygon N=200/400 + shooting", "FEM centre at 0.16 rad/s: " + _f(c16["centre"]))
+    c5 = co["open_0.5"]
+    slow = res["slowest_open"]
+    if slow:
+        row("Rate-independent limit at H/R_s = 0.5 (FEM as Omega_0 -> 0 against the Coulomb band)", "-",
+            "; ".join(f"Omega_0 = {r['rate']:g} rad/s: centre {r['surface_centre']:.4f}, torque {r['torque_ratio']:.4f}"
+                      for r in slow) + f"; Coulomb: centre {c5['surface_centre']:.4f}, torque {c5['torque_ratio']:.4f}",
+            resolution, f"approaches it: centre within {abs(slow[0]['surface_centre'] - c5['surface_centre']):.1e} R_s, "
+            f"torque within {abs(slow[0]['torque_ratio'] / c5['torque_ratio'] - 1):.1%}")
     causes = "\n".join(f"| {k} | {_f(v, '.4f')} |" for k, v in res["causes"].items())
     return f"""# Reproduction of Jop, PRE 77, 032301 (2008){' (--quick: coarse mesh, qualitative only)' if quick else ''}
 
-Written by `fem-couette reproduce{' --quick' if quick else ''}` in {res['wall_s']:.0f} s; every number below is
-computed by it (`reproduction.json` holds them all, the figures are in `figures/`).
+Written by `fem-couette reproduce{' --quick' if quick else ''}`; every number below is computed by it
+(`reproduction.json` holds them all, the figures are in `figures/`). This invocation took {res['wall_s']:.0f} s,
+reusing what OUT/sweeps already held; its {res['cases']} sweep cases took {res['case_seconds']:.0f} s of solves
+when they were computed (run in {res['processes']} processes).
 
 | claim | paper | ours | mesh / regularisation | verdict |
 |---|---|---|---|---|
@@ -476,6 +517,16 @@ computed by it (`reproduction.json` holds them all, the figures are in `figures/
 
 Figures: {', '.join(res['figures'])}.
 """
+
+
+def _height_verdict(centre, error) -> str:
+    """The paper gives one digit (~0.7, i.e. 0.65-0.75); say where ours falls and by how much it differs."""
+    if centre is None:
+        return "no transition found"
+    d = centre - PAPER["transition_height"]
+    inside = abs(d) + (error or 0.0) < 0.05
+    return (f"{'within' if inside else 'not within'} the paper's one-digit value (0.65-0.75); "
+            f"difference {d:+.4f}")
 
 
 def _width_verdict(res, c16) -> str:
