@@ -141,6 +141,7 @@ VALID = {
     "solver.max_cuts": st.integers(0, MAX_INT),
     "solver.torque_tolerance": positive,
     "solver.max_iterations": st.integers(1, MAX_INT),
+    "solver.newton": st.sampled_from(scene.NEWTON_KINDS),
     "solver.petsc_options": st.dictionaries(bare_keys, petsc_values, max_size=3),
     "spinup.ramp_time": num(0),
     "spinup.initial_step": num(0, MAX_STEP, lo_open=True),
@@ -518,6 +519,7 @@ invalid_changes = st.one_of(
         st.tuples(st.integers(-100, 0), st.integers(-100, 100), st.booleans()).map(
             lambda t: [t[0], t[1]] if t[2] else [t[1], t[0]]))),
     _one("solver.degree", any_int.filter(lambda d: d not in (1, 2, 3))),
+    _one("solver.newton", _text(max_size=12).filter(lambda s: s not in scene.NEWTON_KINDS)),
     _one("solver.quadrature_degree", st.integers(-(2**63), -1)),
     _one("solver.continuation_factor", st.one_of(num(None, 0), num(1, None), non_finite)),
     st.sampled_from(["solver.easy_iterations", "solver.max_iterations", "spinup.max_steps", "spinup.output_every"])
