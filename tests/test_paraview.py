@@ -92,7 +92,9 @@ def test_solution_opens_in_paraview(solved, reader):
     assert lo == 0 and abs(hi - bottom) <= 1e-9 * bottom, (lo, hi, bottom)
     # every field finite everywhere, the free surface (P = 0, I -> infinity) and the axis included
     assert all(seen["nonfinite"].get(n, 0) == 0 for n in FIELDS), seen["nonfinite"]
-    assert seen["ranges"]["mu"][0] >= scene.material.mu_s - 1e-12 and seen["ranges"]["mu"][1] <= scene.material.mu_2
+    # mu_s + (mu_2 - mu_s) * 1 where P = 0 is mu_2 only to round-off, as mu_s is at rest
+    assert seen["ranges"]["mu"][0] >= scene.material.mu_s - 1e-12
+    assert seen["ranges"]["mu"][1] <= scene.material.mu_2 + 1e-12
 
 
 def test_spinup_series_plays_in_paraview(tmp_path):
