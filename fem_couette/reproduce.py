@@ -174,6 +174,11 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
             scene = replace(refined(base, level), **{"geometry.fill_height": _height(base, ratio)})
             rates = sorted(plan.width_rates + (plan.limit_rates if ratio == 0.5 else []))
             sweep_rows(f"rate_{ratio:g}_L{level}", scene, "drive.disc_angular_velocity", rates)
+    # causes of a different width exponent, each the H/R_s = 0.5 rate sweep (default mesh) under one change
+    open_half = replace(base, **{"geometry.fill_height": _height(base, 0.5)})
+    for label, changes in exponent_causes(base).items():
+        sweep_rows(f"rate_0.5_cause_{label}", replace(open_half, **changes), "drive.disc_angular_velocity",
+                   plan.width_rates)
     sweep_rows("fig2d", base, "geometry.fill_height", [_height(base, h) for h in FIG2D_HEIGHTS])
     if log:
         log(f"sweeps done in {time.perf_counter() - t_start:.0f} s")
@@ -240,6 +245,18 @@ def analyse(data: dict, plan: Plan, base: Scene) -> dict:
         uncertainty = math.sqrt(best["fit_error"] ** 2 + (mesh_error if finest else 0.0) ** 2)
         res["exponent"][f"{ratio:g}"] = {**best, "mesh_error": mesh_error, "uncertainty": uncertainty,
                                          "L0": fits[0], "quantity": key}
+    rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
+    res["exponent_causes"] = {}
+    for label in exponent_causes(base):
+        rows = [r for r in s[f"rate_0.5_cause_{label}"] if r["converged"] and r["surface_width"]]
+        reference = [r for r in s["rate_0.5_L0"] if r["converged"] and r["surface_width"]
+                     and r["values"]["drive.disc_angular_velocity"] in plan.width_rates]
+        fit = power_law([r["values"]["drive.disc_angular_velocity"] / rate_unit for r in rows],
+                        [r["surface_width"] for r in rows])
+        base_fit = power_law([r["values"]["drive.disc_angular_velocity"] / rate_unit for r in reference],
+                             [r["surface_width"] for r in reference])
+        res["exponent_causes"][label] = {"exponent": fit["exponent"], "fit_error": fit["fit_error"],
+                                         "default_mesh_exponent": base_fit["exponent"]}
     slow = sorted((r for r in s[f"rate_0.5_L{finest}"] if r["converged"] and r["surface_centre"]),
                   key=lambda r: r["values"]["drive.disc_angular_velocity"])
     res["slowest_open"] = [{"rate": r["values"]["drive.disc_angular_velocity"], "surface_centre": r["surface_centre"],
@@ -261,6 +278,15 @@ def analyse(data: dict, plan: Plan, base: Scene) -> dict:
                          float(np.mean([rows32[h]["surface_width"] / rows16[h]["surface_width"] for h in common]))
                          if common else None}
     return res
+
+
+def exponent_causes(base: Scene) -> dict[str, dict]:
+    """Changes that could move the width exponent: the regularisation, the wall, the volume fraction, the
+    centripetal term (the paper's model has it; it broadens the band at high rates)."""
+    return {"eps_1e-5": {"physics.regularisation_size": 1e-5},
+            "R_o_1.25": {"geometry.outer_radius": 1.25 * base.geometry.disc_radius},
+            "phi_0.62": {"material.volume_fraction": 0.62},
+            "no_centripetal": {"physics.centripetal_pressure": False}}
 
 
 def _scaled(scene: Scene, factor: float, rate: float, centripetal: bool) -> Scene:
@@ -497,6 +523,10 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
                       for r in slow) + f"; Coulomb: centre {c5['surface_centre']:.4f}, torque {c5['torque_ratio']:.4f}",
             resolution, f"approaches it: centre within {abs(slow[0]['surface_centre'] - c5['surface_centre']):.1e} R_s, "
             f"torque within {abs(slow[0]['torque_ratio'] / c5['torque_ratio'] - 1):.1%}")
+    ec = res["exponent_causes"]
+    exponent_rows = "\n".join(
+        f"| {label} | {c['exponent']:.3f} +- {_f(c['fit_error'], '.3f')} | {c['exponent'] - c['default_mesh_exponent']:+.3f} |"
+        for label, c in ec.items())
     causes = "\n".join(f"| {k} | {_f(v, '.4f')} |" for k, v in res["causes"].items())
     return f"""# Reproduction of Jop, PRE 77, 032301 (2008){' (--quick: coarse mesh, qualitative only)' if quick else ''}
 
@@ -514,6 +544,14 @@ when they were computed (run in {res['processes']} processes).
 | change | omega_p |
 |---|---|
 {causes}
+
+## Causes tested for the width exponent at H/R_s = 0.5 ({default}; the same rates, one change each)
+
+Without any change this mesh gives alpha = {_f(next(iter(ec.values()))['default_mesh_exponent'] if ec else None, '.3f')}.
+
+| change | alpha | shift |
+|---|---|---|
+{exponent_rows}
 
 Figures: {', '.join(res['figures'])}.
 """
