@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-OPEN_BELOW, CLOSED_ABOVE = 0.03, 0.97
+from .analysis import CLOSED_ABOVE, OPEN_BELOW
 
 
 def _plt():

@@ -46,7 +46,6 @@ class Plan:
     base_changes: dict = field(default_factory=dict)
     paper_grid: bool = True
     map_level: int = 1
-    coulomb_heights: int = 40
 
     @classmethod
     def full(cls) -> Plan:
@@ -59,7 +58,6 @@ class Plan:
         """Coarse P1 mesh, one level: the qualitative results in well under 3 minutes (CI)."""
         return cls(heights=[0.5, 0.62, 0.68, 0.70, 0.72, 0.74, 0.78, 0.84], refined_heights={},
                    width_rates=[0.05, 0.16, 0.5, 1.6], limit_rates=[], levels=(0,), paper_grid=False, map_level=0,
-                   coulomb_heights=8,
                    base_changes={"mesh.size": 16.0, "mesh.disc_edge_size": 2.0, "mesh.band_size": 8.0,
                                  "mesh.surface_size": 8.0, "solver.degree": 1})
 
@@ -123,13 +121,6 @@ def difference(fine, coarse):
 def base_scene(plan: Plan) -> Scene:
     """The paper's model: the default scene (R_s = 180 d, glass beads, 0.16 rad/s) with the centripetal term."""
     return load_scene(None, {"name": "reproduce", "physics.centripetal_pressure": True, **plan.base_changes})
-
-
-def torque_ratio(row: dict, base: Scene) -> float:
-    """T / (2 pi mu_s P_bottom R_s^3) of a sweep row (P_bottom = phi rho_s g H)."""
-    m, g = base.material, base.geometry
-    p_bottom = m.volume_fraction * m.grain_density * base.drive.gravity * row["height_ratio"] * g.disc_radius
-    return row["torque"] / (2 * math.pi * m.mu_s * p_bottom * g.disc_radius**3)
 
 
 def _height(scene: Scene, ratio: float) -> float:
@@ -260,7 +251,7 @@ def analyse(data: dict, plan: Plan, base: Scene) -> dict:
     slow = sorted((r for r in s[f"rate_0.5_L{finest}"] if r["converged"] and r["surface_centre"]),
                   key=lambda r: r["values"]["drive.disc_angular_velocity"])
     res["slowest_open"] = [{"rate": r["values"]["drive.disc_angular_velocity"], "surface_centre": r["surface_centre"],
-                            "torque_ratio": torque_ratio(r, base)} for r in slow[:2]]
+                            "torque_ratio": r["torque_normalised"]} for r in slow[:2]]
     open_rows = [r for r in s["fig2d"] if r["converged"] and r["regime"] == "open" and r["surface_centre"]]
     res["fenistein"] = [{"height_ratio": r["height_ratio"], "ours": 1 - r["surface_centre"],
                          "law": r["height_ratio"] ** 2.5} for r in open_rows]
@@ -423,7 +414,7 @@ def draw(data: dict, res: dict, plan: Plan, base: Scene, out: Path, folder: Path
     c = res["coulomb"]["open_0.5"]
     paths += figures.coulomb_limit({
         "height_ratio": 0.5, "rate": [r["values"]["drive.disc_angular_velocity"] / rate_unit for r in rows],
-        "centre": [r["surface_centre"] for r in rows], "torque": [torque_ratio(r, base) for r in rows],
+        "centre": [r["surface_centre"] for r in rows], "torque": [r["torque_normalised"] for r in rows],
         "coulomb_centre": c["surface_centre"], "coulomb_torque": c["torque_ratio"]}, folder / "coulomb_limit")
     return paths
 
