@@ -18,7 +18,12 @@ side the ordinary residual, so a converged Omega solves the ordinary problem. Af
     lambda <- P_1[ g/s + (dg - lambda (g.dg)/s) / s ]   (g, s, lambda of the previous iterate; P_1 scales
                                                            lambda back to |lambda| <= 1),
 
-and lambda = g / s at the first step of a solve (that step is then the primal Newton step).
+The first step of a solve that resumes from a converged field of a slightly changed problem (a fixed-point
+update of the pressure) starts from lambda = g / s: it is then the primal Newton step, which converges in 1-3
+steps from so close. A solve from a field that is further off (a new regularisation, a neighbouring scene, a
+coarser mesh) starts from lambda = 0: the yield block is then mu_s P / s dg, the lagged-viscosity (Kacanov)
+step, which cannot overshoot where the primal step would. paper scenes, warm from H - 1 %: 18-20 -> 9-14
+Newton iterations at the target; cold continuations unchanged (benchmarks/newton.md).
 """
 
 from __future__ import annotations
@@ -65,11 +70,15 @@ class DualDirection:
             g * ufl.inner(g, dg) / s**2 - (lam * ufl.inner(g, dg) + g * ufl.inner(lam, dg)) / (2 * s), gw) * r
         return ufl.derivative(residual, omega, trial) + correction * self.dx
 
-    def start(self, x) -> None:
-        """lambda = g / s at the iterate held in the PETSc vector ``x`` (first step of a solve)."""
+    def start(self, x, resume: bool) -> None:
+        """First step of a solve from the iterate held in the PETSc vector ``x``: lambda = g / s if ``resume``,
+        else 0 (see the module's docstring)."""
         dolfinx.fem.petsc.assign(x, self.previous)
         self.previous.x.scatter_forward()
-        self.direction.interpolate(self._primal)
+        if resume:
+            self.direction.interpolate(self._primal)
+        else:
+            self.direction.x.array[:] = 0.0
 
     def advance(self, x) -> None:
         """lambda after the step from self.previous to the iterate ``x``, projected to |lambda| <= 1."""

@@ -122,6 +122,7 @@ class Newton:
         self.snes.setTolerances(atol=self.atol)
         self.snes.setConvergenceTest(self._converged)
         self._roundoff = False
+        self._resume = False
         if self.dual is not None:
             self.snes.setUpdate(self._update_dual)
 
@@ -143,10 +144,16 @@ class Newton:
 
     def _update_dual(self, snes, iteration):
         """Called by SNES before each step's Jacobian."""
-        (self.dual.start if iteration == 0 else self.dual.advance)(snes.getSolution())
+        if iteration == 0:
+            self.dual.start(snes.getSolution(), self._resume)
+        else:
+            self.dual.advance(snes.getSolution())
 
-    def solve(self, eps: float = math.nan) -> Stage:
+    def solve(self, eps: float = math.nan, resume: bool = False) -> Stage:
+        """One Newton solve from the current field. ``resume``: that field solves a slightly different problem
+        (primal_dual explains what this changes)."""
         self._roundoff = False
+        self._resume = resume
         try:
             self.problem.solve()
             reason = self.snes.getConvergedReason()

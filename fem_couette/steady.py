@@ -276,7 +276,7 @@ def _converge_centripetal(newton, centripetal, result, scene, counter, eps_value
         change = centripetal.update()
         if change <= tolerance:
             return
-        stage = newton.solve(eps_value)
+        stage = newton.solve(eps_value, resume=True)
         result.stages.append(stage)
         counter["iterations"] += 1
         if not stage.converged:
