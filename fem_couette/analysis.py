@@ -78,33 +78,38 @@ def band_levels(omega_disc: float, omega_top: float, kind: str) -> dict[str, flo
     return {"main": 0.5 * omega_disc}
 
 
+DEPTHS = (0.9, 0.75, 0.5)  # z / H of the lines below the free surface where open bands are also fitted
+
+
 class Probes:
-    """The points the quantities of interest are read at (top of the axis, free surface, axis), with their
-    cells found once: a spin-up reads them after every step."""
+    """The points the quantities of interest are read at (top of the axis, free surface, axis, and the
+    horizontal lines z = f H, f in DEPTHS), with their cells found once: a spin-up reads them after every step."""
 
     def __init__(self, mesh, scene, samples_per_grain: float = 1.0):
         g, d = scene.geometry, scene.material.grain_diameter
         H = g.fill_height
         self.r = np.linspace(0.0, g.outer_radius, max(64, math.ceil(samples_per_grain * g.outer_radius / d)) + 1)
         self.z = np.linspace(0.0, H, max(32, math.ceil(samples_per_grain * H / d)) + 1)
-        points = np.vstack([[[0.0, H]], np.column_stack([self.r, np.full_like(self.r, H)]),
-                            np.column_stack([np.zeros_like(self.z), self.z])])
+        lines = [np.column_stack([self.r, np.full_like(self.r, f * H)]) for f in (1.0, *DEPTHS)]
+        points = np.vstack([[[0.0, H]], *lines, np.column_stack([np.zeros_like(self.z), self.z])])
         self.sampler = PointSampler(mesh, points)
 
-    def __call__(self, omega) -> tuple[float, np.ndarray, np.ndarray]:
-        """Omega at the top of the axis, along the free surface and along the axis."""
+    def __call__(self, omega) -> tuple[float, np.ndarray, np.ndarray, dict[float, np.ndarray]]:
+        """Omega at the top of the axis, along the free surface, along the axis, and along z = f H."""
         values = self.sampler(omega)
-        return float(values[0]), values[1:1 + len(self.r)], values[1 + len(self.r):]
+        n = len(self.r)
+        rows = values[1:1 + n * (1 + len(DEPTHS))].reshape(1 + len(DEPTHS), n)
+        return float(values[0]), rows[0], values[1 + n * (1 + len(DEPTHS)):], dict(zip(DEPTHS, rows[1:]))
 
 
 def quantities(omega, scene, contours: bool = True, probes: Probes | None = None) -> dict:
-    """Precession, regime, surface and axis erf bands and (``contours``) the band contours; torques are
-    computed from the forms by steady.torques()."""
+    """Precession, regime, surface and axis erf bands and (``contours``) the band contours and, unless
+    closed, the erf bands on the lines z = f H (f in DEPTHS); torques come from the forms (steady.torques)."""
     Rs = scene.geometry.disc_radius
     omega0 = scene.drive.disc_angular_velocity
     probes = probes or Probes(omega.function_space.mesh, scene)
     r, z = probes.r, probes.z
-    omega_top, surface, axis = probes(omega)
+    omega_top, surface, axis, below = probes(omega)
     omega_p = precession(omega_top, omega0)
     kind = regime(omega_p)
     out = {"omega_top": omega_top, "precession": omega_p, "regime": kind}
@@ -119,6 +124,12 @@ def quantities(omega, scene, contours: bool = True, probes: Probes | None = None
 
     if not contours:
         return out
+    out["depth_bands"] = None
+    if kind != "closed":  # where the width is measured: the same erf fit on lines below the surface
+        out["depth_bands"] = {}
+        for f, profile in below.items():
+            centre, width = fit_band(r, profile / omega0, Rs)
+            out["depth_bands"][f"{f:g}"] = {"z/H": f, "centre/R_s": centre / Rs, "width/R_s": width / Rs}
     field = grid(omega, r, z)
     contours = {}
     for name, level in band_levels(omega0, omega_top, kind).items():

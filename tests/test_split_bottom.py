@@ -6,6 +6,7 @@ import pytest
 from conftest import coarse_scene
 
 import fem_couette
+from fem_couette.analysis import DEPTHS
 from fem_couette._backend import dolfinx, ufl
 
 
@@ -61,7 +62,12 @@ def test_regimes_of_the_paper(ratio, regime):
         # the surface band lies inside the disc, near Fenistein's (R_s - R_c)/R_s = (H/R_s)^(5/2) = 0.18
         assert 0.7 < q["surface_band"]["centre/R_s"] < 0.95
         assert q["axis_band"] is None
+        # below the surface the band lies between the surface centre and the disc edge, moving out with depth
+        centres = [q["surface_band"]["centre/R_s"]] + [q["depth_bands"][f"{f:g}"]["centre/R_s"] for f in DEPTHS]
+        assert DEPTHS == tuple(sorted(DEPTHS, reverse=True))
+        assert all(a < b for a, b in zip(centres, centres[1:])), centres
+        assert centres[-1] < 1.0
     else:
         assert q["precession"] > 0.97
         assert 0 < q["axis_band"]["centre/R_s"] < ratio
-        assert q["surface_band"] is None
+        assert q["surface_band"] is None and q["depth_bands"] is None
