@@ -27,6 +27,8 @@ PAPER = {  # Jop (2008) as summarised in ../shared/REFERENCES.md
     "closed_case": 130 / 180,
 }
 FIG2D_HEIGHTS = [0.39, 0.5, 0.59, 0.63, 0.66, 0.700, 0.706, 0.714, 0.73, 0.78, 0.84]
+OPEN_HEIGHTS = [h for h in FIG2D_HEIGHTS if h < 0.68]  # the paper's open cases: surface widths at both rates
+HYSTERESIS_FROM = 0.6  # decreasing sweeps start above the open regime (the Coulomb coexistence is 0.70-0.74)
 
 
 def _grid(a: float, b: float, step: float) -> list[float]:
@@ -149,12 +151,14 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
         for rate in plan.rates:
             scene = replace(refined(base, level), **{"drive.disc_angular_velocity": rate})
             values = heights if level == 0 else [_height(base, h) for h in plan.refined_heights[rate]]
-            sweep_rows(f"H_up_{rate:g}_L{level}", scene, "geometry.fill_height", values)
+            up = sweep_rows(f"H_up_{rate:g}_L{level}", scene, "geometry.fill_height", values)
             if level == 0:
-                sweep_rows(f"H_down_{rate:g}_L{level}", scene, "geometry.fill_height", values[::-1])
+                sweep_rows(f"H_down_{rate:g}_L{level}", scene, "geometry.fill_height",
+                           [v for v in values[::-1] if v >= _height(base, HYSTERESIS_FROM) * (1 - 1e-9)])
+            if level == 0 or rate == plan.rates[0]:
                 # continuity: the steepest interval sampled 8 times finer; a jump would not shrink
-                a, b = steepest(data["sweeps"][f"H_up_{rate:g}_L0"])
-                sweep_rows(f"H_bisect_{rate:g}_L0", scene, "geometry.fill_height",
+                a, b = steepest(up)
+                sweep_rows(f"H_bisect_{rate:g}_L{level}", scene, "geometry.fill_height",
                            [_height(base, a + (b - a) * k / 8) for k in range(9)])
     if plan.paper_grid:
         grid = replace(base, **{"mesh.kind": "uniform", "mesh.cells": [72, 72], "solver.degree": 1})
@@ -170,11 +174,16 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
     for label, changes in exponent_causes(base).items():
         sweep_rows(f"rate_0.5_cause_{label}", replace(open_half, **changes), "drive.disc_angular_velocity",
                    plan.width_rates)
-    sweep_rows("fig2d", base, "geometry.fill_height", [_height(base, h) for h in FIG2D_HEIGHTS])
+    for level in plan.levels:  # Fig. 2d, and the open surface widths at the second rate
+        sweep_rows(f"fig2d_L{level}", refined(base, level), "geometry.fill_height",
+                   [_height(base, h) for h in FIG2D_HEIGHTS])
+        sweep_rows(f"open_{plan.rates[1]:g}_L{level}",
+                   replace(refined(base, level), **{"drive.disc_angular_velocity": plan.rates[1]}),
+                   "geometry.fill_height", [_height(base, h) for h in OPEN_HEIGHTS])
     if log:
         log(f"sweeps done in {time.perf_counter() - t_start:.0f} s")
 
-    results = analyse(data, plan, base)
+    results = analyse(data, plan, base, out)
     results.update(single_solves(base, plan, results, log))
     results["coulomb"] = coulomb_companion(base, plan)
     results["wall_s"] = time.perf_counter() - t_start
@@ -205,10 +214,26 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
     return results
 
 
-def analyse(data: dict, plan: Plan, base: Scene) -> dict:
+def case_qoi(out: Path, sweep_name: str, row: dict) -> dict:
+    """The full quantities of interest of a sweep case (its results.json under OUT/sweeps/NAME)."""
+    import json
+
+    case = Path(row["case_dir"])
+    case = case if case.is_absolute() else out / "sweeps" / sweep_name / case
+    return json.loads((case / "results.json").read_text())["qoi"]
+
+
+def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
     s = data["sweeps"]
     res = {"transition": {}, "hysteresis": {}, "exponent": {}}
     finest = max(plan.levels)
+
+    def error(fine, coarse):  # the discretisation error bar: finest level against the default mesh
+        return difference(fine, coarse) if finest else None
+
+    def with_error(fine, coarse) -> dict:
+        return {"value": fine, "error": error(fine, coarse)}
+
     for rate in plan.rates:
         coarse = transition(s[f"H_up_{rate:g}_L0"])
         fine = transition(s[f"H_up_{rate:g}_L{finest}"]) if finest else coarse
@@ -216,27 +241,49 @@ def analyse(data: dict, plan: Plan, base: Scene) -> dict:
             "L0": coarse, f"L{finest}": fine,
             "error": {k: difference(fine[k], coarse[k]) for k in ("start", "centre", "end", "width")} if finest else {}}
         res["hysteresis"][f"{rate:g}"] = hysteresis(s[f"H_up_{rate:g}_L0"], s[f"H_down_{rate:g}_L0"])
-        fine_steps = transition(s[f"H_bisect_{rate:g}_L0"])
-        interval = steepest(s[f"H_up_{rate:g}_L0"])
-        res.setdefault("continuity", {})[f"{rate:g}"] = {
-            "interval": interval, "step": coarse["largest_step"], "step_8x_finer": fine_steps["largest_step"],
-            "ratio": fine_steps["largest_step"] / coarse["largest_step"] if coarse["largest_step"] else None}
+        for level in sorted({0, finest}):
+            if f"H_bisect_{rate:g}_L{level}" not in s:
+                continue
+            sampled = transition(s[f"H_up_{rate:g}_L{level}"])
+            fine_steps = transition(s[f"H_bisect_{rate:g}_L{level}"])
+            res.setdefault("continuity", {})[f"{rate:g} L{level}"] = {
+                "rate": rate, "level": level, "interval": steepest(s[f"H_up_{rate:g}_L{level}"]),
+                "step": sampled["largest_step"], "step_8x_finer": fine_steps["largest_step"],
+                "ratio": fine_steps["largest_step"] / sampled["largest_step"] if sampled["largest_step"] else None}
     if plan.paper_grid:
         res["transition"]["0.16 paper grid"] = transition(s["H_up_0.16_paper_grid"])
-    for ratio, key in ((0.5, "surface_width"), (0.84, "axis_width")):
-        fits = {}
-        for level in plan.levels:
-            rows = [r for r in s[f"rate_{ratio:g}_L{level}"] if r["converged"] and r[key]
-                    and r["values"]["drive.disc_angular_velocity"] in plan.width_rates]
-            rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
-            fits[level] = power_law([r["values"]["drive.disc_angular_velocity"] / rate_unit for r in rows],
-                                    [r[key] for r in rows])
+    rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
+
+    def exponent(rows_by_level: dict[int, list[tuple[float, float]]]) -> dict:
+        """The power law of (Omega_0, W) at the finest level, its fit error and the mesh error (L0 vs finest)."""
+        fits = {level: power_law([w for w, _ in rows], [v for _, v in rows]) for level, rows in rows_by_level.items()}
         best = fits[finest]
         mesh_error = abs(best["exponent"] - fits[0]["exponent"]) if finest else math.nan
         uncertainty = math.sqrt(best["fit_error"] ** 2 + (mesh_error if finest else 0.0) ** 2)
-        res["exponent"][f"{ratio:g}"] = {**best, "mesh_error": mesh_error, "uncertainty": uncertainty,
-                                         "L0": fits[0], "quantity": key}
-    rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
+        return {**best, "mesh_error": mesh_error, "uncertainty": uncertainty, "L0": fits[0]}
+
+    def rate_rows(ratio, level):
+        return [r for r in s[f"rate_{ratio:g}_L{level}"] if r["converged"]
+                and r["values"]["drive.disc_angular_velocity"] in plan.width_rates]
+
+    for ratio, key in ((0.5, "surface_width"), (0.84, "axis_width")):
+        res["exponent"][f"{ratio:g}"] = {**exponent({
+            level: [(r["values"]["drive.disc_angular_velocity"] / rate_unit, r[key])
+                    for r in rate_rows(ratio, level) if r[key]] for level in plan.levels}),
+            "quantity": key}
+    # where the width is measured: the open band's erf width on lines z = f H below the surface
+    res["exponent_depth"] = {}
+    depths = sorted({f for level in plan.levels for r in rate_rows(0.5, level)
+                     for f in (case_qoi(out, f"rate_0.5_L{level}", r).get("depth_bands") or {})}, reverse=True)
+    for f in depths:
+        by_level = {}
+        for level in plan.levels:
+            by_level[level] = []
+            for r in rate_rows(0.5, level):
+                band = (case_qoi(out, f"rate_0.5_L{level}", r).get("depth_bands") or {}).get(f)
+                if band:
+                    by_level[level].append((r["values"]["drive.disc_angular_velocity"] / rate_unit, band["width/R_s"]))
+        res["exponent_depth"][f] = exponent(by_level)
     res["exponent_causes"] = {}
     for label in exponent_causes(base):
         rows = [r for r in s[f"rate_0.5_cause_{label}"] if r["converged"] and r["surface_width"]]
@@ -248,26 +295,52 @@ def analyse(data: dict, plan: Plan, base: Scene) -> dict:
                              [r["surface_width"] for r in reference])
         res["exponent_causes"][label] = {"exponent": fit["exponent"], "fit_error": fit["fit_error"],
                                          "default_mesh_exponent": base_fit["exponent"]}
-    slow = sorted((r for r in s[f"rate_0.5_L{finest}"] if r["converged"] and r["surface_centre"]),
+    by_rate = {level: {r["values"]["drive.disc_angular_velocity"]: r for r in s[f"rate_0.5_L{level}"] if r["converged"]}
+               for level in plan.levels}
+    slow = sorted((r for r in by_rate[finest].values() if r["surface_centre"]),
                   key=lambda r: r["values"]["drive.disc_angular_velocity"])
-    res["slowest_open"] = [{"rate": r["values"]["drive.disc_angular_velocity"], "surface_centre": r["surface_centre"],
-                            "torque_ratio": r["torque_normalised"]} for r in slow[:2]]
-    open_rows = [r for r in s["fig2d"] if r["converged"] and r["regime"] == "open" and r["surface_centre"]]
-    res["fenistein"] = [{"height_ratio": r["height_ratio"], "ours": 1 - r["surface_centre"],
-                         "law": r["height_ratio"] ** 2.5} for r in open_rows]
-    for rate in plan.rates:  # Fig. 4 trend: widths grow with H (open, surface) ...
-        rows = [r for r in s[f"H_up_{rate:g}_L0"] if r["converged"]]
-        w = [r["surface_width"] for r in rows if r["regime"] == "open" and r["surface_width"]]
-        res.setdefault("width_trend", {})[f"{rate:g}"] = {
-            "open_surface_width_first_last": [w[0], w[-1]] if w else None,
-            "open_surface_width_monotone": bool(np.all(np.diff(w) > 0)) if len(w) > 1 else None}
-    rows16 = {round(r["height_ratio"], 6): r for r in s["H_up_0.16_L0"] if r["converged"]}
-    rows32 = {round(r["height_ratio"], 6): r for r in s["H_up_3.2_L0"] if r["converged"]}
-    common = [h for h in rows16 if h in rows32 and rows16[h]["surface_width"] and rows32[h]["surface_width"]
-              and rows16[h]["regime"] == "open"]
-    res["broadening"] = {"mean surface width ratio 3.2/0.16 (open heights)":
-                         float(np.mean([rows32[h]["surface_width"] / rows16[h]["surface_width"] for h in common]))
-                         if common else None}
+    res["slowest_open"] = []
+    for r in slow[:2]:
+        coarse = by_rate[0].get(r["values"]["drive.disc_angular_velocity"], {})
+        res["slowest_open"].append({
+            "rate": r["values"]["drive.disc_angular_velocity"], "surface_centre": r["surface_centre"],
+            "torque_ratio": r["torque_normalised"],
+            "surface_centre_error": error(r["surface_centre"], coarse.get("surface_centre")),
+            "torque_ratio_error": error(r["torque_normalised"], coarse.get("torque_normalised"))})
+    fast = plan.rates[1]
+    res["rate_0.5_width_error"] = {  # mesh error of the H/R_s = 0.5 surface width at each rate
+        f"{w:g}": error(by_rate[finest][w]["surface_width"], by_rate[0][w]["surface_width"])
+        for w in by_rate[finest] if w in by_rate[0] and by_rate[finest][w]["surface_width"]}
+
+    def open_rows(name):
+        return {round(r["height_ratio"], 6): r for r in s[name]
+                if r["converged"] and r["regime"] == "open" and r["surface_centre"]}
+
+    fig2d = {level: open_rows(f"fig2d_L{level}") for level in plan.levels}
+    res["fenistein"] = []
+    for h, r in sorted(fig2d[finest].items()):
+        coarse = fig2d[0].get(h)
+        res["fenistein"].append({"height_ratio": r["height_ratio"], "ours": 1 - r["surface_centre"],
+                                 "error": error(r["surface_centre"], coarse and coarse["surface_centre"]),
+                                 "law": r["height_ratio"] ** 2.5})
+    # Fig. 4 trend: the open surface width grows with H (the paper's open heights, at both levels)
+    widths = {level: [r["surface_width"] for _, r in sorted(fig2d[level].items())] for level in plan.levels}
+    first, last = min(fig2d[finest]), max(fig2d[finest])
+    res["width_trend"] = {
+        "heights": [first, last],
+        "first": with_error(fig2d[finest][first]["surface_width"], fig2d[0].get(first, {}).get("surface_width")),
+        "last": with_error(fig2d[finest][last]["surface_width"], fig2d[0].get(last, {}).get("surface_width")),
+        "monotone": {f"L{level}": bool(np.all(np.diff(w) > 0)) for level, w in widths.items() if len(w) > 1}}
+    # broadening: surface width at the fast rate over the slow one, at the heights open at the slow rate
+    ratios = {}
+    for level in plan.levels:
+        fast_rows = {round(r["height_ratio"], 6): r for r in s[f"open_{fast:g}_L{level}"] if r["converged"]}
+        ratios[level] = {h: fast_rows[h]["surface_width"] / r["surface_width"] for h, r in fig2d[level].items()
+                         if h in fast_rows and fast_rows[h]["surface_width"]}
+    common = sorted(set(ratios[finest]) & set(ratios[0]))
+    mean = {level: float(np.mean([ratios[level][h] for h in common])) if common else None for level in plan.levels}
+    res["broadening"] = {"rate": fast, "heights": common, "per_height": {f"{h:g}": ratios[finest][h] for h in common},
+                         "mean": with_error(mean[finest], mean[0])}
     return res
 
 
@@ -322,7 +395,8 @@ def single_solves(base: Scene, plan: Plan, results: dict, log=None) -> dict:
             "max |Omega/Omega_0 difference|": float(np.nanmax(np.abs(fields[0] - fields[1]))),
             "surface centre R_s=180d, 360d": [x["surface_band"]["centre/R_s"] for x in q],
             "surface width R_s=180d, 360d": [x["surface_band"]["width/R_s"] for x in q],
-            "torque ratio R_s=180d, 360d": [x["torque"]["reaction/(2 pi mu_s P_bottom R_s^3)"] for x in q]}
+            "torque ratio R_s=180d, 360d": [x["torque"]["reaction/(2 pi mu_s P_bottom R_s^3)"] for x in q],
+            "rate": f"{rate:g}"}
     # Causes, at our transition centre (0.16 rad/s)
     centre = results["transition"]["0.16"][f"L{max(plan.levels)}"]["centre"]
     if centre is not None:
@@ -354,27 +428,25 @@ def coulomb_companion(base: Scene, plan: Plan) -> dict:
                       "end": band.end})
     half = coulomb.open_band(0.5, p, ro)
     return {"coexistence": [low, high], "switch_height": switch, "bands": bands,
-            "open_0.5": {"surface_centre": half.end, "torque_ratio": half.torque_ratio}}
+            "open_0.5": {"surface_centre": half.end, "torque_ratio": half.torque_ratio,
+                         "surface_centre_error": half.end_error,
+                         "torque_ratio_error": half.torque_error / (0.5 + p)}}
 
 
 def draw(data: dict, res: dict, plan: Plan, base: Scene, out: Path, folder: Path) -> list[Path]:
     """All figures into ``folder`` (band contours read from OUT's stored fig2d cases)."""
-    import json
-
     s = data["sweeps"]
     paths = figures.omega_maps(res["maps"], folder / "fig2abc_omega_maps")
+    finest = max(plan.levels)
     bands = []
-    for row in s["fig2d"]:
+    for row in s[f"fig2d_L{finest}"]:
         if row["converged"]:
-            case = Path(row["case_dir"])
-            case = case if case.is_absolute() else out / "sweeps" / "fig2d" / case
-            qoi = json.loads((case / "results.json").read_text())["qoi"]
+            qoi = case_qoi(out, f"fig2d_L{finest}", row)
             bands.append({"height_ratio": row["height_ratio"], "regime": row["regime"],
                           "contours": [c for c in qoi["band_contours"].values() if c["r/R_s"]]})
     paths += figures.band_positions(bands, folder / "fig2d_band_positions", fenistein=True,
                                     coulomb=res["coulomb"]["bands"])
     curves = []
-    finest = max(plan.levels)
     for rate in plan.rates:
         names = [(f"H_up_{rate:g}_L0", "o-", "increasing H"), (f"H_down_{rate:g}_L0", "x--", "decreasing H")]
         if finest:
@@ -453,11 +525,13 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
             "uniform P1 72 x 72",
             "the coarse grid shifts and widens the transition" if pg["width"] and c16["width"]
             and pg["width"] > c16["width"] else "see Fig. 3")
-    for rate, c in res["continuity"].items():
+    for c in res["continuity"].values():
         a, b = c["interval"]
-        row(f"Continuity, {rate} rad/s: largest omega_p step, and in that interval sampled 8x finer", "continuous",
-            f"{c['step']:.3f} over H/R_s {a:.4f}-{b:.4f}; {c['step_8x_finer']:.3f} 8x finer (ratio "
-            f"{_f(c['ratio'], '.3f')})", f"{default}, H steps {_step(plan)}",
+        used = (f"{default}, H steps {_step(plan)}" if c["level"] == 0 else
+                f"graded P2 mesh refined once (h/2), H steps {_step(plan, c['rate'])}")
+        row(f"Continuity, {c['rate']:g} rad/s: largest omega_p step, and in that interval sampled 8x finer",
+            "continuous", f"{c['step']:.3f} over H/R_s {a:.4f}-{b:.4f}; {c['step_8x_finer']:.3f} 8x finer (ratio "
+            f"{_f(c['ratio'], '.3f')})", used,
             "continuous: the step shrinks with the sampling" if c["ratio"] is not None and c["ratio"] < 0.5
             else "a jump: the step does not shrink with the sampling")
     row("omega_p monotone in H (largest decrease)", "rising", f"{_f(c16['largest_decrease'], '.2g')}", resolution,
@@ -475,16 +549,22 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
     fen = res["fenistein"]
     if fen:
         dev = max(abs(f["ours"] - f["law"]) for f in fen)
-        row("Open band surface position vs (H/R_s)^(5/2) (Fenistein 2004)", "follows the law",
-            "; ".join(f"{f['height_ratio']:.2f}: {f['ours']:.3f} vs {f['law']:.3f}" for f in fen),
-            default, f"max deviation {dev:.3f} R_s")
-    wt = res["width_trend"]["0.16"]
-    row("Open surface width grows with H", "grows", f"{_f((wt['open_surface_width_first_last'] or [None])[0])} -> "
-        f"{_f((wt['open_surface_width_first_last'] or [None, None])[-1])}", default,
-        "grows" if wt["open_surface_width_monotone"] else "not monotone")
-    b = res["broadening"]["mean surface width ratio 3.2/0.16 (open heights)"]
-    row("Bands broader at 3.2 rad/s", "broader", f"surface width ratio {_f(b, '.3f')}", default,
-        "broader" if b and b > 1 else "not broader")
+        row("Open band surface position (R_s - R_c)/R_s vs (H/R_s)^(5/2) (Fenistein 2004)", "follows the law",
+            "; ".join(f"{f['height_ratio']:.2f}: {f['ours']:.3f} +- {_f(f['error'], '.3f')} vs {f['law']:.3f}"
+                      for f in fen), resolution,
+            f"below the law by {min(f['law'] - f['ours'] for f in fen):.3f}-{dev:.3f} R_s; mesh error <= "
+            f"{_f(max((f['error'] for f in fen if f['error'] is not None), default=None), '.3f')}")
+    wt = res["width_trend"]
+    row("Open surface width grows with H", "grows",
+        f"{_f(wt['first']['value'])} +- {_f(wt['first']['error'])} (H/R_s = {wt['heights'][0]:g}) -> "
+        f"{_f(wt['last']['value'])} +- {_f(wt['last']['error'])} ({wt['heights'][1]:g})", resolution,
+        "grows" + (" at every level" if len(wt["monotone"]) > 1 else "") if all(wt["monotone"].values())
+        else "not monotone: " + ", ".join(k for k, v in wt["monotone"].items() if not v))
+    b = res["broadening"]
+    row(f"Bands broader at {b['rate']:g} rad/s: surface width ratio W({b['rate']:g}) / W(0.16), open heights",
+        "broader", f"mean {_f(b['mean']['value'], '.3f')} +- {_f(b['mean']['error'], '.3f')} over H/R_s "
+        + ", ".join(f"{h}: {v:.2f}" for h, v in b["per_height"].items()), resolution,
+        "broader" if b["mean"]["value"] and b["mean"]["value"] > 1 + (b["mean"]["error"] or 0.0) else "not broader")
     for ratio in ("0.5", "0.84"):
         e = res["exponent"][ratio]
         row(f"Width exponent alpha (W ~ Omega_0^alpha), H/R_s = {ratio}", f"{PAPER['exponent']}",
@@ -492,26 +572,46 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
             f"{_f(e['mesh_error'], '.3f')})", resolution,
             "agrees" if abs(e["exponent"] - PAPER["exponent"]) <= 2 * e["uncertainty"]
             else f"differs by {e['exponent'] - PAPER['exponent']:+.3f}")
+    for f, e in res["exponent_depth"].items():
+        row(f"... measured below the surface, on z = {f} H (H/R_s = 0.5)", f"{PAPER['exponent']} (at the surface)",
+            f"{e['exponent']:.3f} +- {_f(e['uncertainty'], '.3f')} (fit {_f(e['fit_error'], '.3f')}, mesh "
+            f"{_f(e['mesh_error'], '.3f')})", resolution,
+            f"{e['exponent'] - res['exponent']['0.5']['exponent']:+.3f} from the surface value")
     a = res["exponent"]["0.5"]["exponent"]
+    width_error = res["rate_0.5_width_error"]
     for label, sc in res["scaling"].items():
         row(f"R_s scaling (lengths / R_s, Omega_0 / R_s^(1/2)), {label}", "invariant without centripetal term",
             f"max field difference {sc['max |Omega/Omega_0 difference|']:.2g} Omega_0; width "
-            f"{sc['surface width R_s=180d, 360d'][0]:.4f} vs {sc['surface width R_s=180d, 360d'][1]:.4f}",
-            "R_s = 180 d and 360 d, geometrically similar meshes",
+            f"{sc['surface width R_s=180d, 360d'][0]:.4f} vs {sc['surface width R_s=180d, 360d'][1]:.4f}"
+            + (f" (mesh error of the width {_f(width_error.get(sc['rate']), '.1e')})"
+               if "on" in label and width_error.get(sc.get("rate")) is not None else ""),
+            f"R_s = 180 d and 360 d, geometrically similar meshes ({default})",
             "invariant" if sc["max |Omega/Omega_0 difference|"] < 1e-3 else "broken by the centripetal term"
             if "on" in label else "NOT invariant")
     row("W / R_s^beta, beta = 1 - alpha/2", "beta = 1 - alpha/2", f"beta = {1 - a / 2:.3f} from our alpha", "-",
         "follows from the invariance above")
+    causes, ec0 = res.get("causes", {}), res["exponent_causes"].get("eps_1e-5")
+    base_wp = causes.get("as in the sweeps (eps 1e-4 Omega_0, R_o 1.5 R_s, phi 0.6)")
+    fine_wp = causes.get("regularisation eps = 1e-5 Omega_0")
+    if base_wp is not None and fine_wp is not None and ec0:
+        row("Regularisation error of the numbers above (eps = 1e-4 -> 1e-5 Omega_0)", "-",
+            f"omega_p at the transition centre {fine_wp - base_wp:+.1e}; alpha (H/R_s = 0.5) "
+            f"{ec0['exponent'] - ec0['default_mesh_exponent']:+.1e}", default,
+            _regularisation_verdict(fine_wp - base_wp, causes.get("mesh h/2"), base_wp))
     co = res["coulomb"]
     row("Coulomb limit (Unger 2004): open/closed switch, coexistence", "-",
         f"switch {co['switch_height']:.4f}; both stable {co['coexistence'][0]:.4f}-{co['coexistence'][1]:.4f}",
-        "polygon N=200/400 + shooting", "FEM centre at 0.16 rad/s: " + _f(c16["centre"]))
+        "shooting (ODE tolerance 1e-11 -> 1e-12 moves them < 1e-11)",
+        f"FEM centre at 0.16 rad/s: {_f(c16['centre'])} +- {_f(e16.get('centre'))}")
     c5 = co["open_0.5"]
     slow = res["slowest_open"]
     if slow:
         row("Rate-independent limit at H/R_s = 0.5 (FEM as Omega_0 -> 0 against the Coulomb band)", "-",
-            "; ".join(f"Omega_0 = {r['rate']:g} rad/s: centre {r['surface_centre']:.4f}, torque {r['torque_ratio']:.4f}"
-                      for r in slow) + f"; Coulomb: centre {c5['surface_centre']:.4f}, torque {c5['torque_ratio']:.4f}",
+            "; ".join(f"Omega_0 = {r['rate']:g} rad/s: centre {r['surface_centre']:.4f} +- "
+                      f"{_f(r['surface_centre_error'], '.1e')}, torque {r['torque_ratio']:.4f} +- "
+                      f"{_f(r['torque_ratio_error'], '.1e')}" for r in slow)
+            + f"; Coulomb (polygons N, 2N): centre {c5['surface_centre']:.4f} +- {c5['surface_centre_error']:.0e}, "
+              f"torque {c5['torque_ratio']:.4f} +- {c5['torque_ratio_error']:.0e}",
             resolution, f"approaches it: centre within {abs(slow[0]['surface_centre'] - c5['surface_centre']):.1e} R_s, "
             f"torque within {abs(slow[0]['torque_ratio'] / c5['torque_ratio'] - 1):.1%}")
     ec = res["exponent_causes"]
@@ -564,6 +664,14 @@ def _width_verdict(res, c16) -> str:
     return f"ours at the paper's heights: {regimes}"
 
 
-def _step(plan: Plan) -> str:
-    h = np.diff(sorted(plan.heights))
+def _regularisation_verdict(shift: float, refined_value, value) -> str:
+    if refined_value is None:
+        return "-"
+    mesh = abs(refined_value - value)
+    return (f"{'negligible' if abs(shift) < 0.1 * mesh else 'not negligible'} against the mesh error of omega_p "
+            f"there ({mesh:.1e})")
+
+
+def _step(plan: Plan, rate: float | None = None) -> str:
+    h = np.diff(sorted(plan.heights if rate is None else plan.refined_heights[rate]))
     return f"{h.min():.3f}-{h.max():.3f}"

@@ -81,6 +81,10 @@ def test_reproduce_quick(tmp_path):
         assert all(b > a for a, b in zip(widths, widths[1:]))  # widths grow with Omega_0
         assert results["exponent"][f"{ratio:g}"]["exponent"] > 0
     assert results["hysteresis"]["0.16"] < 1e-3
+    assert results["broadening"]["mean"]["value"] > 1.5  # bands broader at 3.2 rad/s than at 0.16
+    assert results["width_trend"]["monotone"] == {"L0": True}  # open surface width grows with H
+    depth = results["exponent_depth"]  # the exponent is also measured below the surface
+    assert sorted(depth) == ["0.5", "0.75", "0.9"] and all(e["exponent"] > 0 for e in depth.values())
     report = (out / "REPORT.md").read_text()
     assert "Transition height" in report and "Width exponent" in report
     for name in ("fig2abc_omega_maps", "fig2d_band_positions", "fig3_precession", "fig4_widths",
