@@ -229,6 +229,8 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         transfer(initial, problem.omega)
         problem.bc.set(problem.omega.x.array)
         guess = problem.omega.x.array.copy()
+        if centripetal is not None:  # the pressure of the initial field: P_c then changes little in the fixed point
+            centripetal.field.x.array[:] = centripetal.values()
         try:
             result = continuation(newton, problem.eps, target, target, **schedule)
             start = None

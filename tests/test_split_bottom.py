@@ -7,6 +7,7 @@ from conftest import coarse_scene
 
 import fem_couette
 from fem_couette.analysis import DEPTHS
+from fem_couette.scene import replace
 from fem_couette._backend import dolfinx, ufl
 
 
@@ -71,3 +72,17 @@ def test_regimes_of_the_paper(ratio, regime):
         assert q["precession"] > 0.97
         assert 0 < q["axis_band"]["centre/R_s"] < ratio
         assert q["surface_band"] is None and q["depth_bands"] is None
+
+
+def test_warm_start_with_the_centripetal_pressure_equals_the_cold_solve():
+    """A warm start (from H 2 % higher) solves the same problem as the continuation from rest, in fewer Newton
+    iterations: the centripetal pressure starts from that of the initial field (at 3.2 rad/s, Froude 0.09)."""
+    scene = coarse_scene(**{"physics.centripetal_pressure": True, "drive.disc_angular_velocity": 3.2,
+                            "geometry.fill_height": 0.5 * 0.09})
+    neighbour = fem_couette.solve(replace(scene, **{"geometry.fill_height": 0.51 * 0.09}))
+    cold = fem_couette.solve(scene)
+    warm = fem_couette.solve(scene, initial=neighbour.omega)
+    assert np.max(np.abs(warm.omega.x.array - cold.omega.x.array)) < 1e-6 * 3.2
+    assert warm.qoi["torque"]["reaction"] == pytest.approx(cold.qoi["torque"]["reaction"], rel=1e-8)
+    assert warm.continuation.iterations < 0.6 * cold.continuation.iterations
+    assert warm.fixed_point_iterations <= cold.fixed_point_iterations
