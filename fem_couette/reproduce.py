@@ -271,6 +271,20 @@ def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
             level: [(r["values"]["drive.disc_angular_velocity"] / rate_unit, r[key])
                     for r in rate_rows(ratio, level) if r[key]] for level in plan.levels}),
             "quantity": key}
+    # the rate range fitted: W(Omega_0) is not a pure power law, so alpha depends on the range
+    split = plan.rates[0]
+    res["exponent_ranges"] = {}
+    for label, keep in ((f"<= {split:g} rad/s", lambda w: w <= split), (f">= {split:g} rad/s", lambda w: w >= split)):
+        by_level = {level: [(r["values"]["drive.disc_angular_velocity"] / rate_unit, r["surface_width"])
+                            for r in rate_rows(0.5, level)
+                            if r["surface_width"] and keep(r["values"]["drive.disc_angular_velocity"])]
+                    for level in plan.levels}
+        if all(len(v) >= 2 for v in by_level.values()):
+            res["exponent_ranges"][label] = exponent(by_level)
+    pairs = sorted((r["values"]["drive.disc_angular_velocity"], r["surface_width"]) for r in rate_rows(0.5, finest)
+                   if r["surface_width"])
+    res["local_exponents"] = [{"rates": [a[0], b[0]], "exponent": math.log(b[1] / a[1]) / math.log(b[0] / a[0])}
+                              for a, b in zip(pairs, pairs[1:])]
     # where the width is measured: the open band's erf width on lines z = f H below the surface
     res["exponent_depth"] = {}
     depths = sorted({f for level in plan.levels for r in rate_rows(0.5, level)
@@ -346,11 +360,12 @@ def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
 
 def exponent_causes(base: Scene) -> dict[str, dict]:
     """Changes that could move the width exponent: the regularisation, the wall, the volume fraction, the
-    centripetal term (the paper's model has it; it broadens the band at high rates)."""
+    centripetal term (the paper's model has it; it broadens the band at high rates), the paper's grid."""
     return {"eps_1e-5": {"physics.regularisation_size": 1e-5},
             "R_o_1.25": {"geometry.outer_radius": 1.25 * base.geometry.disc_radius},
             "phi_0.62": {"material.volume_fraction": 0.62},
-            "no_centripetal": {"physics.centripetal_pressure": False}}
+            "no_centripetal": {"physics.centripetal_pressure": False},
+            "paper_grid": {"mesh.kind": "uniform", "mesh.cells": [72, 72], "solver.degree": 1}}
 
 
 def _scaled(scene: Scene, factor: float, rate: float, centripetal: bool) -> Scene:
@@ -572,6 +587,14 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
             f"{_f(e['mesh_error'], '.3f')})", resolution,
             "agrees" if abs(e["exponent"] - PAPER["exponent"]) <= 2 * e["uncertainty"]
             else f"differs by {e['exponent'] - PAPER['exponent']:+.3f}")
+    for label, e in res["exponent_ranges"].items():
+        row(f"... fitted over Omega_0 {label} only (H/R_s = 0.5)", f"{PAPER['exponent']} (range not given)",
+            f"{e['exponent']:.3f} +- {_f(e['uncertainty'], '.3f')} (fit {_f(e['fit_error'], '.3f')}, mesh "
+            f"{_f(e['mesh_error'], '.3f')})", resolution,
+            f"{e['exponent'] - res['exponent']['0.5']['exponent']:+.3f} from the whole range; local slopes "
+            + ", ".join(f"{x['exponent']:.2f}" for x in res["local_exponents"]) + _trend(res["local_exponents"])
+            if label.startswith(">") else
+            f"{e['exponent'] - res['exponent']['0.5']['exponent']:+.3f} from the whole range")
     for f, e in res["exponent_depth"].items():
         row(f"... measured below the surface, on z = {f} H (H/R_s = 0.5)", f"{PAPER['exponent']} (at the surface)",
             f"{e['exponent']:.3f} +- {_f(e['uncertainty'], '.3f')} (fit {_f(e['fit_error'], '.3f')}, mesh "
@@ -662,6 +685,12 @@ def _width_verdict(res, c16) -> str:
     maps = {m["label"].split(":")[0]: m for m in res["maps"]}
     regimes = ", ".join(f"{m['height_ratio']:.3f}: {m['regime']} ({m['precession']:.3f})" for m in maps.values())
     return f"ours at the paper's heights: {regimes}"
+
+
+def _trend(local: list[dict]) -> str:
+    slopes = [x["exponent"] for x in local]
+    return (" (rising with Omega_0)" if all(b > a for a, b in zip(slopes, slopes[1:])) else
+            " (falling with Omega_0)" if all(b < a for a, b in zip(slopes, slopes[1:])) else "")
 
 
 def _regularisation_verdict(shift: float, refined_value, value) -> str:
