@@ -152,10 +152,9 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
             scene = replace(refined(base, level), **{"drive.disc_angular_velocity": rate})
             values = heights if level == 0 else [_height(base, h) for h in plan.refined_heights[rate]]
             up = sweep_rows(f"H_up_{rate:g}_L{level}", scene, "geometry.fill_height", values)
-            if level == 0:
+            if level == 0 or rate == plan.rates[0]:
                 sweep_rows(f"H_down_{rate:g}_L{level}", scene, "geometry.fill_height",
                            [v for v in values[::-1] if v >= _height(base, HYSTERESIS_FROM) * (1 - 1e-9)])
-            if level == 0 or rate == plan.rates[0]:
                 # continuity: the steepest interval sampled 8 times finer; a jump would not shrink
                 a, b = steepest(up)
                 sweep_rows(f"H_bisect_{rate:g}_L{level}", scene, "geometry.fill_height",
@@ -241,6 +240,9 @@ def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
             "L0": coarse, f"L{finest}": fine,
             "error": {k: difference(fine[k], coarse[k]) for k in ("start", "centre", "end", "width")} if finest else {}}
         res["hysteresis"][f"{rate:g}"] = hysteresis(s[f"H_up_{rate:g}_L0"], s[f"H_down_{rate:g}_L0"])
+        if finest and f"H_down_{rate:g}_L{finest}" in s:
+            res["hysteresis"][f"{rate:g} L{finest}"] = hysteresis(s[f"H_up_{rate:g}_L{finest}"],
+                                                                  s[f"H_down_{rate:g}_L{finest}"])
         for level in sorted({0, finest}):
             if f"H_bisect_{rate:g}_L{level}" not in s:
                 continue
@@ -551,9 +553,13 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
             else "a jump: the step does not shrink with the sampling")
     row("omega_p monotone in H (largest decrease)", "rising", f"{_f(c16['largest_decrease'], '.2g')}", resolution,
         "monotone" if c16["largest_decrease"] <= 1e-3 else "not monotone")
+    h = res["hysteresis"]
+    refined_runs = {k: v for k, v in h.items() if " L" in k}
     row("No hysteresis (max |omega_p up - down|)", "none",
-        f"{_f(res['hysteresis']['0.16'], '.2g')} (0.16), {_f(res['hysteresis']['3.2'], '.2g')} (3.2)",
-        f"{default}, warm-started sweeps both ways", "none" if res["hysteresis"]["0.16"] < 1e-3 else "hysteresis")
+        f"{_f(h['0.16'], '.2g')} (0.16), {_f(h['3.2'], '.2g')} (3.2)"
+        + "".join(f"; h/2: {_f(v, '.2g')} ({k.split()[0]})" for k, v in refined_runs.items()),
+        f"{default}{' and h/2' if refined_runs else ''}, warm-started sweeps both ways (from H/R_s = "
+        f"{HYSTERESIS_FROM:g} down)", "none" if max(h.values()) < 1e-3 else "hysteresis")
     c32 = t32[fine]
     e32 = t32.get("error", {})
     row("Broader transition at 3.2 rad/s", "broader",
@@ -611,7 +617,7 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
             f"R_s = 180 d and 360 d, geometrically similar meshes ({default})",
             "invariant" if sc["max |Omega/Omega_0 difference|"] < 1e-3 else "broken by the centripetal term"
             if "on" in label else "NOT invariant")
-    row("W / R_s^beta, beta = 1 - alpha/2", "beta = 1 - alpha/2", f"beta = {1 - a / 2:.3f} from our alpha", "-",
+    row("W / R_s^beta, beta = 1 - alpha/2", "beta = 1 - alpha/2", f"beta = {1 - a / 2:.3f} +- {_f(res['exponent']['0.5']['uncertainty'] / 2, '.3f')} from our alpha", "-",
         "follows from the invariance above")
     causes, ec0 = res.get("causes", {}), res["exponent_causes"].get("eps_1e-5")
     base_wp = causes.get("as in the sweeps (eps 1e-4 Omega_0, R_o 1.5 R_s, phi 0.6)")
