@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -120,11 +121,15 @@ class Newton:
         self.snes = self.problem.solver
         self.snes.setConvergenceHistory(length=max_iterations + 1, reset=True)
         self.snes.setTolerances(atol=self.atol)
-        self.snes.setConvergenceTest(self._converged)
+        # The SNES keeps its callbacks alive; bound methods would close a cycle SNES -> Newton -> SNES that
+        # Python's collector cannot see through PETSc, leaking every solve's mesh, forms and MPI communicators
+        # (15 per solve: MPICH's 2048 ran out after ~130 solves in one process).
+        this = weakref.ref(self)
+        self.snes.setConvergenceTest(lambda snes, it, norms: this()._converged(snes, it, norms))
         self._roundoff = False
         self._resume = False
         if self.dual is not None:
-            self.snes.setUpdate(self._update_dual)
+            self.snes.setUpdate(lambda snes, it: this()._update_dual(snes, it))
 
     def _converged(self, snes, iteration, norms):
         """||F|| <= atol, or (after a step) ||F|| at round-off level: roundoff_floor() explains why a

@@ -86,3 +86,16 @@ def test_warm_start_with_the_centripetal_pressure_equals_the_cold_solve():
     assert warm.qoi["torque"]["reaction"] == pytest.approx(cold.qoi["torque"]["reaction"], rel=1e-8)
     assert warm.continuation.iterations < 0.6 * cold.continuation.iterations
     assert warm.fixed_point_iterations <= cold.fixed_point_iterations
+
+
+def test_a_finished_solve_is_freed():
+    """Nothing keeps a solve alive once its Solution is dropped: long in-process sweeps used to leak every
+    solve's mesh and 15 MPI communicators (MPICH has 2048) through the SNES callbacks."""
+    import gc
+    import weakref
+
+    sol = fem_couette.solve(coarse_scene(**{"physics.regularisation_size": 1e-2, "physics.centripetal_pressure": True}))
+    mesh = weakref.ref(sol.omega.function_space.mesh)
+    del sol
+    gc.collect()
+    assert mesh() is None
