@@ -51,10 +51,9 @@ def cases(quick: bool = False):
         out.append((f"H/R_s={ratio}", {"geometry.fill_height": ratio * R_S}))
     out.append(("wall close: R_o = 1.05 R_s", {"geometry.outer_radius": 1.05 * R_S}))
     out.append(("thin surface layer resolved (0.5 d)", {"mesh.surface_size": 0.5, "mesh.surface_zone": 3.0}))
-    if "--big" in sys.argv:  # >= 1e6 dofs (~1.4e6): P3 on the mesh x0.1 (hours on one core, by the x0.25/x0.125 rows)
-        out.append(("P3 mesh sizes x0.1 (~1.4e6 dofs)", {"solver.degree": 3, **{
-            f"mesh.{k}": v * 0.1 for k, v in (("size", 8.0), ("disc_edge_size", 0.5), ("band_size", 3.0),
-                                             ("surface_size", 4.0))}}))
+    if "--big" in sys.argv:  # >= 1e6 dofs: P2 on the mesh x0.075 (~1.1e6 dofs, ~4 GB; tens of minutes)
+        out.append(("P2 mesh sizes x0.075 (~1.1e6 dofs)", {f"mesh.{k}": v * 0.075 for k, v in (
+            ("size", 8.0), ("disc_edge_size", 0.5), ("band_size", 3.0), ("surface_size", 4.0))}))
     return out
 
 
@@ -78,11 +77,14 @@ def main() -> None:
     done = {r["case"] for r in rows}
     skip = [sys.argv[i + 1] for i, a in enumerate(sys.argv[:-1]) if a == "--skip"]
     only = [sys.argv[i + 1] for i, a in enumerate(sys.argv[:-1]) if a == "--only"]
-    for label, changes in cases(quick):
+    suite = cases(quick)
+    order = {label: k for k, (label, _) in enumerate(suite)}
+    for label, changes in suite:
         if label in done or any(text in label for text in skip) or (only and not any(t in label for t in only)):
             continue
         row = run_case(replace(base, **changes), label, changes)
         rows.append(row)
+        rows.sort(key=lambda r: order.get(r["case"], len(order)))  # the suite's order, however it was resumed
         print(f"{label}: {'ok' if row['converged'] else 'FAILED'} in {row['wall_s']:.1f} s", flush=True)
         write_json(path, {"base": "demos/scenes/paper_transition.toml", "rows": rows})
         write_table(rows, KEYS, HERE / f"{name}.md",
