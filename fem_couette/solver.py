@@ -207,14 +207,15 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
                  easy_iterations: int = 4, max_cuts: int = 6,
                  after_stage: Callable[[Stage], None] | None = None,
                  log: Callable[[str], None] | None = None,
-                 result: ContinuationResult | None = None) -> ContinuationResult:
+                 result: ContinuationResult | None = None, resume: bool = False) -> ContinuationResult:
     """Solve for eps = start, ..., target with automatic step control.
 
     Each stage divides eps by 1/factor. Easy stage (<= easy_iterations): factor <- factor^2, fairly easy
     (<= 2 easy_iterations): factor <- factor^1.5 (both bounded by 1e-4), so that a step cut is recovered.
     Failed stage: the field goes back to the last converged one and the step is shortened, factor <-
     sqrt(factor); after ``max_cuts`` cuts in a row, ConvergenceError. ``after_stage`` runs after each
-    converged stage (e.g. a fixed-point update of the pressure).
+    converged stage (e.g. a fixed-point update of the pressure). ``resume``: the first stage's Newton solve
+    starts as Newton.solve(resume=True) does.
     """
     result = ContinuationResult() if result is None else result
     u = newton.u
@@ -222,7 +223,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
     current, previous, cuts = start, None, 0
     while True:
         eps.value = current
-        stage = newton.solve(current)
+        stage = newton.solve(current, resume=resume and previous is None and cuts == 0)
         result.stages.append(stage)
         if log:
             log(f"regularisation {current:.3e} 1/s: {stage.reason} in {stage.iterations} Newton iterations")

@@ -229,18 +229,26 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         transfer(initial, problem.omega)
         problem.bc.set(problem.omega.x.array)
         guess = problem.omega.x.array.copy()
-        if centripetal is not None:  # the pressure of the initial field: P_c then changes little in the fixed point
-            centripetal.field.x.array[:] = centripetal.values()
-        try:
-            result = continuation(newton, problem.eps, target, target, **schedule)
-            start = None
-        except ConvergenceError as err:
-            if log:
-                log(f"warm start failed at the target regularisation ({err}): continuation from the same start")
-            problem.omega.x.array[:] = guess
-            if centripetal is not None:  # back to the hydrostatic start: the failed fixed point may hold NaN
-                centripetal.field.x.array[:] = 0.0
+        # lambda = 0 first (primal_dual); its full steps can cycle (measured once, on an adapted mesh), where
+        # the primal start converged: that is the second try, the continuation from the same start the last.
+        for resume in (False, True):
+            if centripetal is not None:  # the pressure of the initial field: it changes little in the fixed point
+                centripetal.field.x.array[:] = centripetal.values()
                 centripetal.restart()
+            try:
+                result = continuation(newton, problem.eps, target, target, resume=resume, **schedule)
+                start = None
+                break
+            except ConvergenceError as err:
+                if log:
+                    log(f"warm start ({'primal' if resume else 'lambda = 0'}) failed at the target "
+                        f"regularisation ({err})")
+                problem.omega.x.array[:] = guess
+        if start is not None and centripetal is not None:  # hydrostatic again: a failed fixed point may hold NaN
+            centripetal.field.x.array[:] = 0.0
+            centripetal.restart()
+        if start is not None and log:
+            log("continuation from the same start")
     if start is not None:
         result = continuation(newton, problem.eps, start, target, **schedule)
     if centripetal is not None:

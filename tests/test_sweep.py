@@ -475,7 +475,8 @@ def test_sweep_command_interrupted(reference, tmp_path, how):
     folder complete, the table lists only stored cases, and the same command resumes and finishes it."""
     _, ref_rows, _ = reference
     out = tmp_path / "out"
-    heights = "geometry.fill_height=0.5:0.9:0.05*R_s" if how == "SIGINT" else HEIGHTS
+    # 17 cases for Ctrl-C: a coarse warm case takes ~0.1 s, and the signal must land before the last one
+    heights = "geometry.fill_height=0.5:1.3:0.05*R_s" if how == "SIGINT" else HEIGHTS
     command = [sys.executable, "-m", "fem_couette", "sweep", str(_scene_file(tmp_path)), "--vary", heights,
                "--out", str(out)]
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -486,16 +487,16 @@ def test_sweep_command_interrupted(reference, tmp_path, how):
     process.send_signal(getattr(signal, how))
     stdout, stderr = process.communicate(timeout=300)
     cases = set(_complete_cases(out))
-    assert cases and len(cases) < (9 if how == "SIGINT" else 5), "the sweep finished before the signal"
+    assert cases and len(cases) < (17 if how == "SIGINT" else 5), "the sweep finished before the signal"
     if how == "SIGINT":
         assert process.returncode == cli.EXIT_INTERRUPTED == 130, (stdout, stderr)
         line = stderr.strip()
         assert "\n" not in line and line.startswith("fem-couette: error: interrupted:") and "resume" in line
-        assert f"{len(cases)} of 9 cases" in line
+        assert f"{len(cases)} of 17 cases" in line
         keys = [r["key"] for r in _csv_rows(out)]
         assert set(keys) == cases and len(keys) == len(cases)
         assert keys[:5] == [r["key"] for r in ref_rows][:len(keys[:5])]  # the reference's chain, then on
-        assert stdout.count("/9 geometry.fill_height=") == len(cases)
+        assert stdout.count("/17 geometry.fill_height=") == len(cases)
         return
     assert process.returncode == -signal.SIGKILL
     if (out / "sweep.csv").exists():
