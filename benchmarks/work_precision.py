@@ -50,7 +50,7 @@ def runs(scene):
             yield (f"uniform P{degree} {n}x{n}",
                    replace(scene, **{"mesh.kind": "uniform", "mesh.cells": [n, n], "solver.degree": degree}))
     yield "graded P3 level 0", replace(scene, **{"solver.degree": 3})
-    for level in (-1.0, -0.5):  # coarser graded meshes (sizes x 2, x sqrt 2): the cheap end of graded P2
+    for level in (-1.0, -0.5, -0.25):  # coarser graded meshes (sizes x 2, x 2^0.5, x 2^0.25): the cheap end
         yield f"graded P2 level {level:g}", refined(scene, level)
     yield "graded P1 level 0", replace(scene, **{"solver.degree": 1})
 
@@ -163,7 +163,7 @@ def plot(all_rows, path):
 
 
 def markdown(all_rows, summary, references):
-    lines = ["# Work-precision on the paper scenes (one run; wall times on a shared 2-core machine)", "",
+    lines = ["# Work-precision on the paper scenes (one run, one machine: compare the ratios; forms compiled beforehand)", "",
              "Reference per scene: graded P2, three meshes halving h, Richardson where asymptotic.", ""]
     for scene, ref in references.items():
         lines.append(f"- paper_{scene}: " + ", ".join(
@@ -204,7 +204,15 @@ def markdown(all_rows, summary, references):
     return "\n".join(lines) + "\n"
 
 
+def warm_up():
+    """Compile (or load) every form once, so that no timed solve pays for the JIT."""
+    scene = fem_couette.load_scene(HERE.parent / "demos/scenes/paper_open.toml")
+    for degree in (1, 2, 3):
+        fem_couette.solve(replace(scene, **{"mesh.kind": "uniform", "mesh.cells": [12, 12], "solver.degree": degree}))
+
+
 def main():
+    warm_up()
     all_rows, summary, references = [], {}, {}
     for name in ("open", "transition", "closed"):
         rows, reference = scene_rows(name)
