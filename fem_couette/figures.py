@@ -127,6 +127,10 @@ def widths_against_rate(series: list[dict], stem: Path) -> list[Path]:
             xx = np.geomspace(x.min(), x.max(), 50)
             ax.loglog(xx, fit["prefactor"] * xx ** fit["exponent"], "-", color=s["colour"],
                       label=f"W ~ Omega'^({fit['exponent']:.3f} +- {fit['uncertainty']:.3f})")
+        for label, part in (s.get("partial_fits") or {}).items():  # the same law over a part of the rates
+            xx = np.geomspace(part["rate_range"][0], part["rate_range"][1], 20)
+            ax.loglog(xx, part["prefactor"] * xx ** part["exponent"], "--", color=s["colour"], lw=1,
+                      label=f"{label}: Omega'^({part['exponent']:.3f} +- {part['uncertainty']:.3f})")
     ax.set_xlabel("Omega_0' = Omega_0 / sqrt(g/d)")
     ax.set_ylabel("W / R_s")
     ax.legend(fontsize=7)

@@ -282,7 +282,8 @@ def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
                             if r["surface_width"] and keep(r["values"]["drive.disc_angular_velocity"])]
                     for level in plan.levels}
         if all(len(v) >= 2 for v in by_level.values()):
-            res["exponent_ranges"][label] = exponent(by_level)
+            rates = [w for w, _ in by_level[finest]]
+            res["exponent_ranges"][label] = {**exponent(by_level), "rate_range": [min(rates), max(rates)]}
     pairs = sorted((r["values"]["drive.disc_angular_velocity"], r["surface_width"]) for r in rate_rows(0.5, finest)
                    if r["surface_width"])
     res["local_exponents"] = [{"rates": [a[0], b[0]], "exponent": math.log(b[1] / a[1]) / math.log(b[0] / a[0])}
@@ -496,7 +497,9 @@ def draw(data: dict, res: dict, plan: Plan, base: Scene, out: Path, folder: Path
                 and r["values"]["drive.disc_angular_velocity"] in plan.width_rates]
         series.append({"label": f"H/R_s = {ratio:g} ({e['quantity'].replace('_', ' ')})", "colour": colour,
                        "rate": [r["values"]["drive.disc_angular_velocity"] / rate_unit for r in rows],
-                       "width": [r[e["quantity"]] for r in rows], "fit": e})
+                       "width": [r[e["quantity"]] for r in rows], "fit": e,
+                       "partial_fits": {f"Omega_0 {k}": v for k, v in res["exponent_ranges"].items()}
+                       if ratio == 0.5 else {}})
     paths += figures.widths_against_rate(series, folder / "fig5_widths_rate")
     rows = sorted((r for r in s[f"rate_0.5_L{finest}"] if r["converged"] and r["surface_centre"]),
                   key=lambda r: r["values"]["drive.disc_angular_velocity"])
@@ -591,16 +594,14 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
         row(f"Width exponent alpha (W ~ Omega_0^alpha), H/R_s = {ratio}", f"{PAPER['exponent']}",
             f"{e['exponent']:.3f} +- {_f(e['uncertainty'], '.3f')} (fit {_f(e['fit_error'], '.3f')}, mesh "
             f"{_f(e['mesh_error'], '.3f')})", resolution,
-            "agrees" if abs(e["exponent"] - PAPER["exponent"]) <= 2 * e["uncertainty"]
-            else f"differs by {e['exponent'] - PAPER['exponent']:+.3f}")
+            _exponent_verdict(e))
     for label, e in res["exponent_ranges"].items():
         row(f"... fitted over Omega_0 {label} only (H/R_s = 0.5)", f"{PAPER['exponent']} (range not given)",
             f"{e['exponent']:.3f} +- {_f(e['uncertainty'], '.3f')} (fit {_f(e['fit_error'], '.3f')}, mesh "
             f"{_f(e['mesh_error'], '.3f')})", resolution,
-            f"{e['exponent'] - res['exponent']['0.5']['exponent']:+.3f} from the whole range; local slopes "
-            + ", ".join(f"{x['exponent']:.2f}" for x in res["local_exponents"]) + _trend(res["local_exponents"])
-            if label.startswith(">") else
-            f"{e['exponent'] - res['exponent']['0.5']['exponent']:+.3f} from the whole range")
+            f"{_exponent_verdict(e)}; {e['exponent'] - res['exponent']['0.5']['exponent']:+.3f} from the whole range"
+            + ("; local slopes " + ", ".join(f"{x['exponent']:.2f}" for x in res["local_exponents"])
+               + _trend(res["local_exponents"]) if label.startswith(">") else ""))
     for f, e in res["exponent_depth"].items():
         row(f"... measured below the surface, on z = {f} H (H/R_s = 0.5)", f"{PAPER['exponent']} (at the surface)",
             f"{e['exponent']:.3f} +- {_f(e['uncertainty'], '.3f')} (fit {_f(e['fit_error'], '.3f')}, mesh "
@@ -642,7 +643,7 @@ def report(res: dict, plan: Plan, quick: bool) -> str:
             + f"; Coulomb (polygons N, 2N): centre {c5['surface_centre']:.4f} +- {c5['surface_centre_error']:.0e}, "
               f"torque {c5['torque_ratio']:.4f} +- {c5['torque_ratio_error']:.0e}",
             resolution, f"approaches it: centre within {abs(slow[0]['surface_centre'] - c5['surface_centre']):.1e} R_s, "
-            f"torque within {abs(slow[0]['torque_ratio'] / c5['torque_ratio'] - 1):.1%}")
+            f"torque within {abs(slow[0]['torque_ratio'] / c5['torque_ratio'] - 1):.1%} (mesh errors above)")
     ec = res["exponent_causes"]
     exponent_rows = "\n".join(
         f"| {label} | {c['exponent']:.3f} +- {_f(c['fit_error'], '.3f')} | {c['exponent'] - c['default_mesh_exponent']:+.3f} |"
@@ -691,6 +692,16 @@ def _width_verdict(res, c16) -> str:
     maps = {m["label"].split(":")[0]: m for m in res["maps"]}
     regimes = ", ".join(f"{m['height_ratio']:.3f}: {m['regime']} ({m['precession']:.3f})" for m in maps.values())
     return f"ours at the paper's heights: {regimes}"
+
+
+def _exponent_verdict(e: dict) -> str:
+    """Agreement with the paper's exponent within two standard uncertainties."""
+    shift = e["exponent"] - PAPER["exponent"]
+    u = e["uncertainty"]
+    if not math.isfinite(u):
+        return f"differs by {shift:+.3f} (no uncertainty)"
+    return (f"agrees ({abs(shift) / u:.1f} sigma)" if abs(shift) <= 2 * u else
+            f"differs by {shift:+.3f} ({abs(shift) / u:.1f} sigma)")
 
 
 def _trend(local: list[dict]) -> str:
