@@ -289,18 +289,12 @@ def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
     res["local_exponents"] = [{"rates": [a[0], b[0]], "exponent": math.log(b[1] / a[1]) / math.log(b[0] / a[0])}
                               for a, b in zip(pairs, pairs[1:])]
     # where the width is measured: the open band's erf width on lines z = f H below the surface
-    res["exponent_depth"] = {}
-    depths = sorted({f for level in plan.levels for r in rate_rows(0.5, level)
-                     for f in (case_qoi(out, f"rate_0.5_L{level}", r).get("depth_bands") or {})}, reverse=True)
-    for f in depths:
-        by_level = {}
-        for level in plan.levels:
-            by_level[level] = []
-            for r in rate_rows(0.5, level):
-                band = (case_qoi(out, f"rate_0.5_L{level}", r).get("depth_bands") or {}).get(f)
-                if band:
-                    by_level[level].append((r["values"]["drive.disc_angular_velocity"] / rate_unit, band["width/R_s"]))
-        res["exponent_depth"][f] = exponent(by_level)
+    bands = {level: [(r["values"]["drive.disc_angular_velocity"] / rate_unit,
+                      case_qoi(out, f"rate_0.5_L{level}", r).get("depth_bands") or {}) for r in rate_rows(0.5, level)]
+             for level in plan.levels}
+    depths = sorted({f for rows in bands.values() for _, at in rows for f in at}, reverse=True)
+    res["exponent_depth"] = {f: exponent({level: [(w, at[f]["width/R_s"]) for w, at in rows if f in at]
+                                          for level, rows in bands.items()}) for f in depths}
     res["exponent_causes"] = {}
     for label in exponent_causes(base):
         rows = [r for r in s[f"rate_0.5_cause_{label}"] if r["converged"] and r["surface_width"]]
