@@ -40,20 +40,37 @@ def fit_band(x: np.ndarray, profile: np.ndarray, scale: float) -> tuple[float, f
     """Least-squares fit of ``erf_profile`` to a normalised profile; returns (centre, width).
 
     Start: the first crossing of 1/2, width scale/10. Tolerances are at round-off so that the fit, not the
-    optimiser, decides the digits (serial and parallel agree to 1e-10).
+    optimiser, decides the digits (serial and parallel agree to 1e-10). Levenberg-Marquardt on (centre,
+    log width) with the analytic Jacobian takes ~1 ms; a result outside the bounds below (a profile with no
+    band in it) is redone with the bounded trust-region fit (~6 ms).
     """
     ok = np.isfinite(profile)
     x, profile = x[ok], profile[ok]
     below = np.flatnonzero(profile < 0.5)
     centre0 = x[below[0]] if len(below) else x[-1]
     width0 = 0.1 * scale
+    lower, upper = [x.min() - scale, 1e-6 * scale], [x.max() + scale, 10 * scale]
+    tolerances = {"xtol": 1e-15, "ftol": 1e-15, "gtol": 1e-15, "max_nfev": 2000}
 
     def residual(p):
         return erf_profile(x, p[0], p[1]) - profile
 
-    fit = least_squares(residual, [centre0, width0], x_scale=[scale, 0.1 * scale],
-                        bounds=([x.min() - scale, 1e-6 * scale], [x.max() + scale, 10 * scale]),
-                        xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=2000)
+    def log_residual(q):
+        return residual((q[0], math.exp(q[1])))
+
+    def log_jacobian(q):
+        width = math.exp(q[1])
+        u = (q[0] - x) / width
+        slope = np.exp(-u * u) / (math.sqrt(math.pi) * width)  # d profile / d centre
+        return np.column_stack([slope, -slope * u * width])  # d / d log(width) = width d / d width
+
+    fit = least_squares(log_residual, [centre0, math.log(width0)], jac=log_jacobian, method="lm",
+                        x_scale=[scale, 1.0], **tolerances)
+    centre, width = float(fit.x[0]), math.exp(fit.x[1])
+    if fit.success and lower[0] <= centre <= upper[0] and lower[1] <= width <= upper[1]:
+        return centre, width
+    fit = least_squares(residual, [centre0, width0], x_scale=[scale, 0.1 * scale], bounds=(lower, upper),
+                        **tolerances)
     return float(fit.x[0]), float(fit.x[1])
 
 

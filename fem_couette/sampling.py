@@ -36,12 +36,12 @@ class PointSampler:
         # barycentric coordinate; 0 on an edge). dolfinx's compute_colliding_cells also returns cells the
         # point misses by its tolerance, and evaluating there extrapolates, differently on each partition;
         # and its exact distance test was 90 % of the cost of a sampler.
-        depth = _depth(mesh, pair_cell, pts[pair_point]) if len(pair_cell) else np.zeros(0)
-        order = np.lexsort((-depth, pair_point))  # by point, deepest first
-        first = order[np.r_[True, pair_point[order][1:] != pair_point[order][:-1]]] if len(order) else order
-        inside = depth[first] >= -1e-10
-        self.found = pair_point[first][inside]
-        self.cells = pair_cell[first][inside]
+        depth = _depth(mesh, pair_cell, points[:, 0][pair_point], points[:, 1][pair_point])
+        inside = depth >= -1e-10
+        pair_point, pair_cell, depth = pair_point[inside], pair_cell[inside], depth[inside]
+        first = _deepest(pair_point, depth)
+        self.found = pair_point[first]
+        self.cells = pair_cell[first]
         self.points = pts[self.found]
         count = np.zeros(self.n)
         count[self.found] = 1.0
@@ -57,16 +57,38 @@ class PointSampler:
             return np.where(self.count > 0, total / np.maximum(self.count, 1), np.nan)
 
 
-def _depth(mesh, cells: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Smallest barycentric coordinate of each point in its (affine) triangle: >= 0 inside."""
-    nodes = dolfinx.mesh.entities_to_geometry(mesh, mesh.topology.dim, cells)
+def _depth(mesh, cells: np.ndarray, r: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Smallest barycentric coordinate of each point (r, z) in its (affine) triangle: >= 0 inside.
+
+    The affine maps are built per cell and gathered per candidate pair as 1-D arrays: a sampling grid has
+    ~60 000 pairs on a few hundred cells, and row gathers of 2-D arrays cost 10x more."""
+    n_local = mesh.topology.index_map(mesh.topology.dim).size_local
+    if len(cells) >= n_local:
+        distinct, index = np.arange(n_local, dtype=np.int32), cells
+    else:
+        distinct, index = np.unique(cells, return_inverse=True)
+    nodes = dolfinx.mesh.entities_to_geometry(mesh, mesh.topology.dim, distinct.astype(np.int32))
     x = mesh.geometry.x
     a, b, c = (x[nodes[:, k], :2] for k in range(3))
-    e1, e2, p = b - a, c - a, points[:, :2] - a
+    e1, e2 = b - a, c - a
     det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    l1 = (p[:, 0] * e2[:, 1] - p[:, 1] * e2[:, 0]) / det
-    l2 = (e1[:, 0] * p[:, 1] - e1[:, 1] * p[:, 0]) / det
+    a0, a1, u0, u1, v0, v1, det = (np.ascontiguousarray(q)[index] for q in (a[:, 0], a[:, 1], e1[:, 0], e1[:, 1],
+                                                                         e2[:, 0], e2[:, 1], det))
+    p0, p1 = r - a0, z - a1
+    l1 = (p0 * v1 - p1 * v0) / det
+    l2 = (u0 * p1 - u1 * p0) / det
     return np.minimum(np.minimum(l1, l2), 1.0 - l1 - l2)
+
+
+def _deepest(point: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """Index of the first deepest entry of each run of equal ``point`` (sorted): one cell per point."""
+    if not len(point):
+        return np.zeros(0, dtype=np.int64)
+    starts = np.flatnonzero(np.r_[True, point[1:] != point[:-1]])
+    deepest = np.maximum.reduceat(depth, starts)
+    candidates = np.flatnonzero(depth == np.repeat(deepest, np.diff(np.r_[starts, len(point)])))
+    owner = point[candidates]
+    return candidates[np.r_[True, owner[1:] != owner[:-1]]]
 
 
 def tensor_points(r: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis, weakform
-from ._backend import MPI, PETSc, dolfinx, ufl
+from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
 from .mesh import SectionMesh, build_mesh
 from .pressure import CentripetalPressure
 from .rheology import MuI
@@ -257,7 +257,7 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
 
     t0 = time.perf_counter()
     qoi = analysis.quantities(problem.omega, scene)
-    qoi.update(torques(problem))
+    qoi.update(torques(problem, newton.problem.F))
     timings.analysis = time.perf_counter() - t0
 
     events = {key: value - events0[key] for key, value in _event_times().items()}
@@ -304,23 +304,32 @@ def disc_reaction(residual, problem: FlowProblem):
     return ufl.replace(residual, {problem.w: problem.disc_values})
 
 
-def torques(problem: FlowProblem) -> dict:
+def torques(problem: FlowProblem, residual_form=None) -> dict:
     """Torque the disc exerts on the grains (N m), two ways.
 
     boundary: 2 pi int_disc eta r^3 dOmega/dn dr (the stress on the disc, from the discrete gradient);
-    reaction: 2 pi F(Omega; w_disc) (disc_reaction).
+    reaction: 2 pi F(Omega; w_disc) (disc_reaction). ``residual_form``: F compiled (the Newton solver's);
+    F(Omega; w_disc) is then its assembled vector dotted with w_disc, one assembly instead of a new form.
     """
     section, scene = problem.section, problem.scene
     ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
                      metadata={"quadrature_degree": scene.quadrature_degree})
     boundary = weakform.boundary_torque(problem.omega, problem.viscosity, ds(section.boundaries["bottom_disc"]))
-    reaction = disc_reaction(problem.residual, problem)
     comm = section.mesh.comm
-    values = {}
-    for name, form in (("boundary", boundary), ("reaction", reaction)):
-        local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form))
-        values[name] = 2 * math.pi * comm.allreduce(local, op=MPI.SUM)
+    values = {"boundary": dolfinx.fem.assemble_scalar(dolfinx.fem.form(boundary, jit_options=JIT_OPTIONS))}
+    if residual_form is None:
+        values["reaction"] = dolfinx.fem.assemble_scalar(
+            dolfinx.fem.form(disc_reaction(problem.residual, problem), jit_options=JIT_OPTIONS))
+    else:
+        vector = dolfinx.fem.assemble_vector(residual_form)
+        vector.scatter_reverse(dolfinx.la.InsertMode.add)
+        index_map = problem.omega.function_space.dofmap.index_map
+        owned = index_map.size_local * problem.omega.function_space.dofmap.index_map_bs
+        values["reaction"] = float(vector.array[:owned] @ problem.disc_values.x.array[:owned])
+    values = {name: 2 * math.pi * comm.allreduce(local, op=MPI.SUM) for name, local in values.items()}
     scale = 2 * math.pi * torque_scale(scene)
+    difference = abs(values["boundary"] - values["reaction"])
     return {"torque": {"reaction": values["reaction"], "boundary": values["boundary"],
-                       "relative_difference": abs(values["boundary"] - values["reaction"]) / abs(values["reaction"]),
+                       # a rigid rotation has no torque at all: its reaction is exactly 0
+                       "relative_difference": difference / abs(values["reaction"]) if values["reaction"] else difference,
                        "reaction/(2 pi mu_s P_bottom R_s^3)": values["reaction"] / scale}}

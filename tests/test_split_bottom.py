@@ -1,6 +1,8 @@
 """The whole pipeline on split-bottom scenes: exact rigid rotation, the regimes of Jop (2008), and the
 terms a scene does not ask for."""
 
+import math
+
 import numpy as np
 import pytest
 from conftest import coarse_scene
@@ -8,6 +10,7 @@ from conftest import coarse_scene
 import fem_couette
 from fem_couette.analysis import DEPTHS
 from fem_couette.scene import replace
+from fem_couette.steady import torque_scale
 from fem_couette._backend import dolfinx, ufl
 
 
@@ -37,7 +40,7 @@ def test_rigid_rotation(centripetal, degree):
                                                       + centripetal * omega0**2 * x[:, 0] ** 2 / 2)
     assert np.max(np.abs(p - expected)) < 1e-10 * np.max(expected)
     # no shear, no torque: both torque measures vanish at the scale of the disc's frictional torque
-    scale = abs(sol.qoi["torque"]["reaction"] / sol.qoi["torque"]["reaction/(2 pi mu_s P_bottom R_s^3)"])
+    scale = 2 * math.pi * torque_scale(scene)
     assert abs(sol.qoi["torque"]["reaction"]) < 1e-8 * scale
     assert abs(sol.qoi["torque"]["boundary"]) < 1e-8 * scale
 
