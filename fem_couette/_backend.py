@@ -9,10 +9,20 @@ try:  # noqa: SIM105 - the wheel is optional
 except ImportError:
     pass
 
+import os
+from pathlib import Path
+
 import dolfinx  # noqa: E402
 import dolfinx.fem.petsc  # noqa: E402,F401
 import ufl  # noqa: E402
 from mpi4py import MPI  # noqa: E402
 from petsc4py import PETSc  # noqa: E402
 
-__all__ = ["MPI", "PETSc", "dolfinx", "ufl"]
+__all__ = ["JIT_OPTIONS", "MPI", "PETSc", "dolfinx", "ufl"]
+
+# The compiled kernels of fem-couette live in a cache of their own (FEM_COUETTE_JIT_CACHE, default
+# ~/.cache/fem-couette/jit). FFCx looks a compiled form up by listing its cache directory on every form() and
+# Expression(): in a shared ~/.cache/fenics of 5000 files that listing took 4.4 ms per form, here 0.5 ms,
+# with five forms per solve (benchmarks/work_precision.md).
+JIT_OPTIONS = {"cache_dir": os.environ.get("FEM_COUETTE_JIT_CACHE",
+                                           str(Path("~/.cache/fem-couette/jit").expanduser()))}

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._backend import MPI, dolfinx, ufl
+from ._backend import JIT_OPTIONS, MPI, dolfinx, ufl
 from .mesh import SectionMesh, tag_boundaries
 
 
@@ -37,7 +37,7 @@ def recovered_gradient(omega: dolfinx.fem.Function, quadrature_degree: int) -> d
     problem = dolfinx.fem.petsc.LinearProblem(
         ufl.inner(G, v) * weight * dx, ufl.inner(ufl.grad(omega), v) * weight * dx,
         petsc_options_prefix=f"fem_couette_recovery_{id(omega)}_",
-        petsc_options={"ksp_type": "cg", "pc_type": "jacobi", "ksp_rtol": 1e-10})
+        petsc_options={"ksp_type": "cg", "pc_type": "jacobi", "ksp_rtol": 1e-10}, jit_options=JIT_OPTIONS)
     return problem.solve()
 
 
@@ -57,7 +57,8 @@ def indicator(omega: dolfinx.fem.Function, viscosity, section: SectionMesh, quad
     h = ufl.CellDiameter(mesh)
     dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree})
     estimate = dolfinx.fem.Function(D, name="indicator")
-    vector = dolfinx.fem.assemble_vector(dolfinx.fem.form(h**2 * ufl.inner(e, e) * r**3 * v * dx))
+    vector = dolfinx.fem.assemble_vector(dolfinx.fem.form(h**2 * ufl.inner(e, e) * r**3 * v * dx,
+                                                                 jit_options=JIT_OPTIONS))
     vector.scatter_reverse(dolfinx.la.InsertMode.add)
     estimate.x.array[:] = vector.array
     estimate.x.scatter_forward()

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._backend import MPI, dolfinx, ufl
+from ._backend import JIT_OPTIONS, MPI, dolfinx, ufl
 from .scene import Scene, replace
 
 QUANTITIES = {
@@ -86,7 +86,7 @@ def field_errors(coarse: dolfinx.fem.Function, fine: dolfinx.fem.Function, quadr
     e = transferred - fine
     out = {}
     for name, form in (("L2", e**2 * r * dx), ("H1_semi", ufl.inner(ufl.grad(e), ufl.grad(e)) * r * dx)):
-        out[name] = math.sqrt(max(mesh.comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(form)),
+        out[name] = math.sqrt(max(mesh.comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(form, jit_options=JIT_OPTIONS)),
                                                       op=MPI.SUM), 0.0))
     return out
 

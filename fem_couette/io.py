@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._backend import MPI, dolfinx, ufl
+from ._backend import JIT_OPTIONS, MPI, dolfinx, ufl
 from .rheology import MuI
 from .scene import derived_numbers
 from .weakform import radius, strain_rate_squared
@@ -52,7 +52,7 @@ def output_fields(sol) -> list[dolfinx.fem.Function]:
     fields = []
     for name, expr in expressions.items():
         f = dolfinx.fem.Function(V1, name=name)
-        f.interpolate(dolfinx.fem.Expression(expr, V1.element.interpolation_points))
+        f.interpolate(dolfinx.fem.Expression(expr, V1.element.interpolation_points, jit_options=JIT_OPTIONS))
         fields.append(f)
     return fields
 

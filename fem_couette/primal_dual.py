@@ -31,7 +31,7 @@ from __future__ import annotations
 import basix.ufl
 import numpy as np
 
-from ._backend import dolfinx, ufl
+from ._backend import JIT_OPTIONS, dolfinx, ufl
 from .weakform import radius
 
 
@@ -54,8 +54,9 @@ class DualDirection:
         dg = r * ufl.grad(self.step)
         lam = self.direction
         points = Q.element.interpolation_points
-        self._primal = dolfinx.fem.Expression(g / s, points)
-        self._updated = dolfinx.fem.Expression(g / s + (dg - lam * ufl.inner(g, dg) / s) / s, points)
+        self._primal = dolfinx.fem.Expression(g / s, points, jit_options=JIT_OPTIONS)
+        self._updated = dolfinx.fem.Expression(g / s + (dg - lam * ufl.inner(g, dg) / s) / s, points,
+                                               jit_options=JIT_OPTIONS)
         self.dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree,
                                                            "quadrature_rule": "default"})
 

@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import itertools
 import math
+import signal
+import threading
 import weakref
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._backend import MPI, PETSc, dolfinx, ufl
+from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _prefix_counter = itertools.count()
@@ -60,6 +63,18 @@ class ContinuationResult:
         return sum(s.iterations for s in self.stages)
 
 
+SMALL_SYSTEM = 2000  # unknowns: below, serial solves factorise with PETSc's own LU
+
+
+def lu_package(u) -> str:
+    """MUMPS, except for a small serial system, where PETSc's LU (nested dissection) has less overhead per
+    factorisation: Newton took 23 % less time at 447 unknowns, 3 % at 1388, and 17 % more at 4931 (P2,
+    paper_open). PETSc's LU is serial only."""
+    V = u.function_space
+    size = V.dofmap.index_map.size_global * V.dofmap.index_map_bs
+    return "petsc" if V.mesh.comm.size == 1 and size < SMALL_SYSTEM else "mumps"
+
+
 class Newton:
     """SNES Newton with a backtracking line search and MUMPS LU on F(u; w) = 0 with exact Jacobian.
 
@@ -88,10 +103,12 @@ class Newton:
             "snes_divergence_tolerance": -1,
             "ksp_type": "preonly",
             "pc_type": "lu",
-            "pc_factor_mat_solver_type": "mumps",
+            "pc_factor_mat_solver_type": lu_package(u),
             "snes_error_if_not_converged": False,
             "ksp_error_if_not_converged": False,
         }
+        if options["pc_factor_mat_solver_type"] == "petsc":
+            options["pc_factor_mat_ordering_type"] = "nd"
         if dual is not None:
             # lambda, not a line search, keeps the primal-dual step in check; bt halves it where it need not
             # (paper_transition: 64 iterations with full steps, 79 with bt).
@@ -107,8 +124,10 @@ class Newton:
         convergence at iteration 0, so a failed Newton is never reused."""
         F, u, bcs, J, prefix, options, jit_options, max_iterations = self._args
         try:
-            self.problem = dolfinx.fem.petsc.NonlinearProblem(
-                F, u, bcs=bcs, J=J, petsc_options_prefix=prefix, petsc_options=options, jit_options=jit_options)
+            with _interrupt_deferred():
+                self.problem = dolfinx.fem.petsc.NonlinearProblem(
+                    F, u, bcs=bcs, J=J, petsc_options_prefix=prefix, petsc_options=options,
+                    jit_options=JIT_OPTIONS if jit_options is None else jit_options)
         except PETSc.Error as err:
             # dolfinx pushed our prefix and set the options; undo both, or every later solve in this
             # process would silently run with a stale prefix.
@@ -195,6 +214,24 @@ class Newton:
         comm = self.u.function_space.mesh.comm
         return (comm.allreduce(float(values.min(initial=np.inf)), op=MPI.MIN) >= lo
                 and comm.allreduce(float(values.max(initial=-np.inf)), op=MPI.MAX) <= hi)
+
+
+@contextmanager
+def _interrupt_deferred():
+    """Ctrl-C is delivered when the block ends. Interrupted inside its constructor, a NonlinearProblem is left
+    half-built, and its __del__ raises at exit: a sweep stopped with Ctrl-C then printed a traceback after its
+    one-line error."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if received and callable(previous):
+            previous(signal.SIGINT, received[0])
 
 
 ROUNDOFF = 100  # reasons of our own, beyond PETSc's

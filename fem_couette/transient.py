@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis
-from ._backend import MPI, PETSc, dolfinx
+from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx
 from .mesh import build_mesh
 from .solver import ContinuationResult, ConvergenceError, Newton, Stage
 from .steady import Solution, Timings, build_problem, disc_reaction, omega_bounds, torque_scale, torques
@@ -151,7 +151,7 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
     omega.x.array[:] = problem.bc.g.x.array  # rest: the ring and the wall as given, grains still
     times, states = [0.0], [omega.x.array.copy()]
     probes = analysis.Probes(section.mesh, scene)
-    torque_form = dolfinx.fem.form(disc_reaction(stepper.residual, problem))  # inertia of its boundary layer included
+    torque_form = dolfinx.fem.form(disc_reaction(stepper.residual, problem), jit_options=JIT_OPTIONS)  # inertia of its boundary layer included
 
     series, frame = None, None
     if folder is not None:
