@@ -36,13 +36,16 @@ class PointSampler:
         # barycentric coordinate; 0 on an edge). dolfinx's compute_colliding_cells also returns cells the
         # point misses by its tolerance, and evaluating there extrapolates, differently on each partition;
         # and its exact distance test was 90 % of the cost of a sampler.
-        depth = _depth(mesh, pair_cell, points[:, 0][pair_point], points[:, 1][pair_point])
+        l1, l2 = _barycentric(mesh, pair_cell, points[:, 0][pair_point], points[:, 1][pair_point])
+        depth = np.minimum(np.minimum(l1, l2), 1.0 - l1 - l2)
         inside = depth >= -1e-10
         pair_point, pair_cell, depth = pair_point[inside], pair_cell[inside], depth[inside]
         first = _deepest(pair_point, depth)
         self.found = pair_point[first]
         self.cells = pair_cell[first]
         self.points = pts[self.found]
+        self.reference = np.column_stack([l1[inside][first], l2[inside][first]])  # the points in their cells
+        self._tables = {}
         count = np.zeros(self.n)
         count[self.found] = 1.0
         self.count = self.comm.allreduce(count, op=MPI.SUM) if self.comm.size > 1 else count
@@ -50,24 +53,39 @@ class PointSampler:
     def __call__(self, u: dolfinx.fem.Function) -> np.ndarray:
         total = np.zeros(self.n)
         if len(self.found):
-            total[self.found] = u.eval(self.points, self.cells).reshape(len(self.found), -1)[:, 0]
+            total[self.found] = self._evaluate(u)
         if self.comm.size > 1:
             total = self.comm.allreduce(total, op=MPI.SUM)
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(self.count > 0, total / np.maximum(self.count, 1), np.nan)
 
 
-def _depth(mesh, cells: np.ndarray, r: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Smallest barycentric coordinate of each point (r, z) in its (affine) triangle: >= 0 inside.
+    def _evaluate(self, u: dolfinx.fem.Function) -> np.ndarray:
+        """u at the found points: sum_k phi_k(X) u_k with the element's basis tabulated once per space at the
+        points' reference coordinates X (5x cheaper than Function.eval, which pulls every point back again;
+        Lagrange dofmaps carry their permutations, so no transformation is needed)."""
+        V = u.function_space
+        if V.element.needs_dof_transformations or V.dofmap.index_map_bs != 1:
+            return u.eval(self.points, self.cells).reshape(len(self.found), -1)[:, 0]
+        if id(V) not in self._tables:
+            basis = V.element.basix_element.tabulate(0, self.reference)[0, :, :, 0]
+            self._tables[id(V)] = (V, basis, V.dofmap.list[self.cells])
+        _, basis, dofs = self._tables[id(V)]
+        return np.einsum("pk,pk->p", basis, u.x.array[dofs])
+
+
+def _barycentric(mesh, cells: np.ndarray, r: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Coordinates (l1, l2) of each point (r, z) in its (affine) triangle, the reference coordinates of the
+    point; the smallest of l1, l2, 1 - l1 - l2 is >= 0 inside.
 
     The affine maps are built per cell and gathered per candidate pair as 1-D arrays: a sampling grid has
     ~60 000 pairs on a few hundred cells, and row gathers of 2-D arrays cost 10x more."""
     n_local = mesh.topology.index_map(mesh.topology.dim).size_local
-    if len(cells) >= n_local:
-        distinct, index = np.arange(n_local, dtype=np.int32), cells
+    if len(cells) >= n_local:  # (intp indices gather 2x faster than int32 ones)
+        distinct, index = np.arange(n_local), cells.astype(np.intp)
     else:
         distinct, index = np.unique(cells, return_inverse=True)
-    nodes = dolfinx.mesh.entities_to_geometry(mesh, mesh.topology.dim, distinct.astype(np.int32))
+    nodes = mesh.geometry.dofmap[distinct]  # in the order of the reference vertices
     x = mesh.geometry.x
     a, b, c = (x[nodes[:, k], :2] for k in range(3))
     e1, e2 = b - a, c - a
@@ -75,9 +93,7 @@ def _depth(mesh, cells: np.ndarray, r: np.ndarray, z: np.ndarray) -> np.ndarray:
     a0, a1, u0, u1, v0, v1, det = (np.ascontiguousarray(q)[index] for q in (a[:, 0], a[:, 1], e1[:, 0], e1[:, 1],
                                                                          e2[:, 0], e2[:, 1], det))
     p0, p1 = r - a0, z - a1
-    l1 = (p0 * v1 - p1 * v0) / det
-    l2 = (u0 * p1 - u1 * p0) / det
-    return np.minimum(np.minimum(l1, l2), 1.0 - l1 - l2)
+    return (p0 * v1 - p1 * v0) / det, (u0 * p1 - u1 * p0) / det
 
 
 def _deepest(point: np.ndarray, depth: np.ndarray) -> np.ndarray:
