@@ -116,6 +116,9 @@ class Solver:
     "auto" picks primal-dual for the sqrt regularisation. Measured on the paper scenes (benchmarks/newton.md):
     primal-dual with one continuation stage (factor 1e-4) needs 36-42 iterations from rest where primal with
     factor 0.1 needed 83-110; one warm-started solve from a neighbouring solution needs 18-21.
+    ``start_at_target``: primal-dual Newton first solves at the target regularisation straight from rest
+    (its first step is the lagged-viscosity one), and runs the continuation only if that fails: 21-26 Newton
+    iterations where the continuation took 28-36 (paper scenes, graded P2 at h x 4 and h / 2).
     Convergence: residual norm (an out-of-balance torque) below ``torque_tolerance`` times the torque scale
     mu_s phi rho_s g H R_s^3.
     ``petsc_options`` are passed to PETSc as they are (e.g. {snes_monitor = ""}).
@@ -125,6 +128,7 @@ class Solver:
     quadrature_degree: int = 0  # 0: 3 * degree. benchmarks/quadrature.md (paper_open): P2 at 4 points needed
     #   126 Newton iterations, at 6 only 88 (10: 84); QoIs move by < 2 % of their own discretisation error
     regularisation_start: float = 1.0
+    start_at_target: bool = True
     continuation_factor: float = 1e-4
     easy_iterations: int = 4
     max_cuts: int = 6

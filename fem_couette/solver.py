@@ -255,6 +255,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
     starts as Newton.solve(resume=True) does.
     """
     result = ContinuationResult() if result is None else result
+    first = len(result.stages)  # stages of earlier tries (a start at the target) are not this continuation's
     u = newton.u
     last_good = u.x.array.copy()
     current, previous, cuts = start, None, 0
@@ -283,7 +284,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
         if previous is None or cuts > max_cuts:
             history = ", ".join(f"{r:.3e}" for r in stage.residuals)
             raise ConvergenceError(
-                f"Newton failed at continuation stage {len(result.stages)} (regularisation {current:.3e} 1/s): "
+                f"Newton failed at continuation stage {len(result.stages) - first} (regularisation {current:.3e} 1/s): "
                 f"{stage.reason} after {stage.iterations} iterations, {cuts - 1} step cuts; residuals [{history}]. "
                 f"Try gentler continuation steps (a larger solver.continuation_factor, e.g. 0.1), "
                 f"solver.newton = 'primal', a larger physics.regularisation_size, or a finer mesh.")

@@ -228,26 +228,29 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         from .transfer import transfer
         transfer(initial, problem.omega)
         problem.bc.set(problem.omega.x.array)
-        guess = problem.omega.x.array.copy()
         # lambda = 0 first (primal_dual); its full steps can cycle (measured once, on an adapted mesh), where
         # the primal start converged: that is the second try, the continuation from the same start the last.
-        for resume in (False, True):
-            if centripetal is not None:  # the pressure of the initial field: it changes little in the fixed point
-                centripetal.field.x.array[:] = centripetal.values()
-                centripetal.restart()
-            try:
-                result = continuation(newton, problem.eps, target, target, resume=resume, **schedule)
-                start = None
-                break
-            except ConvergenceError as err:
-                if log:
-                    log(f"warm start ({'primal' if resume else 'lambda = 0'}) failed at the target "
-                        f"regularisation ({err})")
-                problem.omega.x.array[:] = guess
-        if start is not None and centripetal is not None:  # hydrostatic again: a failed fixed point may hold NaN
+        tries = [("warm start (lambda = 0)", False), ("warm start (primal)", True)]
+    else:  # from rest, the lambda = 0 step where there is a dual (Solver.start_at_target)
+        tries = [("start at the target", False)] if s.start_at_target and newton.dual is not None else []
+    guess = problem.omega.x.array.copy()
+    for name, resume in tries:
+        if centripetal is not None:  # the pressure of the initial field: it changes little in the fixed point
+            centripetal.field.x.array[:] = centripetal.values()
+            centripetal.restart()
+        try:
+            result = continuation(newton, problem.eps, target, target, resume=resume, **schedule)
+            start = None
+            break
+        except ConvergenceError as err:
+            if log:
+                log(f"{name} failed at the target regularisation ({err})")
+            problem.omega.x.array[:] = guess
+    if tries and start is not None:
+        if centripetal is not None:  # hydrostatic again: a failed fixed point may hold NaN
             centripetal.field.x.array[:] = 0.0
             centripetal.restart()
-        if start is not None and log:
+        if log:
             log("continuation from the same start")
     if start is not None:
         result = continuation(newton, problem.eps, start, target, **schedule)

@@ -136,6 +136,7 @@ VALID = {
     "solver.degree": st.sampled_from([1, 2, 3]),
     "solver.quadrature_degree": st.integers(0, MAX_INT),
     "solver.regularisation_start": num(REG_SIZE, None),
+    "solver.start_at_target": st.booleans(),
     "solver.continuation_factor": num(0, 1, lo_open=True, hi_open=True),
     "solver.easy_iterations": st.integers(1, MAX_INT),
     "solver.max_cuts": st.integers(0, MAX_INT),

@@ -230,7 +230,6 @@ def test_warm_sweep_equals_cold_with_fewer_iterations(reference, cold):
     warm_its = [r["newton_iterations"] for r in warm_rows]
     cold_its = [r["newton_iterations"] for r in cold_rows]
     assert all(w < c for w, c in zip(warm_its[1:], cold_its[1:])), (warm_its, cold_its)
-    assert sum(warm_its) < 0.75 * sum(cold_its), (warm_its, cold_its)
     # the tables: sweep order, the swept key as a column, the same numbers as the rows
     table = _csv_rows(out)
     assert [int(r["index"]) for r in table] == [0, 1, 2, 3, 4]
