@@ -2,8 +2,9 @@
 
     python benchmarks/newton.py      # -> benchmarks/newton.{json,md}
 
-Cold: from rest (Omega = 0 inside) through the continuation, for primal Newton (exact Jacobian, bt line
-search) and primal-dual Newton, each with the old factor 0.1 and the default 1e-4. Warm: the default solver
+Cold: from rest (Omega = 0 inside), for primal Newton (exact Jacobian, bt line search) and primal-dual Newton
+through the continuation from eps = Omega_0, each with the old factor 0.1 and 1e-4, and the default: primal-dual
+straight at the target regularisation (solver.start_at_target). Warm: the default solver
 started from the converged field of a neighbouring problem (H 1 % lower, and the mesh twice as coarse),
 which goes straight to the target regularisation: "one Newton solve from a good initial guess".
 Target (issue 4): cold continuation <= 3 x warm.
@@ -19,11 +20,13 @@ from fem_couette.scene import replace
 from fem_couette.studies import write_table
 
 HERE = Path(__file__).resolve().parent
+CONTINUATION = {"solver.start_at_target": False}
 VARIANTS = {
     "primal, factor 0.1": {"solver.newton": "primal", "solver.continuation_factor": 0.1},
     "primal, factor 1e-4": {"solver.newton": "primal"},
-    "primal-dual, factor 0.1": {"solver.continuation_factor": 0.1},
-    "primal-dual, factor 1e-4 (default)": {},
+    "primal-dual, factor 0.1": {**CONTINUATION, "solver.continuation_factor": 0.1},
+    "primal-dual, factor 1e-4": CONTINUATION,
+    "primal-dual, at the target from rest (default)": {},
 }
 
 
@@ -63,7 +66,7 @@ def main() -> None:
     write_json(HERE / "newton.json", {"rows": rows})
     write_table(rows, ["scene", "run", "newton_iterations", "stages", "wall_s", "precession", "torque",
                        "cold/warm iterations", "diagnosis"], HERE / "newton.md",
-                "Newton iterations: cold continuation from rest against one warm-started solve (paper scenes, "
+                "Newton iterations: cold solves from rest against one warm-started solve (paper scenes, "
                 "P2 graded mesh, eps = 1e-4 Omega_0; one run, one machine)")
 
 

@@ -218,7 +218,8 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     result = ContinuationResult()
 
     def converge_pressure(stage, final=False):
-        _converge_centripetal(newton, centripetal, result, scene, fixed_point, stage.eps, final)
+        if final or stage.eps > target:  # at the target the final, tighter loop follows anyway
+            _converge_centripetal(newton, centripetal, result, scene, fixed_point, stage.eps, final)
 
     target = ph.regularisation_size * omega_scale
     schedule = dict(factor=s.continuation_factor, easy_iterations=s.easy_iterations, max_cuts=s.max_cuts,
@@ -237,7 +238,6 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     for name, resume in tries:
         if centripetal is not None:  # the pressure of the initial field: it changes little in the fixed point
             centripetal.field.x.array[:] = centripetal.values()
-            centripetal.restart()
         try:
             result = continuation(newton, problem.eps, target, target, resume=resume, **schedule)
             start = None
