@@ -44,39 +44,51 @@ def record(method, scene_name, sol, wall, **extra):
 
 def runs(scene):
     """(method label, scene) for every fixed-mesh solve."""
-    grids = {1: [36, 72, 144], 2: [24, 36, 72], 3: [24, 48]} if not QUICK else {1: [36, 72], 2: [24], 3: [24]}
+    grids = ({1: [12, 18, 24, 36, 72, 144], 2: [12, 16, 24, 36, 72], 3: [12, 24, 48]} if not QUICK
+             else {1: [12, 36, 72], 2: [24], 3: [24]})
     for degree, sizes in grids.items():
         for n in sizes:
             yield (f"uniform P{degree} {n}x{n}",
                    replace(scene, **{"mesh.kind": "uniform", "mesh.cells": [n, n], "solver.degree": degree}))
-    yield "graded P3 level 0", replace(scene, **{"solver.degree": 3})
-    for level in (-1.0, -0.5, -0.25):  # coarser graded meshes (sizes x 2, x 2^0.5, x 2^0.25): the cheap end
+    for level in (-2.0, 0.0):
+        yield f"graded P3 level {level:g}", replace(refined(scene, level), **{"solver.degree": 3})
+    for level in (-2.0, -1.5, -1.0, -0.5, -0.25):  # coarser graded meshes (sizes x 4 ... x 2^0.25): the cheap end
         yield f"graded P2 level {level:g}", refined(scene, level)
-    yield "graded P1 level 0", replace(scene, **{"solver.degree": 1})
+    for level in (-1.0, 0.0):
+        yield f"graded P1 level {level:g}", replace(refined(scene, level), **{"solver.degree": 1})
+
+
+REPEATS = 3  # rounds over the solves shorter than REPEAT_BELOW seconds; each keeps its fastest round
+REPEAT_BELOW = 3.0
 
 
 def scene_rows(name):
     scene = fem_couette.load_scene(HERE.parent / f"demos/scenes/paper_{name}.toml")
-    rows = []
-
-    def solve(label, s, **kwargs):
-        t0 = time.perf_counter()
-        sol = fem_couette.solve(s, **kwargs)
-        rows.append(record(label, name, sol, time.perf_counter() - t0))
-        print(f"{name} {label}: {sol.dofs} dofs, {rows[-1]['wall_s']:.1f} s, omega_p {sol.qoi['precession']:.6f}",
-              flush=True)
-        return sol
-
     reference_levels = 2 if QUICK else 3
-    graded = [solve(f"graded P2 level {k}", refined(scene, k)) for k in range(reference_levels)]
-    finest = graded[-1]
+    methods = [(f"graded P2 level {k}", refined(scene, k)) for k in range(reference_levels)] + list(runs(scene))
+    best = {}
+    # Rounds rather than repeats back to back: the machine's speed drifts by tens of per cent over minutes, and
+    # a ratio is only fair when both of its solves were timed in the same windows. The fastest round is kept, as
+    # timeit does: noise only adds time.
+    for round_ in range(REPEATS):
+        for label, s in methods:
+            if round_ and best[label][1] >= REPEAT_BELOW:
+                continue
+            t0 = time.perf_counter()
+            sol = fem_couette.solve(s)
+            wall = time.perf_counter() - t0
+            if label not in best or wall < best[label][1]:
+                best[label] = (sol, wall)
+            print(f"{name} {label} (round {round_ + 1}): {sol.dofs} dofs, {wall:.3f} s, "
+                  f"omega_p {sol.qoi['precession']:.6f}", flush=True)
+    rows = [record(label, name, *best[label]) for label, _ in methods]
+    graded = [best[f"graded P2 level {k}"][0] for k in range(reference_levels)]
     t0 = time.perf_counter()
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
-        finest.write(Path(tmp) / "out")
-    rows[-1]["timings"]["output"] = time.perf_counter() - t0
-    for label, s in runs(scene):
-        solve(label, s)
+        graded[-1].write(Path(tmp) / "out")
+    rows[reference_levels - 1]["timings"]["output"] = time.perf_counter() - t0
+    del best
     start = replace(scene, **{"mesh.kind": "uniform", "mesh.cells": [36, 24]})
     t0 = time.perf_counter()
     result = adaptive(start, steps=3 if QUICK else 6)
@@ -104,9 +116,18 @@ def scene_rows(name):
 
 
 def targets(rows, reference):
-    """Per quantity: speed-up to the anchor's error and accuracy gain at the anchor's time."""
+    """Per quantity: speed-up to the anchor's error and accuracy gain at the anchor's time; under "together",
+    the speed-up of the fastest method that reaches the anchor's error in omega_p and every band centre at once."""
     anchor = next(r for r in rows if r["method"] == ANCHOR)
     out = {}
+    keys = [k for k in ("precession", "surface_centre", "axis_centre") if k in reference
+            and anchor.get(f"{k}_error") is not None]
+    together = [r for r in rows if r["method"] != ANCHOR and not r["method"].startswith("graded P2 level 2")
+                and all(r.get(f"{k}_error") is not None and r[f"{k}_error"] <= anchor[f"{k}_error"] for k in keys)]
+    best = min(together, key=lambda r: r["wall_s"]) if together else None
+    out["together"] = {"quantities": keys, "anchor_wall_s": anchor["wall_s"],
+                       "speedup": anchor["wall_s"] / best["wall_s"] if best else None,
+                       "speedup_method": best["method"] if best else None}
     for key in reference:
         e0, t0 = anchor.get(f"{key}_error"), anchor["wall_s"]
         others = [r for r in rows if r["method"] != ANCHOR and r.get(f"{key}_error") is not None
@@ -174,11 +195,22 @@ def markdown(all_rows, summary, references):
               "error gain at its time | by | gain limited by reference error |", "|" + "---|" * 10]
     for scene, per in summary.items():
         for key, s in per.items():
+            if key == "together":
+                continue
+
             def f(x, fmt=".3g"):
                 return "-" if x is None else format(x, fmt)
             lines.append(f"| {scene} | {key} | {f(s['anchor_error'])} | {f(s['anchor_wall_s'])} | "
                          f"{f(s['reference_error'])} | {f(s['speedup'])} | {s['speedup_method'] or '-'} | "
                          f"{f(s['accuracy_gain'])} | {s['accuracy_method'] or '-'} | {f(s['accuracy_gain_resolved'])} |")
+    lines += ["", "Reaching the 72x72 P1 error in omega_p and every band centre at once (the stricter reading):", ""]
+    for scene, per in summary.items():
+        t = per["together"]
+        lines.append(f"- {scene} ({', '.join(t['quantities'])}): " + (
+            f"{t['speedup']:.3g}x faster, by {t['speedup_method']}" if t["speedup"] else "no method"))
+    lines += ["", (f"Wall times: the fastest of {REPEATS} rounds over all solves under {REPEAT_BELOW:g} s (each round "
+                   "runs every method once, so that the anchor and the methods share the machine's slow and fast "
+                   "spells; noise only adds time), one run otherwise; the adaptive loop once."), ""]
     lines += ["", "## Every solve", "",
               "| scene | method | dofs | Newton its | wall s | omega_p | err | surface centre | err | axis centre | err "
               "| torque | err |", "|" + "---|" * 13]
