@@ -27,6 +27,13 @@ class SectionMesh:
         return self.facet_tags.find(self.boundaries[name])
 
 
+def geometry_nodes(mesh) -> np.ndarray:
+    """(cells, nodes) geometry dofmap, in the order of the reference vertices (DOLFINx 0.11: ``dofmaps[0]``;
+    0.10: ``dofmap``)."""
+    geometry = mesh.geometry
+    return geometry.dofmaps[0] if hasattr(type(geometry), "dofmaps") else geometry.dofmap
+
+
 def geo_file() -> Path:
     """meshes/split_bottom.geo, inside the installed package or beside it in a source checkout."""
     here = Path(__file__).resolve().parent

@@ -31,12 +31,18 @@ from __future__ import annotations
 import basix.ufl
 import numpy as np
 
-from ._backend import JIT_OPTIONS, dolfinx, ufl
+from ._backend import dolfinx, ufl
+from .mesh import geometry_nodes
 from .weakform import radius
 
 
 class DualDirection:
-    """lambda on the quadrature points of ``dx`` and the forms and update that use it."""
+    """lambda on the quadrature points of ``dx`` and the forms and update that use it.
+
+    g = r grad(Omega) at the quadrature points is evaluated with NumPy from the reference basis gradients and
+    each (affine) cell's inverse Jacobian, not through two compiled dolfinx Expressions: compiling (or looking
+    up) those cost ~12 ms per solve, a fifth of a ~500-dof solve (benchmarks/work_precision.md).
+    """
 
     def __init__(self, omega: dolfinx.fem.Function, mu_s: float, pressure, eps, quadrature_degree: int):
         mesh = omega.function_space.mesh
@@ -44,21 +50,23 @@ class DualDirection:
         Q = dolfinx.fem.functionspace(mesh, element)
         self.omega = omega
         self.direction = dolfinx.fem.Function(Q, name="lambda")
-        self.previous = dolfinx.fem.Function(omega.function_space)
-        self.step = dolfinx.fem.Function(omega.function_space)
         self.mu_s, self.pressure, self.eps = mu_s, pressure, eps
-        r = radius(mesh)
-
-        g = r * ufl.grad(self.previous)
-        s = ufl.sqrt(ufl.inner(g, g) + eps**2)
-        dg = r * ufl.grad(self.step)
-        lam = self.direction
-        points = Q.element.interpolation_points
-        self._primal = dolfinx.fem.Expression(g / s, points, jit_options=JIT_OPTIONS)
-        self._updated = dolfinx.fem.Expression(g / s + (dg - lam * ufl.inner(g, dg) / s) / s, points,
-                                               jit_options=JIT_OPTIONS)
         self.dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree,
                                                            "quadrature_rule": "default"})
+        V = omega.function_space
+        points = Q.element.interpolation_points  # the quadrature points of dx, in the reference cell
+        # d(phi_k)/dX_i at the points: (2, points, dofs); the cell's map x = x0 + J X
+        self._basis_gradients = V.element.basix_element.tabulate(1, points)[1:3, :, :, 0]
+        nodes = geometry_nodes(mesh)
+        x = mesh.geometry.x[:, :2]
+        x0 = x[nodes[:, 0]]
+        jacobian = np.stack([x[nodes[:, 1]] - x0, x[nodes[:, 2]] - x0], axis=2)  # (cells, 2, 2), columns e1, e2
+        self._inverse_transpose = np.linalg.inv(jacobian).transpose(0, 2, 1)
+        self._radius = x0[:, 0:1] + np.einsum("cj,qj->cq", jacobian[:, 0, :], points)  # r at the points
+        self._cell_dofs = V.dofmap.list
+        self._point_dofs = Q.dofmap.list  # (cells, points): block indices of lambda
+        self._g = None  # g of the previous iterate
+        self._work = dolfinx.fem.Function(V)
 
     def jacobian(self, residual, w):
         """J_lambda: the exact Jacobian of ``residual`` with the yield block's rank-one term in lambda."""
@@ -71,22 +79,39 @@ class DualDirection:
             g * ufl.inner(g, dg) / s**2 - (lam * ufl.inner(g, dg) + g * ufl.inner(lam, dg)) / (2 * s), gw) * r
         return ufl.derivative(residual, omega, trial) + correction * self.dx
 
+    def scaled_gradient(self, values: np.ndarray) -> np.ndarray:
+        """g = r grad(u) at the quadrature points of every local cell, (cells, points, 2), for the dof values
+        ``values`` of a Function in Omega's space."""
+        reference = np.einsum("iqk,ck->ciq", self._basis_gradients, values[self._cell_dofs])
+        return np.einsum("cji,ciq->cqj", self._inverse_transpose, reference) * self._radius[:, :, None]
+
+    def _set(self, lam: np.ndarray) -> None:
+        """lambda <- ``lam`` (cells, points, 2), scaled back to |lambda| <= 1."""
+        lam /= np.maximum(1.0, np.linalg.norm(lam, axis=2))[:, :, None]
+        self.direction.x.array.reshape(-1, 2)[self._point_dofs] = lam
+
     def start(self, x, resume: bool) -> None:
         """First step of a solve from the iterate held in the PETSc vector ``x``: lambda = g / s if ``resume``,
         else 0 (see the module's docstring)."""
-        dolfinx.fem.petsc.assign(x, self.previous)
-        self.previous.x.scatter_forward()
+        self._g = self.scaled_gradient(self._local(x))
         if resume:
-            self.direction.interpolate(self._primal)
+            s = np.sqrt(np.sum(self._g**2, axis=2) + float(self.eps.value) ** 2)
+            self._set(self._g / s[:, :, None])
         else:
             self.direction.x.array[:] = 0.0
 
     def advance(self, x) -> None:
-        """lambda after the step from self.previous to the iterate ``x``, projected to |lambda| <= 1."""
-        dolfinx.fem.petsc.assign(x, self.step)
-        self.step.x.scatter_forward()
-        self.step.x.array[:] -= self.previous.x.array
-        self.direction.interpolate(self._updated)
-        lam = self.direction.x.array.reshape(-1, 2)
-        lam /= np.maximum(1.0, np.linalg.norm(lam, axis=1))[:, None]
-        self.previous.x.array[:] += self.step.x.array
+        """lambda <- P_1[g/s + (dg - lambda (g.dg)/s)/s] after the step to the iterate ``x`` (g, s, lambda of
+        the previous iterate), projected to |lambda| <= 1."""
+        g_new = self.scaled_gradient(self._local(x))
+        g, dg = self._g, g_new - self._g
+        s = np.sqrt(np.sum(g**2, axis=2) + float(self.eps.value) ** 2)[:, :, None]
+        lam = self.direction.x.array.reshape(-1, 2)[self._point_dofs]
+        self._set(g / s + (dg - lam * np.sum(g * dg, axis=2)[:, :, None] / s) / s)
+        self._g = g_new
+
+    def _local(self, x) -> np.ndarray:
+        """Omega's dof values, ghosts included, from the PETSc vector ``x``."""
+        dolfinx.fem.petsc.assign(x, self._work)
+        self._work.x.scatter_forward()
+        return self._work.x.array

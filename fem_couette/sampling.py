@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._backend import MPI, dolfinx
+from .mesh import geometry_nodes
 
 
 class PointSampler:
@@ -85,7 +86,7 @@ def _barycentric(mesh, cells: np.ndarray, r: np.ndarray, z: np.ndarray) -> tuple
         distinct, index = np.arange(n_local), cells.astype(np.intp)
     else:
         distinct, index = np.unique(cells, return_inverse=True)
-    nodes = mesh.geometry.dofmap[distinct]  # in the order of the reference vertices
+    nodes = geometry_nodes(mesh)[distinct]
     x = mesh.geometry.x
     a, b, c = (x[nodes[:, k], :2] for k in range(3))
     e1, e2 = b - a, c - a
