@@ -52,9 +52,9 @@ def runs(scene):
                    replace(scene, **{"mesh.kind": "uniform", "mesh.cells": [n, n], "solver.degree": degree}))
     for level in (-2.0, 0.0):
         yield f"graded P3 level {level:g}", replace(refined(scene, level), **{"solver.degree": 3})
-    for level in (-2.0, -1.5, -1.0, -0.5, -0.25):  # coarser graded meshes (sizes x 4 ... x 2^0.25): the cheap end
+    for level in (-3.0, -2.5, -2.0, -1.5, -1.0, -0.5, -0.25):  # coarser graded meshes (sizes x 8 ... x 2^0.25)
         yield f"graded P2 level {level:g}", refined(scene, level)
-    for level in (-1.0, 0.0):
+    for level in (-2.0, -1.5, -1.0, 0.0):
         yield f"graded P1 level {level:g}", replace(refined(scene, level), **{"solver.degree": 1})
 
 
