@@ -34,6 +34,16 @@ def geometry_nodes(mesh) -> np.ndarray:
     return geometry.dofmaps[0] if hasattr(type(geometry), "dofmaps") else geometry.dofmap
 
 
+def affine_maps(mesh, cells: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """x = x0 + [e1 e2] X of each (affine) triangle in ``cells`` (all local ones by default): x0, e1, e2 as
+    (cells, 2) arrays in (r, z), and det [e1 e2]."""
+    nodes = geometry_nodes(mesh) if cells is None else geometry_nodes(mesh)[cells]
+    x = mesh.geometry.x[:, :2]
+    x0 = x[nodes[:, 0]]
+    e1, e2 = x[nodes[:, 1]] - x0, x[nodes[:, 2]] - x0
+    return x0, e1, e2, e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+
+
 def geo_file() -> Path:
     """meshes/split_bottom.geo, inside the installed package or beside it in a source checkout."""
     here = Path(__file__).resolve().parent

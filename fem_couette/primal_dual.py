@@ -32,7 +32,7 @@ import basix.ufl
 import numpy as np
 
 from ._backend import dolfinx, ufl
-from .mesh import geometry_nodes
+from .mesh import affine_maps
 from .weakform import radius
 
 
@@ -57,11 +57,7 @@ class DualDirection:
         points = Q.element.interpolation_points  # the quadrature points of dx, in the reference cell
         # d(phi_k)/dX_i at the points, (2, points, dofs); the cell's map x = x0 + J X
         self._basis_gradients = V.element.basix_element.tabulate(1, points)[1:3, :, :, 0].copy()
-        nodes = geometry_nodes(mesh)
-        x = mesh.geometry.x[:, :2]
-        x0 = x[nodes[:, 0]]
-        e1, e2 = x[nodes[:, 1]] - x0, x[nodes[:, 2]] - x0  # J = [e1 e2]
-        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        x0, e1, e2, det = affine_maps(mesh)  # J = [e1 e2]
         # J^-T = [[e2_z, -e1_z], [-e2_r, e1_r]] / det, one column per cell: grad_x = J^-T grad_X
         self._inverse_transpose = [(e2[:, 1] / det)[:, None], (-e1[:, 1] / det)[:, None],
                                    (-e2[:, 0] / det)[:, None], (e1[:, 0] / det)[:, None]]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._backend import MPI, dolfinx
-from .mesh import geometry_nodes
+from .mesh import affine_maps
 
 
 class PointSampler:
@@ -86,11 +86,7 @@ def _barycentric(mesh, cells: np.ndarray, r: np.ndarray, z: np.ndarray) -> tuple
         distinct, index = np.arange(n_local), cells.astype(np.intp)
     else:
         distinct, index = np.unique(cells, return_inverse=True)
-    nodes = geometry_nodes(mesh)[distinct]
-    x = mesh.geometry.x
-    a, b, c = (x[nodes[:, k], :2] for k in range(3))
-    e1, e2 = b - a, c - a
-    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    a, e1, e2, det = affine_maps(mesh, distinct)
     a0, a1, u0, u1, v0, v1, det = (np.ascontiguousarray(q)[index] for q in (a[:, 0], a[:, 1], e1[:, 0], e1[:, 1],
                                                                          e2[:, 0], e2[:, 1], det))
     p0, p1 = r - a0, z - a1
