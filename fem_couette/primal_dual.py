@@ -41,7 +41,7 @@ class DualDirection:
 
     g = r grad(Omega) at the quadrature points is evaluated with NumPy from the reference basis gradients and
     each (affine) cell's inverse Jacobian, not through two compiled dolfinx Expressions: compiling (or looking
-    up) those cost ~12 ms per solve, a fifth of a ~500-dof solve (benchmarks/work_precision.md).
+    up) those cost ~12 ms per solve, ~10 % of a ~500-dof solve (benchmarks/work_precision.md).
     """
 
     def __init__(self, omega: dolfinx.fem.Function, mu_s: float, pressure, eps, quadrature_degree: int):
@@ -82,7 +82,8 @@ class DualDirection:
     def scaled_gradient(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """g = r grad(u) at the quadrature points of every local cell, as its r and z components (cells, points),
         for the dof values ``values`` of a Function in Omega's space. Matrix products and whole-array operations:
-        as fast as the compiled Expression it replaces (4 ms per update on the 72 x 72 P1 grid)."""
+        an update costs what the compiled Expression did at ~600 dofs (0.25 ms) and 1.4x on the 72 x 72 P1 grid
+        (~2 ms of a ~45 ms Newton step); with einsum and 2-D gathers it was 4x."""
         u = values[self._cell_dofs]
         d_r, d_z = u @ self._basis_gradients[0].T, u @ self._basis_gradients[1].T  # reference gradient
         m_rr, m_rz, m_zr, m_zz = self._inverse_transpose
