@@ -99,7 +99,7 @@ class Newton:
             "snes_rtol": 1e-300,
             "snes_stol": 1e-300,
             "snes_max_it": max_iterations,
-            "snes_max_funcs": 10 * max_iterations + 10,
+            "snes_max_funcs": 20 * max_iterations + 10,  # also for iteration_budget(2 x)
             "snes_divergence_tolerance": -1,
             "ksp_type": "preonly",
             "pc_type": "lu",
@@ -116,7 +116,23 @@ class Newton:
         options.update(petsc_options or {})
         J = dual.jacobian(F, ufl.TestFunction(u.function_space)) if dual is not None else ufl.derivative(F, u)
         self._args = (F, u, bcs, J, prefix, options, jit_options, max_iterations)
+        self._budget = max_iterations
         self.reset()
+
+    @contextmanager
+    def iteration_budget(self, iterations: int):
+        """Newton solves inside the block may take ``iterations`` steps (rebuilt SNES included)."""
+        default, self._budget = self._budget, iterations
+        self._apply_budget()
+        try:
+            yield
+        finally:
+            self._budget = default
+            self._apply_budget()
+
+    def _apply_budget(self) -> None:
+        self.snes.setTolerances(max_it=self._budget)
+        self.snes.setConvergenceHistory(length=self._budget + 1, reset=True)
 
     def reset(self):
         """Fresh SNES, KSP and factorisation. After a failed solve (a NaN, a failed factorisation) PETSc
@@ -138,8 +154,8 @@ class Newton:
             raise SolverOptionError(
                 f"solver.petsc_options: PETSc rejected {options_text(options)} (PETSc error {err.ierr})") from None
         self.snes = self.problem.solver
-        self.snes.setConvergenceHistory(length=max_iterations + 1, reset=True)
-        self.snes.setTolerances(atol=self.atol)
+        self.snes.setTolerances(atol=self.atol, max_it=self._budget)
+        self.snes.setConvergenceHistory(length=self._budget + 1, reset=True)
         # The SNES keeps its callbacks alive; bound methods would close a cycle SNES -> Newton -> SNES that
         # Python's collector cannot see through PETSc, leaking every solve's mesh, forms and MPI communicators
         # (15 per solve: MPICH's 2048 ran out after ~130 solves in one process).

@@ -235,11 +235,15 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     else:  # from rest, the lambda = 0 step where there is a dual (Solver.start_at_target)
         tries = [("start at the target", False)] if s.start_at_target and newton.dual is not None else []
     guess = problem.omega.x.array.copy()
+    # From rest, the one Newton solve does the work of the continuation's two stages, and gets their budget:
+    # with max_iterations it failed, still converging, on 7 of the 90 hard cases, which then took 32-36.
+    budget = s.max_iterations * (1 if initial is not None else 2)
     for name, resume in tries:
         if centripetal is not None:  # the pressure of the initial field: it changes little in the fixed point
             centripetal.field.x.array[:] = centripetal.values()
         try:
-            result = continuation(newton, problem.eps, target, target, resume=resume, **schedule)
+            with newton.iteration_budget(budget):
+                result = continuation(newton, problem.eps, target, target, resume=resume, **schedule)
             start = None
             break
         except ConvergenceError as err:
