@@ -117,8 +117,9 @@ class Solver:
     primal-dual with one continuation stage (factor 1e-4) needs 36-42 iterations from rest where primal with
     factor 0.1 needed 83-110; one warm-started solve from a neighbouring solution needs 18-21.
     ``start_at_target``: primal-dual Newton first solves at the target regularisation straight from rest
-    (its first step is the lagged-viscosity one), and runs the continuation only if that fails: 21-26 Newton
-    iterations where the continuation took 28-36 (paper scenes, graded P2 at h x 4 and h / 2).
+    (its first step is the lagged-viscosity one; its budget is 2 x ``max_iterations``, that of the two stages it
+    replaces), and runs the continuation only if that fails: 21-26 Newton iterations where the continuation
+    took 28-36 (paper scenes, graded P2 at h x 4 and h / 2).
     Convergence: residual norm (an out-of-balance torque) below ``torque_tolerance`` times the torque scale
     mu_s phi rho_s g H R_s^3.
     ``petsc_options`` are passed to PETSc as they are (e.g. {snes_monitor = ""}).
