@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import signal
-import threading
 import weakref
 from collections.abc import Callable
 from contextlib import contextmanager
@@ -20,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
+from .interrupts import interrupt_deferred
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _prefix_counter = itertools.count()
@@ -140,7 +139,7 @@ class Newton:
         convergence at iteration 0, so a failed Newton is never reused."""
         F, u, bcs, J, prefix, options, jit_options, max_iterations = self._args
         try:
-            with _interrupt_deferred():
+            with interrupt_deferred():
                 self.problem = dolfinx.fem.petsc.NonlinearProblem(
                     F, u, bcs=bcs, J=J, petsc_options_prefix=prefix, petsc_options=options,
                     jit_options=JIT_OPTIONS if jit_options is None else jit_options)
@@ -230,24 +229,6 @@ class Newton:
         comm = self.u.function_space.mesh.comm
         return (comm.allreduce(float(values.min(initial=np.inf)), op=MPI.MIN) >= lo
                 and comm.allreduce(float(values.max(initial=-np.inf)), op=MPI.MAX) <= hi)
-
-
-@contextmanager
-def _interrupt_deferred():
-    """Ctrl-C is delivered when the block ends. Interrupted inside its constructor, a NonlinearProblem is left
-    half-built, and its __del__ raises at exit: a sweep stopped with Ctrl-C then printed a traceback after its
-    one-line error."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    received = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(frame))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if received and callable(previous):
-            previous(signal.SIGINT, received[0])
 
 
 ROUNDOFF = 100  # reasons of our own, beyond PETSc's

@@ -61,6 +61,7 @@ from pathlib import Path
 import numpy as np
 
 from ._backend import MPI
+from .interrupts import interrupt_deferred
 from .scene import Scene, SceneError, _fmt, replace
 
 UNITS = {"R_s": ("geometry", "disc_radius"), "d": ("material", "grain_diameter")}
@@ -439,8 +440,12 @@ def _chain(cases: list[Case], out: Path, comm, report) -> list[dict]:
             if record is None:
                 record, sol, keep = _solve(case, key, start, source, comm)
                 solved = True
-                if keep:
-                    _store(out, record, sol, comm)
+        with interrupt_deferred():  # a stored case is always reported: Ctrl-C lands after both
+            if solved and keep:
+                _store(out, record, sol, comm)
+            row = _row(case, record, keep)
+            rows.append(row)
+            report(row, solved)
         found[case.index] = (key, bool(record["converged"]))
         if needed[case.index] and sol is not None and sol.converged:
             fields[case.index] = sol.omega
@@ -448,9 +453,6 @@ def _chain(cases: list[Case], out: Path, comm, report) -> list[dict]:
             needed[p] -= 1
             if needed[p] <= 0:
                 fields.pop(p, None)
-        row = _row(case, record, keep)
-        rows.append(row)
-        report(row, solved)
         del sol
     return rows
 
