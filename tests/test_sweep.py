@@ -365,7 +365,10 @@ def test_mpiexec_equals_serial(reference, cold, tmp_path, mode):
     rows = json.loads((out / "sweep.json").read_text())["rows"]
     assert [r["key"] for r in rows] == [r["key"] for r in ref_rows]  # the same chain, so the same keys
     assert [r["newton_iterations"] for r in rows] == [r["newton_iterations"] for r in ref_rows]
-    _same_qois(rows, ref_rows, 1e-8)
+    # Not closer than two 2-rank runs of the same sweep agree with each other: those differ by up to 1.1e-8
+    # (the erf width of the widest band, 0.2 R_s; 4e-10 for the next one), because the converged fields agree to
+    # the Newton tolerance, not to round-off, and MUMPS's distributed LU does not sum in a fixed order.
+    _same_qois(rows, ref_rows, 1e-7)
     assert json.loads((out / rows[0]["case_dir"] / "results.json").read_text())["mpi_processes"] == 2
 
 
