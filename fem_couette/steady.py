@@ -236,7 +236,7 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         tries = [("start at the target", False)] if s.start_at_target and newton.dual is not None else []
     guess = problem.omega.x.array.copy()
     # From rest, the one Newton solve does the work of the continuation's two stages, and gets their budget:
-    # with max_iterations it failed, still converging, on 7 of the 90 hard cases, which then took 32-36.
+    # with max_iterations it failed, still converging, on 7 of the 90 hard cases, which then took 32-39.
     budget = s.max_iterations * (1 if initial is not None else 2)
     for name, resume in tries:
         if centripetal is not None:  # the pressure of the initial field: it changes little in the fixed point
@@ -315,8 +315,8 @@ def torques(problem: FlowProblem, residual_form=None) -> dict:
     """Torque the disc exerts on the grains (N m), two ways.
 
     boundary: 2 pi int_disc eta r^3 dOmega/dn dr (the stress on the disc, from the discrete gradient);
-    reaction: 2 pi F(Omega; w_disc) (disc_reaction). ``residual_form``: F compiled (the Newton solver's);
-    F(Omega; w_disc) is then its assembled vector dotted with w_disc, one assembly instead of a new form.
+    reaction: 2 pi F(Omega; w_disc) (disc_reaction), as F's assembled vector dotted with w_disc (F is linear in
+    w); ``residual_form``: F compiled already (the Newton solver's), else it is compiled here.
     """
     section, scene = problem.section, problem.scene
     ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
@@ -325,14 +325,12 @@ def torques(problem: FlowProblem, residual_form=None) -> dict:
     comm = section.mesh.comm
     values = {"boundary": dolfinx.fem.assemble_scalar(dolfinx.fem.form(boundary, jit_options=JIT_OPTIONS))}
     if residual_form is None:
-        values["reaction"] = dolfinx.fem.assemble_scalar(
-            dolfinx.fem.form(disc_reaction(problem.residual, problem), jit_options=JIT_OPTIONS))
-    else:
-        vector = dolfinx.fem.assemble_vector(residual_form)
-        vector.scatter_reverse(dolfinx.la.InsertMode.add)
-        index_map = problem.omega.function_space.dofmap.index_map
-        owned = index_map.size_local * problem.omega.function_space.dofmap.index_map_bs
-        values["reaction"] = float(vector.array[:owned] @ problem.disc_values.x.array[:owned])
+        residual_form = dolfinx.fem.form(problem.residual, jit_options=JIT_OPTIONS)
+    vector = dolfinx.fem.assemble_vector(residual_form)
+    vector.scatter_reverse(dolfinx.la.InsertMode.add)
+    index_map = problem.omega.function_space.dofmap.index_map
+    owned = index_map.size_local * problem.omega.function_space.dofmap.index_map_bs
+    values["reaction"] = float(vector.array[:owned] @ problem.disc_values.x.array[:owned])
     values = {name: 2 * math.pi * comm.allreduce(local, op=MPI.SUM) for name, local in values.items()}
     scale = 2 * math.pi * torque_scale(scene)
     difference = abs(values["boundary"] - values["reaction"])
