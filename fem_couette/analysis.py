@@ -12,7 +12,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.special import erf
 
-from .sampling import PointSampler, grid
+from .sampling import PointSampler, grid, lagrange_triangulation
 
 OPEN_BELOW = 0.03  # omega_p below: the band reaches the free surface (Jop 2008)
 CLOSED_ABOVE = 0.97  # omega_p above: the band closes into a dome under a resting surface
@@ -74,13 +74,74 @@ def fit_band(x: np.ndarray, profile: np.ndarray, scale: float) -> tuple[float, f
     return float(fit.x[0]), float(fit.x[1])
 
 
-def band_contours(values: np.ndarray, r: np.ndarray, z: np.ndarray, level: float) -> list[np.ndarray]:
-    """Lines (N x 2 arrays of r, z) where the sampled field equals ``level``, longest first."""
-    import contourpy
+def band_contours(points: np.ndarray, triangles: np.ndarray, values: np.ndarray, level: float) -> list[np.ndarray]:
+    """Lines (N x 2 arrays of r, z) where the piecewise-linear field (sampling.lagrange_triangulation) equals
+    ``level``, longest first.
 
-    gen = contourpy.contour_generator(r, z, np.nan_to_num(values, nan=0.0), line_type="Separate")
-    lines = [np.asarray(line) for line in gen.lines(level) if len(line) > 1]
-    return sorted(lines, key=lambda line: -np.sum(np.hypot(*np.diff(line, axis=0).T)))
+    Marching triangles: a node is above when its value >= level; on each edge between an above and a below
+    node the crossing is interpolated linearly (from the edge's lower-numbered node, so that both triangles
+    of an edge find the same point). A crossing exactly at a node (the split point carries Omega_0 / 2) is
+    that node. The segments are then chained through the crossings they share.
+    """
+    above = values[triangles] >= level
+    crossed = triangles[(above.sum(axis=1) % 3) > 0]
+    if not len(crossed):
+        return []
+    a, b = crossed, np.roll(crossed, -1, axis=1)  # the three edges (a_k, b_k) of each triangle
+    differs = (values[a] >= level) != (values[b] >= level)
+    lo, hi = np.minimum(a[differs], b[differs]), np.maximum(a[differs], b[differs])  # two per triangle
+    t = (level - values[lo]) / (values[hi] - values[lo])
+    at_node = (t == 0.0) | (t == 1.0)
+    node = np.where(t == 0.0, lo, hi)
+    key = np.where(at_node, node * (len(values) + 1), lo * (len(values) + 1) + hi)
+    xy = np.where(at_node[:, None], points[node], points[lo] + t[:, None] * (points[hi] - points[lo]))
+    _, first, ends = np.unique(key, return_index=True, return_inverse=True)
+    ends = ends.reshape(-1, 2)
+    ends = ends[ends[:, 0] != ends[:, 1]]  # a triangle touching the level only at a node
+    lines = [_canonical(line) for line in _chain(ends, xy[first])]
+    return sorted(lines, key=lambda line: (-np.sum(np.hypot(*np.diff(line, axis=0).T)), *line[0][::-1]))
+
+
+def _canonical(line: np.ndarray) -> np.ndarray:
+    """The same line whatever the numbering of the nodes (serial or parallel): an open line runs from its
+    lower end (smaller z, then r); a closed one starts at its lowest point and runs counter-clockwise."""
+    def lower(p, q):
+        return (p[1], p[0]) < (q[1], q[0])
+
+    if len(line) > 2 and np.array_equal(line[0], line[-1]):
+        ring = line[:-1]
+        start = min(range(len(ring)), key=lambda k: (ring[k][1], ring[k][0]))
+        ring = np.roll(ring, -start, axis=0)
+        area = np.sum(ring[:, 0] * np.roll(ring[:, 1], -1) - np.roll(ring[:, 0], -1) * ring[:, 1])
+        if area < 0:
+            ring = np.vstack([ring[:1], ring[1:][::-1]])
+        return np.vstack([ring, ring[:1]])
+    return line[::-1] if lower(line[-1], line[0]) else line
+
+
+def _chain(segments: np.ndarray, xy: np.ndarray) -> list[np.ndarray]:
+    """Polylines through ``segments`` (pairs of crossing ids; a crossing is shared by at most two segments
+    except at a node on the level), open lines from their ends first, then closed loops."""
+    touching: dict[int, list[int]] = {}
+    for k, (i, j) in enumerate(segments.tolist()):
+        touching.setdefault(i, []).append(k)
+        touching.setdefault(j, []).append(k)
+    used = np.zeros(len(segments), dtype=bool)
+    lines = []
+    starts = [i for i, ks in touching.items() if len(ks) == 1] + list(touching)
+    for start in starts:
+        path, current = [start], start
+        while True:
+            nxt = next((k for k in touching[current] if not used[k]), None)
+            if nxt is None:
+                break
+            used[nxt] = True
+            i, j = segments[nxt]
+            current = j if i == current else i
+            path.append(current)
+        if len(path) > 1:
+            lines.append(xy[path])
+    return lines
 
 
 def band_levels(omega_disc: float, omega_top: float, kind: str) -> dict[str, float]:
@@ -103,10 +164,8 @@ class Probes:
     horizontal lines z = f H, f in DEPTHS), with their cells found once: a spin-up reads them after every step."""
 
     def __init__(self, mesh, scene, samples_per_grain: float = 1.0):
-        g, d = scene.geometry, scene.material.grain_diameter
-        H = g.fill_height
-        self.r = np.linspace(0.0, g.outer_radius, max(64, math.ceil(samples_per_grain * g.outer_radius / d)) + 1)
-        self.z = np.linspace(0.0, H, max(32, math.ceil(samples_per_grain * H / d)) + 1)
+        H = scene.geometry.fill_height
+        self.r, self.z = sample_axes(scene, samples_per_grain)
         lines = [np.column_stack([self.r, np.full_like(self.r, f * H)]) for f in (1.0, *DEPTHS)]
         points = np.vstack([[[0.0, H]], *lines, np.column_stack([np.zeros_like(self.z), self.z])])
         self.sampler = PointSampler(mesh, points)
@@ -147,13 +206,26 @@ def quantities(omega, scene, contours: bool = True, probes: Probes | None = None
         for f, profile in below.items():
             centre, width = fit_band(r, profile / omega0, Rs)
             out["depth_bands"][f"{f:g}"] = {"z/H": f, "centre/R_s": centre / Rs, "width/R_s": width / Rs}
-    field = grid(omega, r, z)
+    triangulation = lagrange_triangulation(omega)
     contours = {}
     for name, level in band_levels(omega0, omega_top, kind).items():
-        lines = band_contours(field, r, z, level)
+        lines = band_contours(*triangulation, level)
         contours[name] = {"level/Omega_0": level / omega0,
                           "r/R_s": (lines[0][:, 0] / Rs).tolist() if lines else [],
                           "z/R_s": (lines[0][:, 1] / Rs).tolist() if lines else []}
     out["band_contours"] = contours
-    out["_grid"] = (r, z, field)
     return out
+
+
+def sample_axes(scene, samples_per_grain: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """r in [0, R_o] and z in [0, H] at ``samples_per_grain`` points per grain diameter (at least 64, 32)."""
+    g, d = scene.geometry, scene.material.grain_diameter
+    r = np.linspace(0.0, g.outer_radius, max(64, math.ceil(samples_per_grain * g.outer_radius / d)) + 1)
+    z = np.linspace(0.0, g.fill_height, max(32, math.ceil(samples_per_grain * g.fill_height / d)) + 1)
+    return r, z
+
+
+def picture_grid(omega, scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(r, z, Omega on r x z), one sample per grain diameter: the picture of a solution."""
+    r, z = sample_axes(scene)
+    return r, z, grid(omega, r, z)

@@ -162,11 +162,12 @@ def write_fields(sol, path: Path) -> None:
 
 
 def write_picture(sol, path: Path) -> None:
-    """omega.png (rank 0 only: the sampled grid is the same on every rank)."""
+    """omega.png (collective sampling; drawn on rank 0 only: the sampled grid is the same on every rank)."""
+    from .analysis import picture_grid
     from .plots import omega_map
 
+    r, z, field = picture_grid(sol.omega, sol.scene)
     if sol.omega.function_space.mesh.comm.rank == 0:
-        r, z, field = sol.qoi["_grid"]
         omega_map(r, z, field, sol.scene, path, contours=sol.qoi["band_contours"].values())
 
 

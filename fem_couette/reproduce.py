@@ -381,6 +381,7 @@ def _scaled(scene: Scene, factor: float, rate: float, centripetal: bool) -> Scen
 def single_solves(base: Scene, plan: Plan, results: dict, log=None) -> dict:
     """Fig. 2a-c maps, the scaling claim, and the causes tested at the transition centre."""
     from . import solve
+    from .analysis import picture_grid
     from .sampling import grid
 
     out = {"maps": [], "scaling": {}, "causes": {}}
@@ -389,7 +390,7 @@ def single_solves(base: Scene, plan: Plan, results: dict, log=None) -> dict:
     for label, ratio in (("open", PAPER["open_case"]), ("transition", PAPER["transition_case"]),
                          ("closed", PAPER["closed_case"])):
         sol = solve(replace(map_scene, **{"geometry.fill_height": _height(base, ratio)}))
-        r, z, f = sol.qoi["_grid"]
+        r, z, f = picture_grid(sol.omega, sol.scene)
         out["maps"].append({"label": f"H = {ratio * 180:g} d (H/R_s = {ratio:.3f}): {sol.qoi['regime']}, "
                                      f"omega_p = {sol.qoi['precession']:.3f}",
                             "r": (r / base.geometry.disc_radius).tolist(), "z": (z / base.geometry.disc_radius).tolist(),

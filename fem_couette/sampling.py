@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ._backend import MPI, dolfinx
-from .mesh import affine_maps
+from .mesh import affine_maps, geometry_nodes
 
 
 class PointSampler:
@@ -14,7 +16,7 @@ class PointSampler:
 
     Each rank evaluates the points in its own cells; a point on a process boundary is found by several ranks
     with the same (continuous) value, so the values are summed and divided by the count. Finding the cells
-    is what costs (0.45 s of 0.49 s for 15 000 points): the centripetal pressure reuses one sampler.
+    is what costs, so a sampler is built once per point set (the centripetal pressure reuses one).
     """
 
     def __init__(self, mesh, points: np.ndarray):
@@ -23,20 +25,12 @@ class PointSampler:
         self.comm = mesh.comm
         pts = np.zeros((self.n, 3))
         pts[:, :2] = points
-        tdim = mesh.topology.dim
-        n_local = mesh.topology.index_map(tdim).size_local
-        # padded boxes: vertices made by bisection (adaptive meshes) can sit an ulp inside a boundary on
-        # which a sampled point lies exactly, and an unpadded box then misses its only cell
-        extent = np.ptp(mesh.geometry.x[:, :2], axis=0).max(initial=0.0) if len(mesh.geometry.x) else 0.0
-        tree = dolfinx.geometry.bb_tree(mesh, tdim, entities=np.arange(n_local, dtype=np.int32),
-                                        padding=1e-12 * extent)
-        candidates = dolfinx.geometry.compute_collisions_points(tree, pts)
-        pair_point = np.repeat(np.arange(self.n), np.diff(candidates.offsets))
-        pair_cell = candidates.array.astype(np.int32)
-        # Bounding boxes overlap: keep, per point, the candidate cell it lies deepest in (largest smallest
-        # barycentric coordinate; 0 on an edge). dolfinx's compute_colliding_cells also returns cells the
-        # point misses by its tolerance, and evaluating there extrapolates, differently on each partition;
-        # and its exact distance test was 90 % of the cost of a sampler.
+        n_local = mesh.topology.index_map(mesh.topology.dim).size_local
+        pair_point, pair_cell = _candidates(mesh, points, n_local)
+        # A point can lie in several candidate cells (bounding boxes and bins overlap): keep the one it lies
+        # deepest in (largest smallest barycentric coordinate; 0 on an edge). dolfinx's compute_colliding_cells
+        # also returns cells the point misses by its tolerance, and evaluating there extrapolates, differently
+        # on each partition; and its exact distance test was 90 % of the cost of a sampler.
         l1, l2 = _barycentric(mesh, pair_cell, points[:, 0][pair_point], points[:, 1][pair_point])
         depth = np.minimum(np.minimum(l1, l2), 1.0 - l1 - l2)
         inside = depth >= -1e-10
@@ -73,6 +67,64 @@ class PointSampler:
             self._tables[id(V)] = (V, basis, V.dofmap.list[self.cells])
         _, basis, dofs = self._tables[id(V)]
         return np.einsum("pk,pk->p", basis, u.x.array[dofs])
+
+
+def _candidates(mesh, points: np.ndarray, n_local: int) -> tuple[np.ndarray, np.ndarray]:
+    """(point, cell) pairs, sorted by point, where the point lies in the cell's bounding box.
+
+    Points are binned on a uniform grid with about one bin per cell or per point, whichever are more; each
+    cell visits the bins its box overlaps. This replaces dolfinx's bounding-box tree and its collision search, which took 70 % of a
+    29 000-point sampler on the 72 x 72 grid (36 of 50 ms). The boxes are padded by 1e-12 of the mesh's size:
+    vertices made by bisection (adaptive meshes) can sit an ulp inside a boundary on which a sampled point
+    lies exactly, and an unpadded box then misses its only cell.
+    """
+    empty = np.zeros(0, dtype=np.int64)
+    if not n_local or not len(points):
+        return empty, empty.astype(np.int32)
+    # 1-D arrays throughout: row gathers of (n, 2) arrays cost several times more
+    x = mesh.geometry.x
+    nodes = geometry_nodes(mesh)[:n_local]
+    box = []
+    for axis in (0, 1):
+        corner = x[:, axis][nodes]
+        box.append((corner.min(axis=1), corner.max(axis=1)))
+    pad = 1e-12 * max(hi.max() - lo.min() for lo, hi in box)
+    box = [(lo - pad, hi + pad) for lo, hi in box]
+    origin = [lo.min() for lo, _ in box]
+    extent = [hi.max() - o for (_, hi), o in zip(box, origin)]
+    size = math.sqrt(max(extent[0] * extent[1], max(extent) ** 2 * 1e-12) / max(n_local, len(points)))
+    shape = [max(math.ceil(e / size), 1) for e in extent]
+
+    def bins(v, axis):  # coordinates -> bin indices along ``axis``, clipped onto the grid
+        return np.clip(((v - origin[axis]) / size).astype(np.int64), 0, shape[axis] - 1)
+
+    pr, pz = points[:, 0], points[:, 1]
+    within = np.flatnonzero((pr >= origin[0]) & (pr <= origin[0] + extent[0])
+                            & (pz >= origin[1]) & (pz <= origin[1] + extent[1]))
+    point_bin = bins(pr[within], 0) + shape[0] * bins(pz[within], 1)
+    by_bin = within[np.argsort(point_bin, kind="stable")]
+    bin_start = np.zeros(shape[0] * shape[1] + 1, dtype=np.int64)
+    bin_start[1:] = np.cumsum(np.bincount(point_bin, minlength=shape[0] * shape[1]))
+
+    (r_lo, r_hi), (z_lo, z_hi) = box
+    i0, j0 = bins(r_lo, 0), bins(z_lo, 1)
+    n_i, n_j = bins(r_hi, 0) - i0 + 1, bins(z_hi, 1) - j0 + 1
+    cell, k = _ragged(n_i * n_j)  # each cell's bins, row by row
+    width = n_i[cell]
+    bin_ = i0[cell] + k % width + shape[0] * (j0[cell] + k // width)
+    visit, k = _ragged(bin_start[bin_ + 1] - bin_start[bin_])  # each visited bin's points
+    pair_cell, pair_point = cell[visit], by_bin[bin_start[bin_[visit]] + k]
+    r, z = pr[pair_point], pz[pair_point]
+    in_box = (r >= r_lo[pair_cell]) & (r <= r_hi[pair_cell]) & (z >= z_lo[pair_cell]) & (z <= z_hi[pair_cell])
+    pair_point, pair_cell = pair_point[in_box], pair_cell[in_box]
+    order = np.argsort(pair_point, kind="stable")  # by point, then by cell
+    return pair_point[order], pair_cell[order].astype(np.int32)
+
+
+def _ragged(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Owner i and position 0 ... counts[i] - 1 of each entry of the concatenation of counts[i] entries."""
+    owner = np.repeat(np.arange(len(counts)), counts)
+    return owner, np.arange(len(owner)) - np.repeat(np.cumsum(counts) - counts, counts)
 
 
 def _barycentric(mesh, cells: np.ndarray, r: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -117,3 +169,34 @@ def evaluate(u: dolfinx.fem.Function, points: np.ndarray) -> np.ndarray:
 def grid(u: dolfinx.fem.Function, r: np.ndarray, z: np.ndarray) -> np.ndarray:
     """Values on the tensor grid r x z, shape (len(z), len(r))."""
     return evaluate(u, tensor_points(r, z)).reshape(len(z), len(r))
+
+
+def lagrange_triangulation(u: dolfinx.fem.Function) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The piecewise-linear interpolant of a scalar Lagrange field on its own nodes, the same on every rank:
+    node coordinates (n, 2) and values (n,) in global dof order, and triangles (m, 3) of node indices (each
+    cell of degree p split into p^2 triangles by the Delaunay triangulation of its reference nodes).
+
+    For P1 this is the field itself; for P2/P3 it is what ParaView draws. It costs O(dofs), where a sampling
+    grid of one point per grain costs O(points) whatever the mesh (25 of 100 ms of a 124-dof solve).
+    """
+    from scipy.spatial import Delaunay
+
+    V = u.function_space
+    index_map = V.dofmap.index_map
+    n_owned = index_map.size_local
+    n_cells = V.mesh.topology.index_map(V.mesh.topology.dim).size_local
+    reference = V.element.basix_element.points
+    sub = Delaunay(reference).simplices if len(reference) > 3 else np.array([[0, 1, 2]])
+    local = V.dofmap.list[:n_cells][:, sub].reshape(-1, 3)
+    triangles = index_map.local_to_global(local.ravel().astype(np.int32)).reshape(-1, 3)
+    owned = np.arange(*index_map.local_range, dtype=np.int64)
+    coordinates = V.tabulate_dof_coordinates()[:n_owned, :2]
+    values = u.x.array[:n_owned]
+    comm = V.mesh.comm
+    if comm.size > 1:
+        triangles, owned, coordinates, values = (np.concatenate(comm.allgather(a))
+                                                 for a in (triangles, owned, coordinates, values))
+    points, field = np.empty((index_map.size_global, 2)), np.empty(index_map.size_global)
+    points[owned], field[owned] = coordinates, values
+    return points, triangles.astype(np.int64), field
+

@@ -5,7 +5,8 @@ import pytest
 
 import fem_couette  # noqa: F401 - imports DOLFINx in the right order
 from fem_couette._backend import MPI, dolfinx
-from fem_couette.sampling import PointSampler, grid
+from fem_couette.analysis import band_contours
+from fem_couette.sampling import PointSampler, grid, lagrange_triangulation
 
 
 def _skewed_mesh(n_r=9, n_z=6):
@@ -51,3 +52,37 @@ def test_sampling_equals_function_eval():
     reference[sampler.found] = u.eval(sampler.points, sampler.cells)[:, 0]
     assert np.all(sampler.count == 1)
     assert np.max(np.abs(sampler(u) - reference)) < 1e-14
+
+
+@pytest.mark.parametrize("degree", [1, 2, 3])
+def test_contour_of_a_linear_field_is_its_exact_level_line(degree):
+    """u = 0.3 + r - 2 z is linear in every cell and sub-triangle: the level line u = 1/2 is the segment
+    r = 0.2 + 2 z from (0.2, 0) to (1.4, 0.6), one line, found exactly."""
+    mesh = _skewed_mesh()
+    u = dolfinx.fem.Function(dolfinx.fem.functionspace(mesh, ("Lagrange", degree)))
+    u.interpolate(lambda x: 0.3 + x[0] - 2 * x[1])
+    lines = band_contours(*lagrange_triangulation(u), 0.5)
+    assert len(lines) == 1
+    line = lines[0]
+    assert np.max(np.abs(line[:, 0] - 0.2 - 2 * line[:, 1])) < 1e-13
+    assert np.allclose(line[0], [0.2, 0.0], atol=1e-13) and np.allclose(line[-1], [1.4, 0.6], atol=1e-13)
+    assert np.sum(np.hypot(*np.diff(line, axis=0).T)) == pytest.approx(np.hypot(1.2, 0.6), abs=1e-12)
+
+
+def test_contour_of_a_circle_is_closed_and_converges_at_second_order():
+    """u = |x - c|^2, level 0.2^2: one closed line, counter-clockwise from its lowest point, whose distance
+    to the circle falls ~4x per halving of h (linear interpolation on the P1 triangles)."""
+    errors = []
+    for n in (12, 24, 48):
+        mesh = _skewed_mesh(n, n // 2)
+        u = dolfinx.fem.Function(dolfinx.fem.functionspace(mesh, ("Lagrange", 1)))
+        u.interpolate(lambda x: (x[0] - 0.75) ** 2 + (x[1] - 0.3) ** 2)
+        lines = band_contours(*lagrange_triangulation(u), 0.04)
+        assert len(lines) == 1
+        line = lines[0]
+        assert np.array_equal(line[0], line[-1])
+        assert line[0][1] == line[:, 1].min()
+        assert np.sum(line[:-1, 0] * line[1:, 1] - line[1:, 0] * line[:-1, 1]) > 0  # counter-clockwise
+        errors.append(np.max(np.abs(np.hypot(line[:, 0] - 0.75, line[:, 1] - 0.3) - 0.2)))
+    slopes = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(slopes > 1.7), (errors, slopes)
