@@ -38,6 +38,7 @@ For i In {0 : #band_r[] - 1}
   Point(100 + i) = {band_r[i], band_z[i], 0};
 EndFor
 Spline(100) = {100 : 100 + #band_r[] - 1};
+Transfinite Curve {100} = 2;  // a guide only: its own 1D mesh is never used
 
 Field[1] = Distance; Field[1].PointsList = {2};
 Field[2] = Threshold; Field[2].InField = 1;
