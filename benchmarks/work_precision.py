@@ -4,7 +4,7 @@
 
 Methods (all with the default solver: primal-dual Newton, one-jump continuation from rest):
   uniform P1 / P2 / P3 on n x n grids over [0, R_o] x [0, H] (the paper's grid is P1 72 x 72, the anchor),
-  graded P2 / P3 (meshes/split_bottom.geo), and adaptive P2 from a coarse uniform grid (fem_couette.adapt,
+  graded P1 / P2 / P3 (meshes/split_bottom.geo), and adaptive P2 from a coarse uniform grid (fem_couette.adapt,
   wall time accumulated over the loop). Reference: graded P2 on three meshes halving h, Richardson-extrapolated
   where the sequence is asymptotic (its own error estimate is reported), else the finest solve.
 Targets (issue 4), per scene and quantity: the best method reaches the 72 x 72 P1 error >= 10x faster, and
@@ -54,11 +54,11 @@ def runs(scene):
         yield f"graded P3 level {level:g}", replace(refined(scene, level), **{"solver.degree": 3})
     for level in (-3.0, -2.5, -2.0, -1.5, -1.0, -0.5, -0.25):  # coarser graded meshes (sizes x 8 ... x 2^0.25)
         yield f"graded P2 level {level:g}", refined(scene, level)
-    for level in (-2.0, -1.5, -1.0, 0.0):
+    for level in (-3.0, -2.5, -2.0, -1.5, -1.0, 0.0):  # the range of the P2 family and the reference level
         yield f"graded P1 level {level:g}", replace(refined(scene, level), **{"solver.degree": 1})
 
 
-REPEATS = 3  # rounds over the solves shorter than REPEAT_BELOW seconds; each keeps its fastest round
+REPEATS = 5  # rounds over the solves shorter than REPEAT_BELOW seconds; each keeps its fastest round
 REPEAT_BELOW = 3.0
 
 
