@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, leastsq
 from scipy.special import erf
 
 from .sampling import PointSampler, grid, lagrange_triangulation
@@ -41,7 +41,7 @@ def fit_band(x: np.ndarray, profile: np.ndarray, scale: float) -> tuple[float, f
 
     Start: the first crossing of 1/2, width scale/10. Tolerances are at round-off so that the fit, not the
     optimiser, decides the digits (serial and parallel agree to 1e-10). Levenberg-Marquardt on (centre,
-    log width) with the analytic Jacobian takes ~1 ms; a result outside the bounds below (a profile with no
+    log width) with the analytic Jacobian takes ~0.6 ms; a result outside the bounds below (a profile with no
     band in it) is redone with the bounded trust-region fit (~6 ms).
     """
     ok = np.isfinite(profile)
@@ -64,10 +64,11 @@ def fit_band(x: np.ndarray, profile: np.ndarray, scale: float) -> tuple[float, f
         slope = np.exp(-u * u) / (math.sqrt(math.pi) * width)  # d profile / d centre
         return np.column_stack([slope, -slope * u * width])  # d / d log(width) = width d / d width
 
-    fit = least_squares(log_residual, [centre0, math.log(width0)], jac=log_jacobian, method="lm",
-                        x_scale=[scale, 1.0], **tolerances)
-    centre, width = float(fit.x[0]), math.exp(fit.x[1])
-    if fit.success and lower[0] <= centre <= upper[0] and lower[1] <= width <= upper[1]:
+    # MINPACK's lmder through leastsq: the same iterations as least_squares(method="lm"), half its overhead
+    q, _, _, _, status = leastsq(log_residual, [centre0, math.log(width0)], Dfun=log_jacobian, full_output=True,
+                                 diag=[1.0 / scale, 1.0], ftol=1e-15, xtol=1e-15, gtol=1e-15, maxfev=2000)
+    centre, width = float(q[0]), math.exp(q[1])
+    if status in (1, 2, 3, 4) and lower[0] <= centre <= upper[0] and lower[1] <= width <= upper[1]:
         return centre, width
     fit = least_squares(residual, [centre0, width0], x_scale=[scale, 0.1 * scale], bounds=(lower, upper),
                         **tolerances)
