@@ -9,6 +9,7 @@ from conftest import coarse_scene
 
 import fem_couette
 from fem_couette.analysis import DEPTHS
+from fem_couette.pressure import CentripetalPressure
 from fem_couette.scene import replace
 from fem_couette.steady import torque_scale
 from fem_couette._backend import dolfinx, ufl
@@ -75,6 +76,26 @@ def test_regimes_of_the_paper(ratio, regime):
         assert q["precession"] > 0.97
         assert 0 < q["axis_band"]["centre/R_s"] < ratio
         assert q["surface_band"] is None and q["depth_bands"] is None
+
+
+@pytest.mark.parametrize("omega0", [0.16, 1.0])
+def test_centripetal_fixed_point_contracts_at_the_froude_number(monkeypatch, omega0):
+    """P_c depends on Omega only through Omega^2 R_s / g relative to the hydrostatic part, so one full Picard
+    step leaves a fraction of order Fr = Omega_0^2 R_s / g of the pressure change (Fr = 2.3e-4 at 0.16 rad/s,
+    9.2e-3 at 1 rad/s; measured 1.2 Fr and 0.8 Fr). With a half first step the second change is half the first."""
+    changes = []
+    update = CentripetalPressure.update
+
+    def recorded(self):
+        changes.append(update(self))
+        return changes[-1]
+
+    monkeypatch.setattr(CentripetalPressure, "update", recorded)
+    scene = coarse_scene(**{"physics.centripetal_pressure": True, "drive.disc_angular_velocity": omega0})
+    fem_couette.solve(scene)
+    froude = omega0**2 * scene.geometry.disc_radius / scene.drive.gravity
+    assert len(changes) >= 2
+    assert changes[1] < 2 * froude * changes[0], (changes, froude)
 
 
 def test_warm_start_with_the_centripetal_pressure_equals_the_cold_solve():
