@@ -162,6 +162,7 @@ class Newton:
         self.snes.setConvergenceTest(lambda snes, it, norms: this()._converged(snes, it, norms))
         self._roundoff = False
         self._resume = False
+        self._interrupts = []
         if self.dual is not None:
             self.snes.setUpdate(lambda snes, it: this()._update_dual(snes, it))
 
@@ -170,6 +171,8 @@ class Newton:
         residual can stall above atol; stopping there saves the iterations spent on noise."""
         fnorm = norms[2]
         reasons = PETSc.SNES.ConvergedReason
+        if self._interrupt_requested():
+            return INTERRUPTED  # Newton.solve raises KeyboardInterrupt once SNES has returned
         if not math.isfinite(fnorm):
             return reasons.DIVERGED_FNORM_NAN
         if fnorm <= self.atol:
@@ -193,11 +196,14 @@ class Newton:
         (primal_dual explains what this changes)."""
         self._roundoff = False
         self._resume = resume
-        try:
-            self.problem.solve()
-            reason = self.snes.getConvergedReason()
-        except PETSc.Error as err:  # a diverged linear solve can surface as an exception
-            reason = PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE if err.ierr else -1
+        # Ctrl-C is held until SNES returns (interrupts.py says why) and stops it at its next convergence test:
+        # at most one Newton step later; the KeyboardInterrupt is raised on leaving the block.
+        with interrupt_deferred() as self._interrupts:
+            try:
+                self.problem.solve()
+                reason = self.snes.getConvergedReason()
+            except PETSc.Error as err:  # a diverged linear solve can surface as an exception
+                reason = PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE if err.ierr else -1
         history, _ = self.snes.getConvergenceHistory()
         residuals = [float(v) for v in history]
         finite = np.all(np.isfinite(self.u.x.array)) and all(math.isfinite(v) for v in residuals)
@@ -212,6 +218,12 @@ class Newton:
         if not converged:
             self.reset()
         return stage
+
+    def _interrupt_requested(self) -> bool:
+        """Ctrl-C during this solve, on any rank (all ranks must stop at the same iteration)."""
+        comm = self.u.function_space.mesh.comm
+        local = bool(self._interrupts)
+        return comm.allreduce(local, op=MPI.LOR) if comm.size > 1 else local
 
     def roundoff_floor(self) -> float:
         """64 machine epsilons x ||J||_inf x ||Omega||_inf: below this a residual norm is round-off.
@@ -233,8 +245,10 @@ class Newton:
 
 ROUNDOFF = 100  # reasons of our own, beyond PETSc's
 OUT_OF_BOUNDS = -100
+INTERRUPTED = -101
 _REASONS[ROUNDOFF] = "CONVERGED_ROUNDOFF"
 _REASONS[OUT_OF_BOUNDS] = "DIVERGED_OUT_OF_BOUNDS"
+_REASONS[INTERRUPTED] = "DIVERGED_INTERRUPTED"
 
 
 def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target: float, factor: float,

@@ -2,6 +2,7 @@
 terms a scene does not ask for."""
 
 import math
+import signal
 
 import numpy as np
 import pytest
@@ -123,3 +124,28 @@ def test_a_finished_solve_is_freed():
     del sol
     gc.collect()
     assert mesh() is None
+
+
+def test_ctrl_c_inside_newton_is_an_interrupt_not_a_failed_solve(monkeypatch):
+    """Ctrl-C inside a PETSc callback used to reach Python as a PETSc error: the Newton solve "failed" and the
+    continuation went on. It now stops SNES at its next convergence test, one step later, and raises
+    KeyboardInterrupt. (Here the signal comes from the primal-dual update, called by SNES before step 2.)"""
+    from fem_couette import solver
+
+    tests = []
+    converged, update = solver.Newton._converged, solver.Newton._update_dual
+
+    def counting(self, snes, iteration, norms):
+        tests.append(iteration)
+        return converged(self, snes, iteration, norms)
+
+    def interrupting(self, snes, iteration):
+        if iteration == 2:
+            signal.raise_signal(signal.SIGINT)
+        return update(self, snes, iteration)
+
+    monkeypatch.setattr(solver.Newton, "_converged", counting)
+    monkeypatch.setattr(solver.Newton, "_update_dual", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        fem_couette.solve(coarse_scene())
+    assert tests == [0, 1, 2, 3]
