@@ -19,13 +19,16 @@ def interrupt_deferred():
     gets the list of interrupts received so far (empty until Ctrl-C), so that a long step can stop early.
     """
     received = []
-    if threading.current_thread() is not threading.main_thread():
+    previous = signal.getsignal(signal.SIGINT)
+    # Not in a thread (no signals there), and not where SIGINT is ignored (a background job) or handled
+    # outside Python: there nothing is held back, and nothing may be turned into an interrupt.
+    if threading.current_thread() is not threading.main_thread() or previous in (signal.SIG_IGN, None):
         yield received
         return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(frame))
+    signal.signal(signal.SIGINT, lambda signum, frame: received.append(frame))
     try:
         yield received
     finally:
         signal.signal(signal.SIGINT, previous)
-        if received and callable(previous):
-            previous(signal.SIGINT, received[0])
+        if received:
+            signal.raise_signal(signal.SIGINT)  # to the handler that was there (KeyboardInterrupt by default)

@@ -146,6 +146,10 @@ def test_ctrl_c_inside_newton_is_an_interrupt_not_a_failed_solve(monkeypatch):
 
     monkeypatch.setattr(solver.Newton, "_converged", counting)
     monkeypatch.setattr(solver.Newton, "_update_dual", interrupting)
-    with pytest.raises(KeyboardInterrupt):
-        fem_couette.solve(coarse_scene())
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)  # a background job ignores SIGINT
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            fem_couette.solve(coarse_scene())
+    finally:
+        signal.signal(signal.SIGINT, inherited)
     assert tests == [0, 1, 2, 3]

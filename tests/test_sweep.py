@@ -479,7 +479,11 @@ def test_sweep_command_interrupted(reference, tmp_path, how):
     out = tmp_path / "out"
     # 17 cases for Ctrl-C: a coarse warm case takes ~0.1 s, and the signal must land before the last one
     heights = "geometry.fill_height=0.5:1.3:0.05*R_s" if how == "SIGINT" else HEIGHTS
-    command = [sys.executable, "-m", "fem_couette", "sweep", str(_scene_file(tmp_path)), "--vary", heights,
+    # `python -m fem_couette` with Python's own SIGINT handler: a test run started in the background (cmd &)
+    # ignores SIGINT, and its children inherit that
+    entry = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+             "sys.argv[0] = 'fem-couette'; from fem_couette.cli import run; run()")
+    command = [sys.executable, "-c", entry, "sweep", str(_scene_file(tmp_path)), "--vary", heights,
                "--out", str(out)]
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
