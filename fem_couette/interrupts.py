@@ -14,9 +14,10 @@ def interrupt_deferred():
     Used where an interrupt would leave a half-done state: inside dolfinx's NonlinearProblem constructor (a
     half-built one raises in __del__ at exit, a traceback after the one-line error), between storing a sweep
     case and reporting it (a stored case without its progress line), and around a Newton solve, where a
-    KeyboardInterrupt raised inside a PETSc callback reaches Python as a PETSc error: 19 of 40 Ctrl-C's timed
-    at random inside coarse solves became a "failed" Newton solve, and the continuation went on. The block
-    gets the list of interrupts received so far (empty until Ctrl-C), so that a long step can stop early.
+    KeyboardInterrupt raised inside a PETSc callback reaches Python as a PETSc error, a "failed" Newton solve
+    that the continuation recovers from: of 40 Ctrl-C's timed at random inside coarse solves, 15 were lost (the
+    solve finished) and 1 ended as a ConvergenceError; now all 40 interrupt. The block gets the list of
+    interrupts received so far (empty until Ctrl-C), so that a long step can stop early.
     """
     received = []
     previous = signal.getsignal(signal.SIGINT)
