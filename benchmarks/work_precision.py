@@ -66,7 +66,7 @@ def scene_rows(name):
     scene = fem_couette.load_scene(HERE.parent / f"demos/scenes/paper_{name}.toml")
     reference_levels = 2 if QUICK else 3
     methods = [(f"graded P2 level {k}", refined(scene, k)) for k in range(reference_levels)] + list(runs(scene))
-    best = {}
+    best, walls = {}, {}
     # Rounds rather than repeats back to back: the machine's speed drifts by tens of per cent over minutes, and
     # a ratio is only fair when both of its solves were timed in the same windows. The fastest round is kept, as
     # timeit does: noise only adds time.
@@ -77,11 +77,12 @@ def scene_rows(name):
             t0 = time.perf_counter()
             sol = fem_couette.solve(s)
             wall = time.perf_counter() - t0
+            walls.setdefault(label, []).append(wall)
             if label not in best or wall < best[label][1]:
                 best[label] = (sol, wall)
             print(f"{name} {label} (round {round_ + 1}): {sol.dofs} dofs, {wall:.3f} s, "
                   f"omega_p {sol.qoi['precession']:.6f}", flush=True)
-    rows = [record(label, name, *best[label]) for label, _ in methods]
+    rows = [record(label, name, *best[label], round_walls=walls[label]) for label, _ in methods]
     graded = [best[f"graded P2 level {k}"][0] for k in range(reference_levels)]
     t0 = time.perf_counter()
     import tempfile
@@ -125,9 +126,14 @@ def targets(rows, reference):
     together = [r for r in rows if r["method"] != ANCHOR and not r["method"].startswith("graded P2 level 2")
                 and all(r.get(f"{k}_error") is not None and r[f"{k}_error"] <= anchor[f"{k}_error"] for k in keys)]
     best = min(together, key=lambda r: r["wall_s"]) if together else None
+    # the same ratio round by round (both solves of a round ran within seconds of each other): its spread is
+    # the machine's, which the fastest rounds hide
+    rounds = ([a / b for a, b in zip(anchor.get("round_walls", []), best.get("round_walls", []))]
+              if best else [])
     out["together"] = {"quantities": keys, "anchor_wall_s": anchor["wall_s"],
                        "speedup": anchor["wall_s"] / best["wall_s"] if best else None,
-                       "speedup_method": best["method"] if best else None}
+                       "speedup_method": best["method"] if best else None,
+                       "speedup_by_round": rounds}
     for key in reference:
         e0, t0 = anchor.get(f"{key}_error"), anchor["wall_s"]
         others = [r for r in rows if r["method"] != ANCHOR and r.get(f"{key}_error") is not None
@@ -206,8 +212,11 @@ def markdown(all_rows, summary, references):
     lines += ["", "Reaching the 72x72 P1 error in omega_p and every band centre at once (the stricter reading):", ""]
     for scene, per in summary.items():
         t = per["together"]
+        by_round = t.get("speedup_by_round") or []
+        spread = (f" (round by round {min(by_round):.3g}-{max(by_round):.3g}x, median {np.median(by_round):.3g}x)"
+                  if len(by_round) > 1 else "")
         lines.append(f"- {scene} ({', '.join(t['quantities'])}): " + (
-            f"{t['speedup']:.3g}x faster, by {t['speedup_method']}" if t["speedup"] else "no method"))
+            f"{t['speedup']:.3g}x faster, by {t['speedup_method']}{spread}" if t["speedup"] else "no method"))
     lines += ["", (f"Wall times: the fastest of {REPEATS} rounds over all solves under {REPEAT_BELOW:g} s (each round "
                    "runs every method once, so that the anchor and the methods share the machine's slow and fast "
                    "spells; noise only adds time), one run otherwise; the adaptive loop once."), ""]
