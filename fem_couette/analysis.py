@@ -50,7 +50,7 @@ def fit_band(x: np.ndarray, profile: np.ndarray, scale: float) -> tuple[float, f
     centre0 = x[below[0]] if len(below) else x[-1]
     width0 = 0.1 * scale
     lower, upper = [x.min() - scale, 1e-6 * scale], [x.max() + scale, 10 * scale]
-    tolerances = {"xtol": 1e-15, "ftol": 1e-15, "gtol": 1e-15, "max_nfev": 2000}
+    tolerances = {"xtol": 1e-15, "ftol": 1e-15, "gtol": 1e-15}
 
     def residual(p):
         return erf_profile(x, p[0], p[1]) - profile
@@ -66,12 +66,12 @@ def fit_band(x: np.ndarray, profile: np.ndarray, scale: float) -> tuple[float, f
 
     # MINPACK's lmder through leastsq: the same iterations as least_squares(method="lm"), half its overhead
     q, _, _, _, status = leastsq(log_residual, [centre0, math.log(width0)], Dfun=log_jacobian, full_output=True,
-                                 diag=[1.0 / scale, 1.0], ftol=1e-15, xtol=1e-15, gtol=1e-15, maxfev=2000)
+                                 diag=[1.0 / scale, 1.0], maxfev=2000, **tolerances)
     centre, width = float(q[0]), math.exp(q[1])
     if status in (1, 2, 3, 4) and lower[0] <= centre <= upper[0] and lower[1] <= width <= upper[1]:
         return centre, width
     fit = least_squares(residual, [centre0, width0], x_scale=[scale, 0.1 * scale], bounds=(lower, upper),
-                        **tolerances)
+                        max_nfev=2000, **tolerances)
     return float(fit.x[0]), float(fit.x[1])
 
 

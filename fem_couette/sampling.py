@@ -73,10 +73,10 @@ def _candidates(mesh, points: np.ndarray, n_local: int) -> tuple[np.ndarray, np.
     """(point, cell) pairs, sorted by point, where the point lies in the cell's bounding box.
 
     Points are binned on a uniform grid with about one bin per cell or per point, whichever are more; each
-    cell visits the bins its box overlaps. This replaces dolfinx's bounding-box tree and its collision search, which took 70 % of a
-    29 000-point sampler on the 72 x 72 grid (36 of 50 ms). The boxes are padded by 1e-12 of the mesh's size:
-    vertices made by bisection (adaptive meshes) can sit an ulp inside a boundary on which a sampled point
-    lies exactly, and an unpadded box then misses its only cell.
+    cell visits the bins its box overlaps. This replaces dolfinx's bounding-box tree and its collision
+    search: building the tree alone took 20 ms on the 72 x 72 grid, for every sampler. The boxes are padded
+    by 1e-12 of the mesh's size: vertices made by bisection (adaptive meshes) can sit an ulp inside a
+    boundary on which a sampled point lies exactly, and an unpadded box then misses its only cell.
     """
     empty = np.zeros(0, dtype=np.int64)
     if not n_local or not len(points):
