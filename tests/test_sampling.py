@@ -86,3 +86,18 @@ def test_contour_of_a_circle_is_closed_and_converges_at_second_order():
         errors.append(np.max(np.abs(np.hypot(line[:, 0] - 0.75, line[:, 1] - 0.3) - 0.2)))
     slopes = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     assert np.all(slopes > 1.7), (errors, slopes)
+
+
+def test_points_outside_the_mesh_are_nan_and_its_corners_are_found():
+    """The bins cover the mesh's padded extent only: points beyond it (and in no cell) give NaN; the corners
+    and edges of the section, on the extent's boundary, are found in exactly one cell."""
+    mesh = _skewed_mesh()
+    u = dolfinx.fem.Function(dolfinx.fem.functionspace(mesh, ("Lagrange", 1)))
+    u.interpolate(lambda x: 1.0 + x[0] + x[1])
+    outside = np.array([[-0.1, 0.3], [1.6, 0.3], [0.7, -1e-6], [0.7, 0.61], [10.0, 10.0]])
+    corners = np.array([[0.0, 0.0], [1.5, 0.0], [1.5, 0.6], [0.0, 0.6], [0.75, 0.0], [1.5, 0.3]])
+    sampler = PointSampler(mesh, np.vstack([outside, corners]))
+    values = sampler(u)
+    assert np.all(np.isnan(values[:len(outside)])) and np.all(sampler.count[:len(outside)] == 0)
+    assert np.all(sampler.count[len(outside):] == 1)
+    assert np.max(np.abs(values[len(outside):] - (1.0 + corners.sum(axis=1)))) < 1e-14
