@@ -305,18 +305,24 @@ def _converge_centripetal(newton, centripetal, result, scene, counter, eps_value
         f"(last change {change:.3e} Pa > {tolerance:.3e} Pa)")
 
 
-def disc_reaction(residual, problem: FlowProblem):
-    """F(Omega; w_disc), w_disc = 1 on the disc's boundary dofs (1/2 at the split point), 0 elsewhere: the
-    torque per radian that the disc exerts, i.e. the out-of-balance torque its Dirichlet condition absorbs."""
-    return ufl.replace(residual, {problem.w: problem.disc_values})
+def disc_reaction(residual_form, problem: FlowProblem) -> float:
+    """F(Omega; w_disc) on this rank's owned dofs (sum over ranks for the total), w_disc = 1 on the disc's
+    boundary dofs (1/2 at the split point), 0 elsewhere: the torque per radian that the disc exerts, i.e. the
+    out-of-balance torque its Dirichlet condition absorbs. F is linear in w, so this is F's assembled vector
+    (``residual_form``, compiled) dotted with w_disc: no form of its own to compile."""
+    vector = dolfinx.fem.assemble_vector(residual_form)
+    vector.scatter_reverse(dolfinx.la.InsertMode.add)
+    V = problem.omega.function_space
+    owned = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
+    return float(vector.array[:owned] @ problem.disc_values.x.array[:owned])
 
 
 def torques(problem: FlowProblem, residual_form=None) -> dict:
     """Torque the disc exerts on the grains (N m), two ways.
 
     boundary: 2 pi int_disc eta r^3 dOmega/dn dr (the stress on the disc, from the discrete gradient);
-    reaction: 2 pi F(Omega; w_disc) (disc_reaction), as F's assembled vector dotted with w_disc (F is linear in
-    w); ``residual_form``: F compiled already (the Newton solver's), else it is compiled here.
+    reaction: 2 pi F(Omega; w_disc) (disc_reaction); ``residual_form``: F compiled already (the Newton
+    solver's), else it is compiled here.
     """
     section, scene = problem.section, problem.scene
     ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
@@ -326,11 +332,7 @@ def torques(problem: FlowProblem, residual_form=None) -> dict:
     values = {"boundary": dolfinx.fem.assemble_scalar(dolfinx.fem.form(boundary, jit_options=JIT_OPTIONS))}
     if residual_form is None:
         residual_form = dolfinx.fem.form(problem.residual, jit_options=JIT_OPTIONS)
-    vector = dolfinx.fem.assemble_vector(residual_form)
-    vector.scatter_reverse(dolfinx.la.InsertMode.add)
-    index_map = problem.omega.function_space.dofmap.index_map
-    owned = index_map.size_local * problem.omega.function_space.dofmap.index_map_bs
-    values["reaction"] = float(vector.array[:owned] @ problem.disc_values.x.array[:owned])
+    values["reaction"] = disc_reaction(residual_form, problem)
     values = {name: 2 * math.pi * comm.allreduce(local, op=MPI.SUM) for name, local in values.items()}
     scale = 2 * math.pi * torque_scale(scene)
     difference = abs(values["boundary"] - values["reaction"])

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from . import analysis
-from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx
+from ._backend import MPI, PETSc, dolfinx
 from .mesh import build_mesh
 from .solver import ContinuationResult, ConvergenceError, Newton, Stage
 from .steady import Solution, Timings, build_problem, disc_reaction, omega_bounds, torque_scale, torques
@@ -151,7 +151,6 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
     omega.x.array[:] = problem.bc.g.x.array  # rest: the ring and the wall as given, grains still
     times, states = [0.0], [omega.x.array.copy()]
     probes = analysis.Probes(section.mesh, scene)
-    torque_form = dolfinx.fem.form(disc_reaction(stepper.residual, problem), jit_options=JIT_OPTIONS)  # inertia of its boundary layer included
 
     series, frame = None, None
     if folder is not None:
@@ -204,7 +203,8 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
             stepper.set_history(states[-1], states[-2])
             if problem.centripetal is not None:
                 problem.centripetal.update()  # lagged one step: the pressure is explicit in time
-            torque = 2 * math.pi * comm.allreduce(dolfinx.fem.assemble_scalar(torque_form), op=MPI.SUM)
+            # the stepper's residual: the inertia of the disc's boundary layer included
+            torque = 2 * math.pi * comm.allreduce(disc_reaction(stepper.newton.problem.F, problem), op=MPI.SUM)
             q = analysis.quantities(omega, scene, contours=False, probes=probes)
             torque_rate = abs(torque - torque_old) / max(abs(torque), 1e-300) / dt if torque_old is not None else math.inf
             result.history.append({
