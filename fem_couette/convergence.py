@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._backend import JIT_OPTIONS, MPI, dolfinx, ufl
-from .scene import Scene, replace
+from .scene import Scene, finer_graded_mesh, replace
 
 QUANTITIES = {
     "precession": lambda q: q["precession"],
@@ -32,14 +32,13 @@ QUANTITIES = {
     "axis_width": lambda q: (q["axis_band"] or {}).get("width/R_s"),
     "torque": lambda q: q["torque"]["reaction"],
 }
-MESH_SIZES = ("size", "disc_edge_size", "band_size", "surface_size")
 
 
 def refined(scene: Scene, level: int) -> Scene:
     """The scene with h divided by 2^level."""
     if scene.mesh.kind == "uniform":
         return replace(scene, **{"mesh.cells": [n * 2**level for n in scene.mesh.cells]})
-    return replace(scene, **{f"mesh.{k}": getattr(scene.mesh, k) / 2**level for k in MESH_SIZES})
+    return finer_graded_mesh(scene, 2**level)
 
 
 def richardson(values: list[float | None]) -> dict:

@@ -94,6 +94,7 @@ def results(sol) -> dict:
                         "reason": s.reason, "residuals": s.residuals} for s in stages],
             "centripetal_fixed_point": sol.fixed_point_iterations,
         },
+        "band_guide": sol.band_guide,
         "dofs": sol.dofs,
         "cells": sol.section.mesh.topology.index_map(2).size_global,
         "mpi_processes": comm.size,

@@ -69,13 +69,29 @@ def expected_band(disc_radius: float, fill_height: float, n: int = 9) -> tuple[n
     return disc_radius * np.cos(angle), dome * np.sin(angle)
 
 
-def graded_mesh(scene, comm=MPI.COMM_WORLD) -> SectionMesh:
-    """Gmsh mesh from meshes/split_bottom.geo, sizes from ``scene.mesh`` (in grain diameters)."""
+def guide_path(r: np.ndarray, z: np.ndarray, points: int = 15) -> tuple[np.ndarray, np.ndarray]:
+    """A polyline (e.g. a computed band contour) resampled at ``points`` points equally spaced in arc length:
+    the spline Gmsh draws through them follows it without the contour's cell-scale kinks."""
+    r, z = np.asarray(r, dtype=float), np.asarray(z, dtype=float)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(r), np.diff(z)))])
+    s = np.linspace(0.0, arc[-1], points)
+    return np.interp(s, arc, r), np.interp(s, arc, z)
+
+
+def graded_mesh(scene, comm=MPI.COMM_WORLD, guides: list[tuple[np.ndarray, np.ndarray]] | None = None
+                ) -> SectionMesh:
+    """Gmsh mesh from meshes/split_bottom.geo, sizes from ``scene.mesh`` (in grain diameters).
+
+    ``guides``: one or two band paths (r, z in metres, at most 99 points each) refined to ``band_size``;
+    by default ``expected_band``. Only rank 0's guides are used.
+    """
     import gmsh
     from dolfinx.io import gmsh as gmshio
 
     g, d, m = scene.geometry, scene.material.grain_diameter, scene.mesh
-    band_r, band_z = expected_band(g.disc_radius, g.fill_height)
+    guides = guides or [expected_band(g.disc_radius, g.fill_height)]
+    if not 1 <= len(guides) <= 2 or any(not 2 <= len(r) <= 99 for r, _ in guides):
+        raise ValueError(f"graded_mesh takes one or two band guides of 2-99 points, not {[len(r) for r, _ in guides]}")
     if not gmsh.isInitialized():
         gmsh.initialize(interruptible=False)
     gmsh.option.setNumber("General.Terminal", 0)
@@ -89,8 +105,9 @@ def graded_mesh(scene, comm=MPI.COMM_WORLD) -> SectionMesh:
         }
         for key, value in numbers.items():
             gmsh.parser.setNumber(key, [float(value)])
-        gmsh.parser.setNumber("band_r", [float(v) for v in band_r])
-        gmsh.parser.setNumber("band_z", [float(v) for v in band_z])
+        for name, (band_r, band_z) in zip(("band", "band2"), guides):
+            gmsh.parser.setNumber(f"{name}_r", [float(v) for v in band_r])
+            gmsh.parser.setNumber(f"{name}_z", [float(v) for v in band_z])
         gmsh.merge(str(geo_file()))
         gmsh.model.mesh.generate(2)
     data = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=2)

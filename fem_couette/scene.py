@@ -78,6 +78,7 @@ class Physics:
 
 
 MESH_KINDS = ("graded", "uniform")
+BAND_GUIDES = ("expected", "computed")
 NEWTON_KINDS = ("auto", "primal", "primal-dual")
 
 
@@ -87,7 +88,10 @@ class Mesh:
 
     kind "graded": Gmsh (meshes/split_bottom.geo), sizes in grain diameters: ``size`` far away, ``disc_edge_size``
     within ``disc_edge_zone`` of the disc edge (r = R_s, z = 0) where the bottom velocity jumps, ``band_size``
-    within ``band_zone`` of the expected band, ``surface_size`` within ``surface_zone`` of the free surface.
+    within ``band_zone`` of the band, ``surface_size`` within ``surface_zone`` of the free surface.
+    ``band_guide`` says where the band is: "expected", a guess from H / R_s (mesh.expected_band: Fenistein's
+    open path or a dome); "computed", the band contours (both bands in the two-band regime) of a first solve
+    on meshes ``guide_coarsening`` times coarser in every size, which is then also Newton's start.
     kind "uniform": a structured grid of ``cells`` = [n_r, n_z] rectangles, each cut into two triangles (the
     paper's 72 x 72 finite-difference grid is cells = [72, 72]).
     """
@@ -100,6 +104,8 @@ class Mesh:
     band_zone: float = 15.0
     surface_size: float = 4.0
     surface_zone: float = 5.0
+    band_guide: str = "expected"
+    guide_coarsening: float = 4.0
     cells: list[int] = field(default_factory=lambda: [72, 72])
 
 
@@ -314,6 +320,10 @@ def validate(scene: Scene) -> None:
         raise SceneError(f"mesh.kind = {_fmt(me.kind)}: must be one of {', '.join(MESH_KINDS)}")
     for key in ("size", "disc_edge_size", "disc_edge_zone", "band_size", "band_zone", "surface_size", "surface_zone"):
         _positive(f"mesh.{key}", getattr(me, key))
+    if me.band_guide not in BAND_GUIDES:
+        raise SceneError(f"mesh.band_guide = {_fmt(me.band_guide)}: must be one of {', '.join(BAND_GUIDES)}")
+    if not (me.guide_coarsening >= 1 and math.isfinite(me.guide_coarsening)):
+        raise SceneError(f"mesh.guide_coarsening = {_fmt(me.guide_coarsening)}: must be finite and at least 1")
     if len(me.cells) != 2 or min(me.cells) < 1:
         raise SceneError(f"mesh.cells = {_fmt(me.cells)}: must be two positive integers [n_r, n_z]")
     if s.degree not in (1, 2, 3):
@@ -424,6 +434,14 @@ def replace(scene: Scene, **changes: Any) -> Scene:
     for key, value in changes.items():
         set_value(data, key, value)
     return from_dict(data, name=data.pop("name", name))
+
+
+MESH_SIZES = ("size", "disc_edge_size", "band_size", "surface_size")  # of a graded mesh, in grain diameters
+
+
+def finer_graded_mesh(scene: Scene, factor: float) -> Scene:
+    """The scene with every size of its graded mesh divided by ``factor`` (the zones unchanged)."""
+    return replace(scene, **{f"mesh.{k}": getattr(scene.mesh, k) / factor for k in MESH_SIZES})
 
 
 def derived_numbers(scene: Scene) -> dict[str, float | None]:

@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import analysis, weakform
 from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
-from .mesh import SectionMesh, build_mesh
+from .mesh import SectionMesh, build_mesh, graded_mesh, guide_path
 from .pressure import CentripetalPressure
 from .rheology import MuI
-from .scene import Scene
+from .scene import Scene, finer_graded_mesh, replace
 from .solver import ContinuationResult, ConvergenceError, Newton, continuation
 
 
@@ -50,7 +50,7 @@ def boundary_values(V, section: SectionMesh, disc: float, ring: float, wall: flo
 class Timings:
     """Wall time (s, max over ranks) of each phase; assembly and linear solves from PETSc's event log."""
 
-    mesh: float = 0.0
+    mesh: float = 0.0  # Gmsh and, for a computed band guide, the first solve that finds the bands
     setup: float = 0.0  # spaces, forms (and their JIT compilation)
     solve: float = 0.0  # the whole continuation
     residual_assembly: float = 0.0
@@ -88,7 +88,7 @@ class Solution:
     qoi: dict
     timings: Timings
     fixed_point_iterations: int = 0
-    extra: dict = field(default_factory=dict)
+    band_guide: dict | None = None  # the first solve of a computed band guide: dofs, Newton iterations, wall s
 
     @property
     def dofs(self) -> int:
@@ -196,12 +196,15 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     that fails runs the continuation (from the same start). ``section``: a prebuilt mesh (adaptivity).
     """
     PETSc.Log.begin()
-    events0 = _event_times()
     timings = Timings()
     t_start = time.perf_counter()
+    guide = None
     if section is None:
-        section = build_mesh(scene, comm)
+        section, guide = build_section(scene, comm, log)
+        if guide is not None and initial is None:
+            initial = guide.omega
     timings.mesh = time.perf_counter() - t_start
+    events0 = _event_times()  # after the guide's solve: its assembly and LU are part of the mesh's cost
 
     t0 = time.perf_counter()
     s, ph = scene.solver, scene.physics
@@ -275,8 +278,33 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     timings.total = time.perf_counter() - t_start
     for key in vars(timings):
         setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
+    band_guide = None if guide is None else {
+        "dofs": guide.dofs, "newton_iterations": guide.continuation.iterations, "wall_s": guide.timings.total}
     return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity, result, qoi, timings,
-                    fixed_point["iterations"])
+                    fixed_point["iterations"], band_guide)
+
+
+def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionMesh, Solution | None]:
+    """The scene's mesh, and for mesh.band_guide = "computed" the solve whose band contours it follows.
+
+    That first solve has every mesh size times mesh.guide_coarsening and the expected guide; the graded
+    mesh is then refined along its longest contour of each band level (analysis.band_levels: one band, or
+    the lower and upper bands of the two-band regime), each resampled by mesh.guide_path. A band level with
+    no contour (a flow with no band) keeps the expected guide.
+    """
+    m = scene.mesh
+    if m.kind != "graded" or m.band_guide != "computed":
+        return build_mesh(scene, comm), None
+    coarse = replace(finer_graded_mesh(scene, 1.0 / m.guide_coarsening), **{"mesh.band_guide": "expected"})
+    first = solve(coarse, comm, log)
+    Rs = scene.geometry.disc_radius
+    lines = [np.column_stack([c["r/R_s"], c["z/R_s"]]) * Rs for c in first.qoi["band_contours"].values()]
+    d = scene.material.grain_diameter
+    guides = [guide_path(*line.T) for line in lines if len(line) >= 2 and np.ptp(line, axis=0).max() > d]
+    if log:
+        log(f"band guide: {len(guides)} contour(s) from a solve on {first.dofs} dofs "
+            f"({first.continuation.iterations} Newton iterations, {first.timings.total:.2f} s)")
+    return graded_mesh(scene, comm, guides or None), first
 
 
 def _converge_centripetal(newton, centripetal, result, scene, counter, eps_value, final, max_iterations=100):

@@ -23,9 +23,8 @@ import numpy as np
 
 from . import analysis
 from ._backend import MPI, PETSc, dolfinx
-from .mesh import build_mesh
 from .solver import ContinuationResult, ConvergenceError, Newton, Stage
-from .steady import Solution, Timings, build_problem, disc_reaction, omega_bounds, torque_scale, torques
+from .steady import Solution, Timings, build_problem, build_section, disc_reaction, omega_bounds, torque_scale, torques
 from .weakform import radius
 
 MILNE = 2.0 / 11.0
@@ -123,7 +122,7 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
     t_start = time.perf_counter()
     sp, m, dr = scene.spinup, scene.material, scene.drive
     omega0 = dr.disc_angular_velocity
-    section = build_mesh(scene, comm)
+    section, _ = build_section(scene, comm, log)  # a computed band guide: the steady bands
     problem = build_problem(scene, section)
     problem.eps.value = scene.physics.regularisation_size * abs(omega0)
     omega = problem.omega

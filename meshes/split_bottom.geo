@@ -14,7 +14,7 @@ DefineConstant[
   h_surface = {0.002, Name "Parameters/Mesh size under the free surface"},
   surface_zone = {0.005, Name "Parameters/Depth of the surface zone"}
 ];
-// Expected band path from the disc edge (Rs, 0) upwards, as lists of r and z.
+// Band path from the disc edge (Rs, 0) upwards, as lists of r and z (at most 99 points): by default a guess.
 If (!Exists(band_r))
   band_r[] = {Rs, 0.8 * Rs, 0.7 * Rs};
   band_z[] = {0, 0.5 * H, H};
@@ -39,11 +39,21 @@ For i In {0 : #band_r[] - 1}
 EndFor
 Spline(100) = {100 : 100 + #band_r[] - 1};
 Transfinite Curve {100} = 2;  // a guide only: its own 1D mesh is never used
+guides[] = {100};
+// An optional second guide (a second band, e.g. the upper band of the two-band regime), at most 99 points.
+If (Exists(band2_r))
+  For i In {0 : #band2_r[] - 1}
+    Point(200 + i) = {band2_r[i], band2_z[i], 0};
+  EndFor
+  Spline(101) = {200 : 200 + #band2_r[] - 1};
+  Transfinite Curve {101} = 2;
+  guides[] += {101};
+EndIf
 
 Field[1] = Distance; Field[1].PointsList = {2};
 Field[2] = Threshold; Field[2].InField = 1;
 Field[2].SizeMin = h_edge; Field[2].SizeMax = h; Field[2].DistMin = 0; Field[2].DistMax = edge_zone;
-Field[3] = Distance; Field[3].CurvesList = {100}; Field[3].Sampling = 200;
+Field[3] = Distance; Field[3].CurvesList = {guides[]}; Field[3].Sampling = 200;
 Field[4] = Threshold; Field[4].InField = 3;
 Field[4].SizeMin = h_band; Field[4].SizeMax = h; Field[4].DistMin = band_zone; Field[4].DistMax = 2 * band_zone;
 Field[5] = Distance; Field[5].CurvesList = {4}; Field[5].Sampling = 200;

@@ -165,6 +165,8 @@ TOML_CASES = [
     ("bool-for-float", {"material": {"mu_s": True}}, ["material.mu_s", "true"]),
     ("regularisation-bogus", {"physics": {"regularisation": "bogus"}}, ["physics.regularisation", "bogus"]),
     ("degree-7", {"solver": {"degree": 7}}, ["solver.degree", "7"]),
+    ("band_guide-bogus", {"mesh": {"band_guide": "guessed"}}, ["mesh.band_guide", "guessed", "computed"]),
+    ("guide_coarsening-below-1", {"mesh": {"guide_coarsening": 0.5}}, ["mesh.guide_coarsening", "0.5"]),
 ]
 
 INVALID_TOML = "[geometry\nfill_height = 0.1\n"

@@ -35,6 +35,7 @@ def _leaves(tree, prefix=""):
 @pytest.mark.parametrize("scene, extra", [
     ("demos/scenes/paper_open.toml", []),
     ("demos/scenes/paper_transition.toml", ["solver.degree=2", "geometry.fill_height=0.0756"]),
+    ("demos/scenes/paper_open.toml", ["mesh.band_guide=computed", "mesh.guide_coarsening=1.5"]),
 ])
 def test_two_processes_match_serial(tmp_path, scene, extra):
     serial = _cli(tmp_path / "serial", 1, scene, extra)
@@ -42,6 +43,8 @@ def test_two_processes_match_serial(tmp_path, scene, extra):
     assert parallel["mpi_processes"] == 2
     assert parallel["dofs"] == serial["dofs"]
     assert parallel["newton_iterations"]["per_stage"] == serial["newton_iterations"]["per_stage"]
+    guides = [{k: v for k, v in (run["band_guide"] or {}).items() if k != "wall_s"} for run in (serial, parallel)]
+    assert guides[0] == guides[1] and (guides[0] != {}) == ("mesh.band_guide=computed" in extra)
     s, p = dict(_leaves(serial["qoi"])), dict(_leaves(parallel["qoi"]))
     assert s.keys() == p.keys()
     compared = 0
