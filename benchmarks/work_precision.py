@@ -4,9 +4,11 @@
 
 Methods (all with the default solver: primal-dual Newton, one-jump continuation from rest):
   uniform P1 / P2 / P3 on n x n grids over [0, R_o] x [0, H] (the paper's grid is P1 72 x 72, the anchor),
-  graded P1 / P2 / P3 (meshes/split_bottom.geo), and adaptive P2 from a coarse uniform grid (fem_couette.adapt,
-  wall time accumulated over the loop). Reference: graded P2 on three meshes halving h, Richardson-extrapolated
-  where the sequence is asymptotic (its own error estimate is reported), else the finest solve.
+  graded P1 / P2 / P3 (meshes/split_bottom.geo, refined along the expected band), guided P1 / P2 (the same
+  sizes, refined along the band contours of a first solve on 4x coarser meshes: mesh.band_guide = "computed"),
+  and adaptive P2 from a coarse uniform grid (fem_couette.adapt, wall time accumulated over the loop).
+  Reference: graded P2 on three meshes halving h, Richardson-extrapolated where the sequence is asymptotic (its
+  own error estimate is reported), else the finest solve.
 Targets (issue 4), per scene and quantity: the best method reaches the 72 x 72 P1 error >= 10x faster, and
 at <= the 72 x 72 P1 wall time it is >= 10x more accurate.
 """
@@ -37,8 +39,9 @@ def quantities(qoi: dict) -> dict:
 
 def record(method, scene_name, sol, wall, **extra):
     t = sol.timings
+    guide = sol.band_guide or {"newton_iterations": 0}  # a computed band guide's first solve counts too
     return {"scene": scene_name, "method": method, "dofs": sol.dofs, "wall_s": wall,
-            "newton_iterations": sol.continuation.iterations, **quantities(sol.qoi),
+            "newton_iterations": sol.continuation.iterations + guide["newton_iterations"], **quantities(sol.qoi),
             "timings": {k: getattr(t, k) for k in vars(t)}, **extra}
 
 
@@ -56,6 +59,11 @@ def runs(scene):
         yield f"graded P2 level {level:g}", refined(scene, level)
     for level in (-3.0, -2.5, -2.0, -1.5, -1.0, 0.0):  # the range of the P2 family and the reference level
         yield f"graded P1 level {level:g}", replace(refined(scene, level), **{"solver.degree": 1})
+    # refined along the band contours of a first solve on 4x coarser meshes (its time included)
+    for degree, levels in ((2, (-1.5, -1.0, -0.75, -0.5, -0.25, 0.0)), (1, (-2.0, -1.5, -1.0, -0.5, 0.0))):
+        for level in levels:
+            yield (f"guided P{degree} level {level:g}",
+                   replace(refined(scene, level), **{"solver.degree": degree, "mesh.band_guide": "computed"}))
 
 
 REPEATS = 5  # rounds over the solves shorter than REPEAT_BELOW seconds; each keeps its fastest round
