@@ -25,3 +25,21 @@ def test_open_band_demo(processes, tmp_path):
     # the local mu(I) band sits near the experimental scaling, not on it (coarse P1: 0.87 against 0.82)
     assert abs(centre - fenistein) < 0.1
     assert (tmp_path / "runs" / "demo_open_band" / "results.json").exists()
+
+
+def test_two_bands_demo_serial_and_parallel(tmp_path):
+    """Between the regimes both bands are found with either guide (the lower one ends on the axis, the upper
+    one on the free surface), and mpiexec -n 2 prints what the serial run prints."""
+    command = [sys.executable, str(ROOT / "demos" / "demo_two_bands.py"), "--coarse"]
+    (tmp_path / "demos").symlink_to(ROOT / "demos")
+    runs = [subprocess.run(c, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=True).stdout
+            for c in (command, [str(MPIEXEC), "-n", "2", *command])]
+    assert runs[0] == runs[1]
+    lines = runs[0].splitlines()
+    assert [line.split(":")[0] for line in lines[::3]] == ["expected guide", "computed guide"]
+    for head, lower, upper in zip(lines[::3], lines[1::3], lines[2::3]):
+        omega_p = float(head.split("omega_p = ")[1].split(",")[0])
+        assert "intermediate" in head and 0.03 < omega_p < 0.97
+        assert lower.endswith("(r/R_s = 0)") and 0 < float(lower.split("z/R_s = ")[1].split()[0]) < 0.7
+        assert upper.endswith("(z/H = 1.000000)") and 0 < float(upper.split("r/R_s = ")[1].split()[0]) < 1
+    assert (tmp_path / "runs" / "demo_two_bands" / "results.json").exists()
