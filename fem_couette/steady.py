@@ -289,8 +289,8 @@ def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionM
 
     That first solve has every mesh size times mesh.guide_coarsening and the expected guide; the graded
     mesh is then refined along its longest contour of each band level (analysis.band_levels: one band, or
-    the lower and upper bands of the two-band regime), each resampled by mesh.guide_path. A band level with
-    no contour (a flow with no band) keeps the expected guide.
+    the lower and upper bands of the two-band regime), each resampled by mesh.guide_path. Where the first
+    solve has no band contour at all (a rigid rotation), the mesh keeps the expected guide.
     """
     m = scene.mesh
     if m.kind != "graded" or m.band_guide != "computed":
