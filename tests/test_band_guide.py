@@ -133,3 +133,13 @@ def test_the_computed_guide_solve_is_the_start_and_its_cost_is_the_mesh_cost():
     first_residual = sol.continuation.stages[0].residuals[0]
     assert first_residual < 0.1 * cold.continuation.stages[0].residuals[0]
     assert sol.qoi["precession"] == pytest.approx(cold.qoi["precession"], abs=1e-6)
+
+
+def test_a_flow_without_a_band_keeps_the_expected_guide():
+    """Rigid rotation (disc, ring and wall at Omega_0): no contour, so the mesh is the expected-guide mesh."""
+    omega0 = 0.16
+    scene = coarse_scene(**{"drive.ring_angular_velocity": omega0, "drive.wall_angular_velocity": omega0,
+                            "mesh.band_guide": "computed"})
+    section, first = build_section(scene)
+    assert all(not c["r/R_s"] for c in first.qoi["band_contours"].values())
+    assert node_hash(section) == node_hash(build_mesh(replace(scene, **{"mesh.band_guide": "expected"})))
