@@ -132,6 +132,8 @@ VALID = {
     "mesh.kind": st.sampled_from(scene.MESH_KINDS),
     **{f"mesh.{k}": positive for k in ("size", "disc_edge_size", "disc_edge_zone", "band_size", "band_zone",
                                         "surface_size", "surface_zone")},
+    "mesh.band_guide": st.sampled_from(scene.BAND_GUIDES),
+    "mesh.guide_coarsening": num(1, None),
     "mesh.cells": st.lists(st.integers(1, MAX_INT), min_size=2, max_size=2),
     "solver.degree": st.sampled_from([1, 2, 3]),
     "solver.quadrature_degree": st.integers(0, MAX_INT),
@@ -515,6 +517,8 @@ invalid_changes = st.one_of(
     _one("physics.regularisation", _text(max_size=8).filter(lambda s: s not in scene.REGULARISATIONS)),
     _one("physics.surface_pressure", st.one_of(num(None, 0, hi_open=True), non_finite)),
     _one("mesh.kind", _text(max_size=8).filter(lambda s: s not in scene.MESH_KINDS)),
+    _one("mesh.band_guide", _text(max_size=8).filter(lambda s: s not in scene.BAND_GUIDES)),
+    _one("mesh.guide_coarsening", st.one_of(num(None, 1, hi_open=True), non_finite)),
     _one("mesh.cells", st.one_of(
         st.lists(st.integers(1, 100), max_size=5).filter(lambda c: len(c) != 2),
         st.tuples(st.integers(-100, 0), st.integers(-100, 100), st.booleans()).map(
