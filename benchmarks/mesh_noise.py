@@ -7,7 +7,9 @@ either expected or computed (guide_coarsening 3, 4 or 5). A method whose error w
 would give errors ordered by level; the spread between neighbours, and between guides from first solves only a
 little different, is the part of one solve's error that no ranking of methods should be built on.
 Errors against work_precision.json's reference (graded P2, three levels, Richardson); the anchor is its
-uniform P1 72 x 72 solve.
+uniform P1 72 x 72 solve. anchor / median is the accuracy gain a user can expect from one of these meshes,
+where work_precision's "error gain at its time" is the best of its solves. Wall times are this run's (the
+anchor's are work_precision's): compare the errors, not the times, across the two.
 """
 
 import json
@@ -64,13 +66,14 @@ def markdown(rows, summary):
     lines = ["# Mesh noise: errors of graded P2 over neighbouring meshes (one run)", "",
              f"Levels {', '.join(f'{x:g}' for x in LEVELS)} (sizes x 2^-level); band guide expected, or computed "
              "from a first solve 3, 4 or 5 times coarser. Errors against work_precision.json's reference.", "",
-             "| scene | guide | quantity | anchor (72x72 P1) error | median | min | max | solves <= anchor / 10 |",
-             "|" + "---|" * 8]
+             "| scene | guide | quantity | anchor (72x72 P1) error | median | min | max | anchor / median "
+             "| solves <= anchor / 10 |", "|" + "---|" * 9]
     for name, families in summary.items():
         for family, per in families.items():
             for k, s in per.items():
                 lines.append(f"| {name} | {family} | {k} | {s['anchor_error']:.3g} | {s['median']:.3g} | "
-                             f"{s['min']:.3g} | {s['max']:.3g} | {s['at_most_a_tenth_of_the_anchor']} of "
+                             f"{s['min']:.3g} | {s['max']:.3g} | {s['anchor_error'] / s['median']:.3g} | "
+                             f"{s['at_most_a_tenth_of_the_anchor']} of "
                              f"{s['solves']} |")
     lines += ["", "## Every solve", "", "| scene | level | guide | coarsening | dofs | wall s | omega_p err | "
               "surface centre err | axis centre err |", "|" + "---|" * 9]
