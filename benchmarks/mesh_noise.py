@@ -63,27 +63,29 @@ def main():
 
 
 def markdown(rows, summary):
-    lines = ["# Mesh noise: errors of graded P2 over neighbouring meshes (one run)", "",
-             f"Levels {', '.join(f'{x:g}' for x in LEVELS)} (sizes x 2^-level); band guide expected, or computed "
-             "from a first solve 3, 4 or 5 times coarser. Errors against work_precision.json's reference.", "",
-             "| scene | guide | quantity | anchor (72x72 P1) error | median | min | max | anchor / median "
-             "| solves <= anchor / 10 |", "|" + "---|" * 9]
+    intro = (f"Levels {', '.join(f'{x:g}' for x in LEVELS)} (sizes x 2^-level); band guide expected, or computed "
+             "from a first solve 3, 4 or 5 times coarser. Errors against work_precision.json's reference.")
+    header = ("| scene | guide | quantity | anchor (72x72 P1) error | median | min | max | anchor / median "
+              "| solves <= anchor / 10 |")
+    lines = ["# Mesh noise: errors of graded P2 over neighbouring meshes (one run)", "", intro, "", header,
+             "|" + "---|" * 9]
     for name, families in summary.items():
         for family, per in families.items():
             for k, s in per.items():
                 lines.append(f"| {name} | {family} | {k} | {s['anchor_error']:.3g} | {s['median']:.3g} | "
                              f"{s['min']:.3g} | {s['max']:.3g} | {s['anchor_error'] / s['median']:.3g} | "
-                             f"{s['at_most_a_tenth_of_the_anchor']} of "
-                             f"{s['solves']} |")
-    lines += ["", "## Every solve", "", "| scene | level | guide | coarsening | dofs | wall s | omega_p err | "
-              "surface centre err | axis centre err |", "|" + "---|" * 9]
+                             f"{s['at_most_a_tenth_of_the_anchor']} of {s['solves']} |")
+    header = ("| scene | level | guide | coarsening | dofs | wall s | omega_p err | surface centre err "
+              "| axis centre err |")
+    lines += ["", "## Every solve", "", header, "|" + "---|" * 9]
+
+    def g(row, k):
+        v = row.get(k)
+        return "-" if v is None else f"{v:.3g}"
     for r in rows:
-        def g(k):
-            v = r.get(k)
-            return "-" if v is None else f"{v:.3g}"
-        lines.append(f"| {r['scene']} | {r['level']:g} | {r['guide']} | "
-                     f"{r['coarsening']:g} | {r['dofs']} | {r['wall_s']:.3g} | {g('precession_error')} | "
-                     f"{g('surface_centre_error')} | {g('axis_centre_error')} |")
+        lines.append(f"| {r['scene']} | {r['level']:g} | {r['guide']} | {r['coarsening']:g} | {r['dofs']} | "
+                     f"{r['wall_s']:.3g} | {g(r, 'precession_error')} | {g(r, 'surface_centre_error')} | "
+                     f"{g(r, 'axis_centre_error')} |")
     return "\n".join(lines) + "\n"
 
 

@@ -65,7 +65,7 @@ def lines():
 
 def test_each_guide_is_refined_to_the_band_size(lines):
     scene, vertical, horizontal = lines
-    d, h_band = scene.material.grain_diameter, scene.mesh.band_size * scene.material.grain_diameter
+    h_band = scene.mesh.band_size * scene.material.grain_diameter  # 2 d; the far field is 16 d
     # points on each line, away from the disc-edge and surface zones that refine on their own
     on_vertical = np.column_stack([vertical[0][1:-1], vertical[1][1:-1]])
     on_horizontal = np.column_stack([np.linspace(0.5, 1.3, 9) * scene.geometry.disc_radius,
@@ -76,7 +76,6 @@ def test_each_guide_is_refined_to_the_band_size(lines):
     assert np.max(size_at(one, on_horizontal)) > 4 * h_band  # unguided: the far-field size (16 d)
     assert np.max(size_at(two, on_vertical)) <= 1.5 * h_band
     assert np.max(size_at(two, on_horizontal)) <= 1.5 * h_band
-    assert scene.mesh.size * d > 4 * h_band
 
 
 def test_a_second_guide_does_not_outlive_its_mesh(lines):
