@@ -20,9 +20,12 @@ CASES = {
 }
 
 
+@pytest.mark.parametrize("band_guide", ["expected", "computed"])
 @pytest.mark.parametrize("label", CASES)
-def test_hard_case_converges(label):
-    row = run_case(coarse_scene(**CASES[label]), label, CASES[label])
+def test_hard_case_converges(label, band_guide):
+    """Also on a mesh guided by a first solve 4x coarser still (64 d far away, 32 d along the band)."""
+    changes = {**CASES[label], "mesh.band_guide": band_guide}
+    row = run_case(coarse_scene(**changes), label, changes)
     assert row["converged"], row.get("diagnosis")
     assert row["final_reason"].startswith("CONVERGED")
     if label.startswith("shallow"):
