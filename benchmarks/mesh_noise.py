@@ -18,16 +18,14 @@ from pathlib import Path
 import numpy as np
 
 import fem_couette
-from fem_couette.convergence import refined
+from fem_couette.convergence import QUANTITIES, refined
 from fem_couette.io import write_json
 from fem_couette.scene import replace
 
 HERE = Path(__file__).resolve().parent
 LEVELS = (-1.75, -1.5, -1.25, -1.0, -0.75, -0.5)
 GUIDES = (("expected", 4.0), ("computed", 3.0), ("computed", 4.0), ("computed", 5.0))
-KEYS = {"precession": lambda q: q["precession"],
-        "surface_centre": lambda q: (q["surface_band"] or {}).get("centre/R_s"),
-        "axis_centre": lambda q: (q["axis_band"] or {}).get("centre/R_s")}
+KEYS = {k: QUANTITIES[k] for k in ("precession", "surface_centre", "axis_centre")}
 
 
 def main():

@@ -13,7 +13,7 @@ import fem_couette
 from fem_couette._backend import dolfinx
 from fem_couette.convergence import refined
 from fem_couette.io import results
-from fem_couette.mesh import build_mesh, geometry_nodes, graded_mesh, guide_path
+from fem_couette.mesh import build_mesh, graded_mesh, guide_path
 from fem_couette.sampling import PointSampler
 from fem_couette.scene import replace
 from fem_couette.steady import build_section
@@ -22,12 +22,10 @@ PAPER_CLOSED = Path(__file__).resolve().parents[1] / "demos/scenes/paper_closed.
 
 
 def cell_sizes(section):
-    """Longest edge of each cell, as a DG0 Function."""
+    """Each cell's diameter (its longest edge), as a DG0 Function."""
     mesh = section.mesh
-    corners = mesh.geometry.x[:, :2][geometry_nodes(mesh)]
-    edges = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).max(axis=1)
     size = dolfinx.fem.Function(dolfinx.fem.functionspace(mesh, ("DG", 0)))
-    size.x.array[:] = edges
+    size.x.array[:] = mesh.h(2, np.arange(len(size.x.array), dtype=np.int32))
     return size
 
 
