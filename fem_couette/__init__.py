@@ -1,7 +1,7 @@
 """fem-couette: finite elements for dense granular flow in the split-bottom Couette cell (local mu(I))."""
 
 from .scene import Scene, SceneError, load_scene
-from .solver import ConvergenceError
+from .errors import ConvergenceError
 
 
 def solve(scene, comm=None, log=None, initial=None, section=None):

@@ -12,6 +12,14 @@ except ImportError:
 import os
 from pathlib import Path
 
+import petsc4py  # noqa: E402
+
+# PETSc starts without its signal handlers (they turned a closed pipe into an MPI_Abort banner, and a SIGTERM
+# into a crash report or a segfault inside libpetsc) and without reading sys.argv (fem-couette parses its
+# command line itself and hands PETSc options over per solver, checked: solver.check_petsc_options).
+# Where PETSc is already initialised by the caller, this changes nothing.
+petsc4py.init(["fem-couette", "-no_signal_handler"])
+
 import dolfinx  # noqa: E402
 import dolfinx.fem.petsc  # noqa: E402,F401
 import ufl  # noqa: E402

@@ -226,7 +226,13 @@ def sample_axes(scene, samples_per_grain: float = 1.0) -> tuple[np.ndarray, np.n
     return r, z
 
 
+PICTURE_SAMPLES = 1200  # at most, along either side of the section: a picture's pixels, not the mesh's
+
+
 def picture_grid(omega, scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(r, z, Omega on r x z), one sample per grain diameter: the picture of a solution."""
-    r, z = sample_axes(scene)
+    """(r, z, Omega on r x z), one sample per grain diameter, at most PICTURE_SAMPLES along a side: the
+    picture of a solution."""
+    g, d = scene.geometry, scene.material.grain_diameter
+    per_grain = min(1.0, PICTURE_SAMPLES * d / max(g.outer_radius, g.fill_height))
+    r, z = sample_axes(scene, per_grain)
     return r, z, grid(omega, r, z)

@@ -1,20 +1,91 @@
-"""Command line: ``fem-couette solve|spinup|converge|sweep|coulomb|show SCENE``. Knows scenes, files and exit
-codes; nothing of UFL."""
+"""Command line: ``fem-couette solve|spinup|converge|sweep|coulomb|reproduce|show``. Knows scenes, files, signals
+and exit codes; nothing of UFL.
+
+Every way a run ends is one line (on rank 0 only, under MPI) and an exit code:
+
+    0    done
+    1    internal error (a bug: the line names the exception; FEM_COUETTE_TRACEBACK=1 shows the traceback)
+    2    bad input: a scene, key, value, option or file; an output folder that is refused or in use
+    3    not converged: Newton failed, a spin-up is not steady at its end time, sweep cases failed
+    130  interrupted by Ctrl-C (SIGINT)
+    143  terminated (SIGTERM)
+
+Output folders follow the rule of fem_couette.folders. A closed standard output (``| head``) ends the printing
+quietly; the run goes on and ends as it would have.
+"""
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import shlex
+import signal
 import sys
 from pathlib import Path
 
+from .errors import ConvergenceError, SolverOptionError
+from .folders import OUTPUTS, OutputFolder, OutputFolderError
+from .interrupts import handle_termination, signal_number
 from .scene import SceneError, derived_numbers, load_scene
 
-EXIT_INPUT = 2  # a bad scene, key, value or file
-EXIT_CONVERGENCE = 3  # Newton (or the pressure fixed point) failed
-EXIT_INTERRUPTED = 130  # Ctrl-C (a sweep keeps its finished cases)
+EXIT_INTERNAL = 1  # a bug
+EXIT_INPUT = 2  # a bad scene, key, value, option or file; a refused or busy output folder
+EXIT_CONVERGENCE = 3  # Newton (or the pressure fixed point) failed; a spin-up not steady; failed sweep cases
+EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130: Ctrl-C (a sweep keeps its finished cases)
+EXIT_TERMINATED = 128 + signal.SIGTERM  # 143: SIGTERM, handled as Ctrl-C is
+
+WRITING = ("solve", "spinup", "converge", "sweep", "coulomb", "reproduce")
+SUFFIX = {"spinup": "_spinup", "converge": "_convergence", "sweep": "_sweep", "coulomb": "_coulomb"}
+
+
+def _environment_rank() -> int:
+    """This process's MPI rank, from the launcher's environment (MPICH/Hydra, Open MPI, PMIx), so that an
+    error in reading the scene, before MPI is started, is printed once."""
+    for name in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK"):
+        if os.environ.get(name, "").isdigit():
+            return int(os.environ[name])
+    return 0
+
+
+class _Console:
+    """Standard output and error for rank 0 only; a closed pipe ends printing quietly, not the run."""
+
+    def __init__(self):
+        self.rank = _environment_rank()
+        self.closed = False
+
+    def say(self, message: str) -> None:
+        if self.rank != 0 or self.closed:
+            return
+        try:
+            print(message, flush=True)
+        except BrokenPipeError:
+            self._close_stdout()
+
+    def _close_stdout(self) -> None:
+        # Later writes (PETSc's monitors at the C level, Python's flush at exit) go to /dev/null instead of
+        # failing again; Python would otherwise end with "Exception ignored ... BrokenPipeError" and code 120.
+        self.closed = True
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+    def error(self, message, code: int) -> int:
+        if self.rank == 0:
+            text = " ".join(str(message).splitlines())  # one line, whatever a key or a PETSc message held
+            try:
+                print(f"fem-couette: {text}", file=sys.stderr, flush=True)
+            except (BrokenPipeError, OSError):
+                pass
+        return code
+
+    def flush(self) -> None:
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            self._close_stdout()
 
 
 def petsc_options(text: str | None) -> dict:
@@ -46,155 +117,196 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_INPUT, f"fem-couette: error: {' '.join(message.splitlines())} (see fem-couette --help)\n")
 
 
+def _out_path(text: str) -> Path | str:
+    return text if not text.strip() else Path(text)  # an empty path is refused by OutputFolder, with its name
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fem-couette", description=__doc__)
+    parser = _Parser(prog="fem-couette", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("scene", type=Path, help="scene file (TOML)")
     common.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a scene key, e.g. --set geometry.fill_height=0.12 (repeatable)")
-    solve = sub.add_parser("solve", parents=[common], help="steady solve; writes DIR/solution.xdmf, results.json, omega.png")
-    solve.add_argument("--out", type=Path, help="output folder (default runs/<scene name>)")
-    solve.add_argument("--petsc", help='raw PETSc options, e.g. "-snes_monitor -snes_linesearch_type l2"')
-    solve.add_argument("--quiet", action="store_true", help="no progress lines")
-    spin = sub.add_parser("spinup", parents=[common],
-                          help="time-dependent solve from rest to the steady state (scene section [spinup]); "
-                               "writes DIR/spinup.xdmf (time series), history.csv, solution.xdmf, results.json")
-    spin.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_spinup)")
-    spin.add_argument("--petsc", help="raw PETSc options")
-    spin.add_argument("--quiet", action="store_true", help="no progress lines")
-    conv = sub.add_parser("converge", parents=[common],
+    output = argparse.ArgumentParser(add_help=False)
+    output.add_argument("--out", type=_out_path,
+                        help="output folder (default runs/<scene name>[_<command>]-<hash of the resolved scene>); "
+                             "refused if it is '.', a parent of it, home, '/' or holds files fem-couette did "
+                             "not write, unless --force")
+    output.add_argument("--force", action="store_true",
+                        help="write into such a folder, and run what is far outside the cell's physics or the "
+                             "machine; files fem-couette did not write are still never replaced")
+    output.add_argument("--quiet", action="store_true", help="no progress lines")
+    petsc = argparse.ArgumentParser(add_help=False)
+    petsc.add_argument("--petsc", help='raw PETSc options, e.g. "-snes_monitor -snes_linesearch_type l2"')
+    sub.add_parser("solve", parents=[common, output, petsc],
+                   help="steady solve; writes DIR/solution.xdmf, results.json, omega.png")
+    sub.add_parser("spinup", parents=[common, output, petsc],
+                   help="time-dependent solve from rest to the steady state (scene section [spinup]); "
+                        "writes DIR/spinup.xdmf (time series), history.csv, solution.xdmf, results.json")
+    conv = sub.add_parser("converge", parents=[common, output, petsc],
                           help="mesh-refinement (and regularisation) convergence study of the quantities of interest")
     conv.add_argument("--degrees", default="1,2", help="element degrees, e.g. 1,2,3 (default 1,2)")
     conv.add_argument("--levels", type=int, default=3, help="meshes per degree, h halving (default 3)")
     conv.add_argument("--regularisation", help="regularisation sizes on the finest mesh, e.g. 1e-2:1e-6 (decades)")
     conv.add_argument("--adaptive", type=int, nargs="?", const=4, default=0, metavar="STEPS",
                       help="also refine adaptively from the coarsest mesh, STEPS times (default 4)")
-    conv.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_convergence)")
-    conv.add_argument("--quiet", action="store_true", help="no progress lines")
-    sweep = sub.add_parser("sweep", parents=[common],
+    sweep = sub.add_parser("sweep", parents=[common, output, petsc],
                            help="vary scene keys over lists or ranges, each case warm-started from its neighbour; "
                                 "resumable; writes DIR/sweep.{csv,json,xdmf} and DIR/cases/")
     sweep.add_argument("--vary", action="append", default=[], metavar="KEY=VALUES",
                        help="e.g. geometry.fill_height=0.39:0.84:0.01*R_s (a:b:step, b included; a,b,c; units *R_s, "
                             "*d); repeat for the Cartesian product, the warm-start chain runs along the last key")
-    sweep.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_sweep)")
     sweep.add_argument("--processes", type=int, default=1, metavar="N",
                        help="N chains in N processes (contiguous chunks of the cases; default 1)")
     sweep.add_argument("--cold", action="store_true", help="solve every case from rest")
-    sweep.add_argument("--petsc", help="raw PETSc options")
-    sweep.add_argument("--quiet", action="store_true", help="no progress lines")
-    coul = sub.add_parser("coulomb", parents=[common],
+    coul = sub.add_parser("coulomb", parents=[common, output],
                           help="rate-independent narrow-band model (Unger et al. 2004) for the scene's surface "
                                "pressure and outer radius: switch height, coexistence range; writes "
                                "DIR/coulomb.{json,csv,png}")
-    coul.add_argument("--out", type=Path, help="output folder (default runs/<scene name>_coulomb)")
     coul.add_argument("--heights", default="0.1:1.5:0.01", metavar="VALUES",
                       help="H/R_s of the scan, a:b:step or a,b,c (default 0.1:1.5:0.01)")
-    coul.add_argument("--quiet", action="store_true", help="no progress lines")
     sub.add_parser("show", parents=[common], help="print the resolved scene and derived numbers")
-    rep = sub.add_parser("reproduce", help="every result of Jop, PRE 77, 032301 (2008): sweeps, figures, "
-                                           "OUT/REPORT.md (resumable: the sweeps are stored under OUT/sweeps)")
-    rep.add_argument("--out", type=Path, default=Path("paper"), help="output folder (default paper/)")
+    rep = sub.add_parser("reproduce", parents=[output],
+                         help="every result of Jop, PRE 77, 032301 (2008): sweeps, figures, OUT/REPORT.md "
+                              "(resumable: the sweeps are stored under OUT/sweeps; default OUT runs/reproduce, "
+                              "runs/reproduce_quick with --quick; the committed paper/ only when named)")
     rep.add_argument("--quick", action="store_true", help="coarse P1 mesh, few cases, no error bars (CI, < 3 min)")
     rep.add_argument("--processes", type=int, default=2, help="sweep worker processes (default 2)")
-    rep.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 
 
+def default_folder(command: str, scene, **settings) -> Path:
+    """runs/<scene name><suffix>-<8 hex digits of the resolved scene and the command's settings>: a default
+    folder names what is in it, so that a --set never lands in the folder of the unmodified scene."""
+    text = json.dumps({"command": command, "scene": scene.to_dict(), **settings}, sort_keys=True, default=str)
+    return Path("runs") / f"{scene.name}{SUFFIX.get(command, '')}-{hashlib.sha256(text.encode()).hexdigest()[:8]}"
+
+
 def main(argv: list[str] | None = None) -> int:
+    console = _Console()
+    handle_termination()
+    try:
+        return _main(argv, console)
+    except KeyboardInterrupt as err:
+        signum = signal_number(err)
+        stored = getattr(err, "stored", None) is not None  # a sweep's Interrupted says what it kept
+        detail = str(err).removeprefix("interrupted: ") if stored else (
+            "stopped before its result was complete; the output folder holds what it held before")
+        return console.error(f"error: {'interrupted' if signum == signal.SIGINT else 'terminated'}: {detail} "
+                             f"({signal.Signals(signum).name})", 128 + signum)
+    except (SceneError, SolverOptionError, OutputFolderError) as err:
+        return console.error(f"error: {err}", EXIT_INPUT)
+    except ConvergenceError as err:
+        return console.error(f"error: {err}", EXIT_CONVERGENCE)
+    except OSError as err:
+        return console.error(f"error: {f'{err.strerror or err}: {err.filename or ""}'.rstrip(': ')}", EXIT_INPUT)
+    except MemoryError:
+        return console.error("error: out of memory (coarsen the mesh: mesh.size, mesh.band_size, or lower "
+                             "solver.degree)", EXIT_INTERNAL)
+    except Exception as err:
+        if os.environ.get("FEM_COUETTE_TRACEBACK"):
+            raise
+        return console.error(f"internal error: {type(err).__name__}: {err} (a bug in fem-couette; "
+                             "FEM_COUETTE_TRACEBACK=1 shows where)", EXIT_INTERNAL)
+    finally:
+        console.flush()
+
+
+def _main(argv, console: _Console) -> int:
     parser = _parser()
     args, extra = parser.parse_known_args(argv)
     # PETSc users write options as they are: fem-couette solve SCENE -snes_monitor -snes_linesearch_type l2
-    if extra and (args.command in ("show", "coulomb") or any(t.startswith("--") for t in extra)
+    if extra and (args.command in ("show", "coulomb", "reproduce") or any(t.startswith("--") for t in extra)
                   or not extra[0].startswith("-")):
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     if extra:
         args.petsc = " ".join(filter(None, [getattr(args, "petsc", None), shlex.join(extra)]))
-    from .solver import ConvergenceError, SolverOptionError
-
-    rank = 0
-    try:
-        if args.command == "reproduce":
-            return _reproduce(args)
-        scene = _scene(args)
-        if args.command == "show":
-            print(json.dumps({"scene": scene.to_dict(), "derived": derived_numbers(scene)}, indent=2,
-                             allow_nan=False))
-            return 0
-        from . import solve
-        from ._backend import MPI
-
-        comm = MPI.COMM_WORLD
-        rank = comm.rank
-        suffix = {"spinup": "_spinup", "converge": "_convergence", "sweep": "_sweep",
-                  "coulomb": "_coulomb"}.get(args.command, "")
-        out = args.out or Path("runs") / (scene.name + suffix)
-        if args.command == "sweep":
-            from . import sweep
-
-            vary = [sweep.parse_vary(text, scene) for text in args.vary]
-            cases = sweep.plan(scene, vary, not args.cold, args.processes)  # every case valid, before any work
-        check_output_folder(out)
-
-        def log(message):
-            if rank == 0 and not args.quiet:
-                print(message, flush=True)
-
-        if args.command == "sweep":
-            return _sweep(args, scene, vary, len(cases), comm, out, log)
-        if args.command == "coulomb":
-            return _coulomb(args, scene, comm, out, log)
-        if args.command == "converge":
-            return _converge(args, scene, comm, out, log)
-        if args.command == "spinup":
-            from .transient import spinup
-
-            result = spinup(scene, comm, out=out, log=log)
-            q = result.solution.qoi
-            log(f"{scene.name}: {'steady' if result.steady else 'NOT steady'} at t = {result.history[-1]['t']:.4g} s "
-                f"after {result.accepted} steps ({result.rejected} rejected), {result.newton_iterations} Newton "
-                f"iterations, {result.wall_time:.1f} s; omega_p = {q['precession']:.4f} -> {out}")
-            return 0
-        sol = solve(scene, comm, log=log)
-        sol.write(out)
-        q = sol.qoi
-        band = q["surface_band"] or q["axis_band"]
-        log(f"{scene.name}: {q['regime']}, omega_p = {q['precession']:.4f}"
-            + (f", band centre {band['centre/R_s']:.4f} R_s, width {band['width/R_s']:.4f} R_s" if band else "")
-            + f", torque {q['torque']['reaction']:.5g} N m; {sol.dofs} dofs, "
-            f"{sol.continuation.iterations} Newton iterations, {sol.timings.total:.1f} s -> {out}")
-        return 0
-    except (SceneError, SolverOptionError) as err:
-        return _fail(rank, err, EXIT_INPUT)
-    except ConvergenceError as err:
-        return _fail(rank, err, EXIT_CONVERGENCE)
-    except OSError as err:
-        return _fail(rank, f"{err.strerror or err}: {err.filename or ''}".rstrip(": "), EXIT_INPUT)
-
-
-def _reproduce(args) -> int:
-    from . import reproduce
-    from ._backend import MPI
-
-    if args.processes < 1:
-        raise SceneError(f"--processes {args.processes}: must be at least 1")
-    check_output_folder(args.out)
-    rank = MPI.COMM_WORLD.rank
 
     def log(message):
-        if rank == 0 and not args.quiet:
-            print(message, flush=True)
+        if not args.quiet:
+            console.say(message)
 
-    results = reproduce.run(args.out, quick=args.quick, processes=args.processes, log=log)
-    t = results["transition"]["0.16"]
-    fine = t[max(k for k in t if k.startswith("L"))]
-    log(f"transition at 0.16 rad/s: omega_p = 0.5 at H/R_s = {fine['centre']}, width {fine['width']}; "
-        f"-> {args.out / 'REPORT.md'}")
+    if args.command == "reproduce":
+        return _reproduce(args, console, log)
+    scene = _scene(args)
+    if args.command == "show":
+        console.say(json.dumps({"scene": scene.to_dict(), "derived": derived_numbers(scene)}, indent=2,
+                               allow_nan=False))
+        return 0
+    if args.command == "coulomb":
+        return _coulomb(args, scene, console, log)
+    if args.command in ("solve", "spinup"):  # refused at once, before DOLFINx and PETSc are imported
+        out = args.out if args.out is not None else default_folder(args.command, scene)
+        OutputFolder(out, force=args.force, names=OUTPUTS[args.command]).check()
+        _check_size(args, scene)
+    from ._backend import MPI
+
+    comm = MPI.COMM_WORLD
+    if scene.solver.petsc_options:  # a misspelt option is refused by name before any work
+        from .solver import check_petsc_options
+
+        check_petsc_options(scene.solver.petsc_options)
+    if args.command == "sweep":
+        return _sweep(args, scene, comm, console, log)
+    if args.command == "converge":
+        return _converge(args, scene, comm, console, log)
+    if args.command == "spinup":
+        from .transient import spinup
+
+        with OutputFolder(out, comm, force=args.force, names=OUTPUTS["spinup"]) as folder:
+            result = spinup(scene, comm, out=folder, log=log)
+        q = result.solution.qoi
+        log(f"{scene.name}: {'steady' if result.steady else 'NOT steady'} at t = {result.history[-1]['t']:.4g} s "
+            f"after {result.accepted} steps ({result.rejected} rejected), {result.newton_iterations} Newton "
+            f"iterations, {result.wall_time:.1f} s; omega_p = {q['precession']:.4f} -> {folder.path}")
+        if not result.steady:
+            raise ConvergenceError(
+                f"spin-up not steady at t = {result.history[-1]['t']:.4g} s (spinup.end_time "
+                f"{scene.spinup.end_time:g} s, spinup.max_steps {scene.spinup.max_steps}): the last state is in "
+                f"{folder.path} with converged: false; raise spinup.end_time or spinup.max_steps")
+        return 0
+    from . import solve
+    from .io import write_solution
+
+    with OutputFolder(out, comm, force=args.force, names=OUTPUTS["solve"]) as folder:
+        sol = solve(scene, comm, log=log)
+        write_solution(sol, folder)
+    q = sol.qoi
+    band = q["surface_band"] or q["axis_band"]
+    console.say(f"{scene.name}: {q['regime']}, omega_p = {q['precession']:.4f}"
+                + (f", band centre {band['centre/R_s']:.4f} R_s, width {band['width/R_s']:.4f} R_s" if band else "")
+                + f", torque {q['torque']['reaction']:.5g} N m; {sol.dofs} dofs, "
+                f"{sol.continuation.iterations} Newton iterations, {sol.timings.total:.1f} s -> {folder.path}")
     return 0
 
 
-def _converge(args, scene, comm, out, log) -> int:
+def _check_size(args, scene, what: str = "this run") -> None:
+    from .sizing import refusal
+
+    reason = None if args.force else refusal(scene, what)
+    if reason:
+        raise SceneError(reason)
+
+
+def _reproduce(args, console: _Console, log) -> int:
+    if args.processes < 1:
+        raise SceneError(f"--processes {args.processes}: must be at least 1")
+    out = args.out if args.out is not None else Path("runs") / ("reproduce_quick" if args.quick else "reproduce")
+    OutputFolder(out, force=args.force, names=OUTPUTS["reproduce"]).check()
+    from . import reproduce
+    from ._backend import MPI
+
+    with OutputFolder(out, MPI.COMM_WORLD, force=args.force, names=OUTPUTS["reproduce"]) as folder:
+        results = reproduce.run(folder, quick=args.quick, processes=args.processes, log=log)
+    t = results["transition"]["0.16"]
+    fine = t[max(k for k in t if k.startswith("L"))]
+    console.say(f"transition at 0.16 rad/s: omega_p = 0.5 at H/R_s = {fine['centre']}, width {fine['width']}; "
+                f"-> {folder.path / 'REPORT.md'}")
+    return 0
+
+
+def _converge(args, scene, comm, console: _Console, log) -> int:
     from . import convergence
 
     try:
@@ -209,82 +321,90 @@ def _converge(args, scene, comm, out, log) -> int:
         raise SceneError(f"--regularisation {args.regularisation!r}: sizes must be positive")
     if not 0 <= args.adaptive <= 20:
         raise SceneError(f"--adaptive {args.adaptive}: 0 to 20 refinement steps")
-    study = convergence.run(scene, degrees, args.levels, regularisations, comm, log=log,
-                            adaptive_steps=args.adaptive)
-    convergence.write(study, out, comm)
-    for name, ref in study.reference.items():
-        if ref["value"] is not None:
-            order = study.richardson[degrees[-1]][name]["order"]
-            log(f"{name}: {ref['value']:.6g} +- {ref['error'] if ref['error'] is not None else float('nan'):.2g} "
-                f"({ref['source']}" + (f", observed order {order:.2f})" if order else ")"))
-    log(f"-> {out}")
+    from .scene import replace
+
+    finest = convergence.refined(replace(scene, **{"solver.degree": max(degrees)}), args.levels - 1)
+    _check_size(args, finest, f"the finest solve (P{max(degrees)}, level {args.levels - 1})")
+    out = args.out if args.out is not None else default_folder("converge", scene, degrees=degrees, levels=args.levels,
+                                     regularisation=regularisations, adaptive=args.adaptive)
+    with OutputFolder(out, comm, force=args.force, names=OUTPUTS["converge"]) as folder:
+        study = convergence.run(scene, degrees, args.levels, regularisations, comm, log=log,
+                                adaptive_steps=args.adaptive)
+        convergence.write(study, folder, comm)
+    for line in convergence_summary(study, degrees[-1]):
+        log(line)
+    log(f"-> {folder.path}")
     return 0
 
 
-def _sweep(args, scene, vary, total, comm, out, log) -> int:
+def convergence_summary(study, degree: int) -> list[str]:
+    """One line per quantity that the finest solve has: its value, the error estimate ("no estimate" where
+    there is none) and where it comes from."""
+    lines = []
+    for name, ref in study.reference.items():
+        if ref["value"] is None:
+            lines.append(f"{name}: not found on the finest mesh")
+            continue
+        order = study.richardson[degree][name]["order"]
+        error = f"+- {ref['error']:.2g}" if ref["error"] is not None else "(no estimate)"
+        lines.append(f"{name}: {ref['value']:.6g} {error} ({ref['source']}"
+                     + (f", observed order {order:.2f})" if order else ")"))
+    return lines
+
+
+def _sweep(args, scene, comm, console: _Console, log) -> int:
     from . import sweep
 
-    try:
-        rows = sweep.run(scene, vary, out, processes=args.processes, warm=not args.cold, comm=comm, log=log)
-    except sweep.Interrupted as err:
-        return _fail(comm.rank, err, EXIT_INTERRUPTED)
+    vary = [sweep.parse_vary(text, scene) for text in args.vary]
+    cases = sweep.plan(scene, vary, not args.cold, args.processes)  # every case valid, before any work
+    for case in cases:
+        _check_size(args, case.scene, f"sweep case {case.index}")
+    out = args.out if args.out is not None else default_folder("sweep", scene, vary=vary)
+    with OutputFolder(out, comm, force=args.force, names=OUTPUTS["sweep"]) as folder:
+        rows = sweep.run(scene, vary, folder, processes=args.processes, warm=not args.cold, comm=comm, log=log)
     failed = [row for row in rows if not row["converged"]]
     iterations = sum(row["newton_iterations"] or 0 for row in rows)
-    log(f"{scene.name}: {len(rows)} cases, {len(rows) - len(failed)} converged, {iterations} Newton iterations, "
-        f"{sum(row['wall_s'] or 0 for row in rows):.1f} s of solves -> {out}/sweep.csv, sweep.json, sweep.xdmf")
+    console.say(f"{scene.name}: {len(rows)} cases, {len(rows) - len(failed)} converged, {iterations} Newton "
+                f"iterations, {sum(row['wall_s'] or 0 for row in rows):.1f} s of solves -> {folder.path}/sweep.csv, "
+                "sweep.json, sweep.xdmf")
     if failed:
         first = failed[0]
         values = ", ".join(f"{k}={v}" for k, v in first["values"].items())
-        return _fail(comm.rank, f"{len(failed)} of {total} cases did not converge (first: case {first['index']}, "
-                                f"{values}: {(first['diagnosis'] or '')[:300]}); see {out / 'sweep.csv'}",
-                     EXIT_CONVERGENCE)
+        raise ConvergenceError(f"{len(failed)} of {len(cases)} cases did not converge (first: case {first['index']}, "
+                               f"{values}: {(first['diagnosis'] or '')[:300]}); see {folder.path / 'sweep.csv'}")
     return 0
 
 
-def _coulomb(args, scene, comm, out, log) -> int:
+def _coulomb(args, scene, console: _Console, log) -> int:
     from . import companion, sweep
+    from ._backend import MPI
 
+    comm = MPI.COMM_WORLD
     heights = sweep.parse_values(args.heights, f"--heights {args.heights}")
     if any(not h > 0 for h in heights):
         raise SceneError(f"--heights {args.heights}: H/R_s must be positive")
-    study = companion.coulomb_study(scene, heights, out, comm, log=log)
+    out = args.out if args.out is not None else default_folder("coulomb", scene, heights=heights)
+    with OutputFolder(out, comm, force=args.force, names=OUTPUTS["coulomb"]) as folder:
+        study = companion.coulomb_study(scene, heights, folder, comm, log=log)
     low_high = study["coexistence"]
     switch = study["switch_height"]
-
-    def say(message):  # the answer, printed even with --quiet
-        if comm.rank == 0:
-            print(message, flush=True)
-
-    say(f"{scene.name}: switch height H/R_s = {switch:.6f}" if switch is not None else
-        f"{scene.name}: no switch height ({study['note']})")
-    say(f"coexistence of open and closed minima: {low_high['low']:.6f} < H/R_s < {low_high['high']:.6f}"
-        if low_high and low_high["low"] < low_high["high"] else f"no coexistence range ({study['note']})")
-    say(f"scene H/R_s = {study['height_ratio']:.4f}: the {study['selected']} band is selected "
-        f"(p_surface / (phi rho_s g R_s) = {study['surface_pressure']:.4g}, R_o/R_s = {study['outer_radius']:.4g}) "
-        f"-> {out}/coulomb.json, coulomb.csv, coulomb.png")
+    # the answer, printed even with --quiet
+    console.say(f"{scene.name}: switch height H/R_s = {switch:.6f}" if switch is not None else
+                f"{scene.name}: no switch height ({study['note']})")
+    console.say(f"coexistence of open and closed minima: {low_high['low']:.6f} < H/R_s < {low_high['high']:.6f}"
+                if low_high and low_high["low"] < low_high["high"] else f"no coexistence range ({study['note']})")
+    console.say(f"scene H/R_s = {study['height_ratio']:.4f}: the {study['selected']} band is selected "
+                f"(p_surface / (phi rho_s g R_s) = {study['surface_pressure']:.4g}, R_o/R_s = "
+                f"{study['outer_radius']:.4g}) -> {folder.path}/coulomb.json, coulomb.csv, coulomb.png")
     return 0
 
 
-def check_output_folder(out: Path) -> None:
-    """Refuse, before any work, an output that is a file or whose nearest existing parent is read-only."""
-    if out.exists() and not out.is_dir():
-        raise SceneError(f"--out {out}: exists and is not a folder")
-    parent = out.absolute().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise SceneError(f"--out {out}: cannot write in {parent}")
-
-
-def _fail(rank: int, err, code: int) -> int:
-    if rank == 0:
-        message = " ".join(str(err).splitlines())  # one line, whatever a key or a PETSc message held
-        print(f"fem-couette: error: {message}", file=sys.stderr, flush=True)
-    return code
-
-
 def run() -> None:
-    sys.exit(main())
+    code = main()
+    # Whatever arrives while the interpreter and PETSc shut down must not print a traceback over the one line.
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

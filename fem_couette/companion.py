@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import folders
 from ._backend import MPI
 from .scene import Scene, SceneError, _fmt
 from .sweep import _duration
@@ -28,13 +29,17 @@ def _coulomb_row(coulomb, H: float, p: float, R_o: float) -> dict:
                 "closed_torque_ratio": None, "selected": None, "precession": None}
 
 
-def coulomb_study(scene: Scene, heights: list[float], out: Path, comm=MPI.COMM_WORLD, log=None) -> dict:
+COULOMB_FILES = folders.OUTPUTS["coulomb"]
+
+
+def coulomb_study(scene: Scene, heights: list[float], out, comm=MPI.COMM_WORLD, log=None,
+                  force: bool = False) -> dict:
     """The rate-independent narrow-band model (fem_couette.coulomb) for the scene's surface pressure
     p_surface / (phi rho_s g R_s) and outer radius R_o / R_s: coexistence range, switch height, a scan of
     both branches over ``heights`` (H/R_s) and the branch selected at the scene's own height. Writes
-    OUT/coulomb.json (all of it), coulomb.csv (the scan rows) and coulomb.png, atomically; computed on rank 0."""
+    OUT/coulomb.json (all of it), coulomb.csv (the scan rows) and coulomb.png (``out``: a path or an open
+    folders.OutputFolder; committed with coulomb.json last, fem_couette.folders); computed on rank 0."""
     from . import coulomb
-    from .io import atomic_directory, write_json
 
     m, g = scene.material, scene.geometry
     weight = m.volume_fraction * m.grain_density * scene.drive.gravity * g.disc_radius
@@ -77,15 +82,18 @@ def coulomb_study(scene: Scene, heights: list[float], out: Path, comm=MPI.COMM_W
                  "switch_height": switch, "note": "; ".join(notes), "units": UNITS_COULOMB,
                  "rows": rows}
     study = comm.bcast(study, root=0)
-    with atomic_directory(Path(out), comm) as tmp:
+    with folders.result_folder(out, comm, force=force, names=COULOMB_FILES) as folder:
+        stage = folder.stage()
         if comm.rank == 0:
-            write_json(tmp / "coulomb.json", study)
             buffer = _io.StringIO()
             writer = csv.DictWriter(buffer, fieldnames=list(study["rows"][0]), lineterminator="\n")
             writer.writeheader()
             writer.writerows(study["rows"])
-            (tmp / "coulomb.csv").write_text(buffer.getvalue())
-            _coulomb_figure(study, tmp / "coulomb.png")
+            (stage / "coulomb.csv").write_text(buffer.getvalue())
+            _coulomb_figure(study, stage / "coulomb.png")
+            folders.write_json(stage / "coulomb.json",
+                               {**study, "files": folders.describe(stage, ("coulomb.csv", "coulomb.png"))})
+        folder.commit(stage, "coulomb.json")
     return study
 
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import folders
 from ._backend import JIT_OPTIONS, MPI, dolfinx, ufl
 from .scene import Scene, finer_graded_mesh, replace
 
@@ -42,8 +43,16 @@ def refined(scene: Scene, level: int) -> Scene:
 
 
 def richardson(values: list[float | None]) -> dict:
-    """Observed order, extrapolated value and error estimates from a sequence on meshes halving h."""
-    v = [x for x in values if x is not None and math.isfinite(x)]
+    """Observed order, extrapolated value and error estimates from a sequence on meshes halving h.
+
+    Only the levels from the last one that lacks the quantity (None: e.g. no axis band on that mesh) up to the
+    finest count: a quantity the finest solve does not have has no value and no estimate, rather than a
+    coarse level's value passed off as the finest one."""
+    v = []
+    for x in reversed(values):
+        if x is None or not math.isfinite(x):
+            break
+        v.insert(0, x)
     out = {"order": None, "extrapolated": v[-1] if v else None, "error_finest": None, "error_extrapolated": None,
            "asymptotic": False}
     if len(v) < 2:
@@ -193,24 +202,31 @@ def parse_range(text: str) -> list[float]:
     return [float(t) for t in text.split(",") if t]
 
 
-def write(study: Study, directory, comm=MPI.COMM_WORLD) -> None:
-    """DIR/convergence.json, convergence.csv (one row per solve), convergence.png and, after an adaptive loop,
-    adapted_meshes.png, atomically."""
-    import csv
-    from pathlib import Path
+CONVERGENCE_FILES = folders.OUTPUTS["converge"]
 
-    from .io import atomic_directory, write_json
+
+def write(study: Study, directory, comm=MPI.COMM_WORLD, force: bool = False) -> None:
+    """DIR/convergence.json, convergence.csv (one row per solve), convergence.png and, after an adaptive loop,
+    adapted_meshes.png; staged and committed with convergence.json last (fem_couette.folders). ``directory``:
+    a path or an open folders.OutputFolder."""
+    import csv
+
     from .plots import convergence_plot
 
-    with atomic_directory(Path(directory), comm) as tmp:
+    with folders.result_folder(directory, comm, force=force, names=CONVERGENCE_FILES) as folder:
+        stage = folder.stage()
         if comm.rank == 0:
-            write_json(tmp / "convergence.json", study.to_dict())
             keys = sorted({k for row in study.rows for k in row}, key=lambda k: (k not in study.rows[0], k))
-            with open(tmp / "convergence.csv", "w", newline="") as f:
+            with open(stage / "convergence.csv", "w", newline="") as f:
                 writer = csv.DictWriter(f, fieldnames=keys)
                 writer.writeheader()
                 writer.writerows(study.rows)
-            convergence_plot(study, tmp / "convergence.png")
+            convergence_plot(study, stage / "convergence.png")
         if study.adapted_sections:
             from .plots import adapted_meshes
-            adapted_meshes(study.adapted_sections, tmp / "adapted_meshes.png", scene=study.scene)
+            adapted_meshes(study.adapted_sections, stage / "adapted_meshes.png", scene=study.scene)
+        if comm.rank == 0:
+            record = study.to_dict()
+            record["files"] = folders.describe(stage, [n for n in CONVERGENCE_FILES if n != "convergence.json"])
+            folders.write_json(stage / "convergence.json", record)
+        folder.commit(stage, "convergence.json")

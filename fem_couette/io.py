@@ -1,24 +1,19 @@
 """Output of a solution: DIR/solution.xdmf (+ .h5), DIR/results.json, DIR/omega.png.
 
-Everything is written into a fresh sibling folder first and renamed onto DIR only when complete, so that
-DIR holds either the previous good result or the new complete one, never a half-written mix.
+Written under the rule of :mod:`fem_couette.folders`: staged inside DIR, then moved into place file by file,
+results.json last, so that DIR holds the previous result or the new complete one and never loses a file that
+fem-couette did not write.
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
-import math
-import os
 import re
-import shutil
 import time
-import uuid
 from pathlib import Path
 
-import numpy as np
-
+from . import folders
 from ._backend import JIT_OPTIONS, MPI, dolfinx, ufl
+from .folders import write_json
 from .rheology import MuI
 from .scene import derived_numbers
 from .weakform import radius, strain_rate_squared
@@ -104,50 +99,6 @@ def results(sol) -> dict:
     }
 
 
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {value!r}")
-
-
-def write_json(path: Path, data: dict) -> None:
-    def clean(v):
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, list | tuple):
-            return [clean(x) for x in v]
-        return v
-    path.write_text(json.dumps(clean(data), indent=2, default=_json_default) + "\n")
-
-
-@contextlib.contextmanager
-def atomic_directory(directory: Path, comm):
-    """Yield a fresh sibling folder; on success it replaces ``directory``, on any error it is removed."""
-    directory = Path(directory).absolute()
-    tmp = comm.bcast(directory.parent / f".{directory.name}.partial-{uuid.uuid4().hex[:8]}" if comm.rank == 0 else None)
-    created = directory.parent  # the outermost parent folder this call creates, removed again on failure
-    while not created.parent.exists():
-        created = created.parent
-    created = None if created.exists() else created
-    try:
-        if comm.rank == 0:
-            tmp.mkdir(parents=True)
-        comm.barrier()
-        yield tmp
-        comm.barrier()
-        if comm.rank == 0:
-            replace_directory(tmp, directory)
-        comm.barrier()
-    except BaseException:
-        if comm.rank == 0 and tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-        if comm.rank == 0 and created is not None and created.exists():
-            shutil.rmtree(created, ignore_errors=True)
-        raise
-
-
 def write_fields(sol, path: Path) -> None:
     """solution.xdmf (+ .h5): mesh, facet tags and the P1 output fields (collective)."""
     comm = sol.omega.function_space.mesh.comm
@@ -172,25 +123,23 @@ def write_picture(sol, path: Path) -> None:
         omega_map(r, z, field, sol.scene, path, contours=sol.qoi["band_contours"].values())
 
 
-def write_solution(sol, directory: Path) -> Path:
-    """Write all outputs to ``directory`` atomically (collective in MPI)."""
+RESULT_FILES = folders.OUTPUTS["solve"]
+SOLUTION_FILES = RESULT_FILES[:-1]
+
+
+def write_solution(sol, directory, force: bool = False) -> Path:
+    """Write all outputs to ``directory`` (a path, or an open folders.OutputFolder), collective in MPI.
+    results.json lists the files beside it with their sizes and SHA-256 (folders.describe)."""
     t0 = time.perf_counter()
     comm = sol.omega.function_space.mesh.comm
-    with atomic_directory(directory, comm) as tmp:
-        write_fields(sol, tmp / "solution.xdmf")
-        write_picture(sol, tmp / "omega.png")
+    with folders.result_folder(directory, comm, force=force, names=RESULT_FILES) as folder:
+        stage = folder.stage()
+        write_fields(sol, stage / "solution.xdmf")
+        write_picture(sol, stage / "omega.png")
         sol.timings.output = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
         if comm.rank == 0:
-            write_json(tmp / "results.json", results(sol))
-    return Path(directory).absolute()
-
-
-def replace_directory(new: Path, target: Path) -> None:
-    """Put the complete folder ``new`` at ``target``; a previous ``target`` is removed only afterwards."""
-    if target.exists():
-        old = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
-        os.replace(target, old)
-        os.replace(new, target)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(new, target)
+            record = results(sol)
+            record["files"] = folders.describe(stage, SOLUTION_FILES)
+            write_json(stage / "results.json", record)
+        folder.commit(stage, "results.json")
+    return folder.path

@@ -8,6 +8,9 @@ from pathlib import Path
 import numpy as np
 
 
+MAX_ASPECT = 3.0  # picture height / width, beyond which a section is drawn smaller
+
+
 def omega_map(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, path: Path, contours=None) -> Path:
     """PNG of Omega / Omega_0 on the (r/R_s, z/R_s) section, with the band contour(s) drawn in white."""
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")  # no X server needed
@@ -18,7 +21,9 @@ def omega_map(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, path: Path
     rr, zz = np.meshgrid(r / Rs, z / Rs)
     section = pv.StructuredGrid(rr, zz, np.zeros_like(rr))
     section.point_data["Omega/Omega_0"] = (field / omega0).ravel(order="F")
-    plotter = pv.Plotter(off_screen=True, window_size=(1200, int(1200 * max(0.35, z[-1] / r[-1])) + 200))
+    # a tall section is drawn smaller rather than in a taller picture: at most 1200 x 3800 pixels
+    aspect = min(max(0.35, z[-1] / r[-1]), MAX_ASPECT)
+    plotter = pv.Plotter(off_screen=True, window_size=(1200, int(1200 * aspect) + 200))
     plotter.add_mesh(section, scalars="Omega/Omega_0", cmap="viridis", clim=(0, 1), lighting=False,
                      scalar_bar_args={"title": "Omega / Omega_0", "vertical": False})
     for line in contours or []:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import coulomb, figures
+from . import coulomb, figures, folders
 from .analysis import CLOSED_ABOVE, OPEN_BELOW
 from .convergence import refined
 from .scene import Scene, load_scene, replace
@@ -129,15 +129,27 @@ def _height(scene: Scene, ratio: float) -> float:
     return ratio * scene.geometry.disc_radius
 
 
-def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
-    """Everything: sweeps, figures, OUT/REPORT.md and OUT/reproduction.json."""
+REPORT_FILES = folders.OUTPUTS["reproduce"]
+
+
+def run(out, quick: bool = False, processes: int = 2, log=None, force: bool = False) -> dict:
+    """Everything: sweeps, figures, OUT/REPORT.md and OUT/reproduction.json. ``out``: a path or an open
+    folders.OutputFolder (the rule of fem_couette.folders; the sweep stores are OUT/sweeps/NAME, each a
+    folder of its own)."""
+    from ._backend import MPI
+
+    with folders.result_folder(out, MPI.COMM_WORLD, force=force, names=REPORT_FILES) as folder:
+        if MPI.COMM_WORLD.rank == 0:
+            folder.adopt("sweeps/")
+        return _run(folder, quick, processes, log)
+
+
+def _run(folder, quick: bool, processes: int, log) -> dict:
     from . import sweep
-    from .io import write_json
 
     t_start = time.perf_counter()
     plan = Plan.quick() if quick else Plan.full()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = folder.path
     base = base_scene(plan)
     data = {"plan": plan.__dict__, "sweeps": {}}
 
@@ -190,24 +202,16 @@ def run(out: Path, quick: bool = False, processes: int = 2, log=None) -> dict:
     results["cases"] = sum(len(rows) for rows in data["sweeps"].values())
     results["processes"] = processes
     # figures, report and numbers are staged and moved into place only when all are complete
-    import os
-    import shutil
-
-    from .io import replace_directory
-
-    staging = out / ".staging"
-    shutil.rmtree(staging, ignore_errors=True)
-    (staging / "figures").mkdir(parents=True)
-    paths = draw(data, results, plan, base, out, staging / "figures")
+    stage = folder.stage(collective=False)
+    (stage / "figures").mkdir()
+    paths = draw(data, results, plan, base, out, stage / "figures")
     results["figures"] = [str(Path("figures") / p.name) for p in paths]
     for m in results["maps"]:  # the sampled fields are in the figure; the JSON keeps the numbers
         del m["field"], m["r"], m["z"]
-    write_json(staging / "reproduction.json", {"results": results, "sweeps": data["sweeps"]})
-    (staging / "REPORT.md").write_text(report(results, plan, quick))
-    replace_directory(staging / "figures", out / "figures")
-    for name in ("reproduction.json", "REPORT.md"):
-        os.replace(staging / name, out / name)
-    staging.rmdir()
+    (stage / "REPORT.md").write_text(report(results, plan, quick))
+    files = folders.describe(stage, ["REPORT.md", *results["figures"]])
+    folders.write_json(stage / "reproduction.json", {"results": results, "sweeps": data["sweeps"], "files": files})
+    folder.commit(stage, "reproduction.json", collective=False)
     if log:
         log(f"reproduction done in {time.perf_counter() - t_start:.0f} s -> {out}")
     return results

@@ -18,22 +18,99 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
+from .errors import ConvergenceError, SolverOptionError
 from .interrupts import interrupt_deferred
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _prefix_counter = itertools.count()
 
 
-class SolverOptionError(ValueError):
-    """PETSc refused a solver option."""
+__all__ = ["ConvergenceError", "Newton", "SolverOptionError", "check_petsc_options", "continuation"]
 
 
 def options_text(options: dict) -> str:
     return " ".join(f"-{k} {v}".strip() for k, v in options.items())
 
 
-class ConvergenceError(RuntimeError):
-    """Newton failed for good; the message carries the stage, the reason and the residual history."""
+# What Newton configures (Newton.__init__), so that an option is tried on the objects it will meet.
+_CHECK_BASE = {"snes_type": "newtonls", "snes_linesearch_type": "bt", "ksp_type": "preonly", "pc_type": "lu",
+               "pc_factor_mat_solver_type": "mumps"}
+_checked: set = set()
+
+
+@contextmanager
+def _silenced():
+    """Standard output and error of the C level to /dev/null (-snes_view and monitors print there)."""
+    import os
+    import sys
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
+def _try_options(options: dict) -> tuple[PETSc.Error | None, list[str]]:
+    """Configure and run a two-unknown SNES (F(x) = x - 1, identity Jacobian) with ``options`` on top of
+    _CHECK_BASE: the PETSc error it raised, if any, and the options of ``options`` it never read."""
+    prefix = f"fem_couette_check_{next(_prefix_counter)}_"
+    database = PETSc.Options()
+    merged = {**_CHECK_BASE, **options}
+    for key, value in merged.items():
+        database.setValue(prefix + key, value)
+    A = PETSc.Mat().createAIJ([2, 2], nnz=1, comm=PETSc.COMM_SELF)
+    A.setDiagonal(PETSc.Vec().createWithArray(np.ones(2), comm=PETSc.COMM_SELF))
+    A.assemble()
+    x, f = PETSc.Vec().createSeq(2, comm=PETSc.COMM_SELF), PETSc.Vec().createSeq(2, comm=PETSc.COMM_SELF)
+    snes = PETSc.SNES().create(PETSc.COMM_SELF)
+    snes.setOptionsPrefix(prefix)
+    snes.setFunction(lambda snes, x, f: (x.copy(f), f.shift(-1.0)), f)
+    snes.setJacobian(lambda snes, x, J, P: None, A)
+    error = None
+    try:
+        with _silenced():
+            snes.setFromOptions()
+            snes.solve(None, x)
+    except PETSc.Error as err:
+        error = err
+    unused = [key for key in options if not database.used(prefix + key)]
+    for key in merged:
+        database.delValue(prefix + key)
+    for obj in (snes, A, x, f):
+        obj.destroy()
+    return error, unused
+
+
+def check_petsc_options(options: dict) -> None:
+    """Refuse, before any work, a PETSc option that SNES/KSP/PC/Mat never read (misspelt or unknown: PETSc
+    itself only warns at exit) or one whose value PETSc rejects, naming it (SolverOptionError). Runs each new
+    set of options once per process on a two-unknown problem, on every rank alike."""
+    key = tuple(sorted(options.items()))
+    if not options or key in _checked:
+        return
+    error, unused = _try_options(options)
+    if unused:
+        raise SolverOptionError(f"PETSc option -{unused[0]} is unknown or not used by fem-couette's solver "
+                                f"(its options are those of SNES, KSP, PC and Mat: -snes_*, -ksp_*, -pc_*, -mat_*)")
+    if error is not None:
+        for name, value in options.items():
+            if _try_options({name: value})[0] is not None:
+                shown = f"-{name} {value}".strip()
+                raise SolverOptionError(f"PETSc option {shown}: PETSc rejected "
+                                        + (f"the value {value!r}" if value != "" else "it")
+                                        + f" (PETSc error {error.ierr})")
+        raise SolverOptionError(f"PETSc rejected the options {options_text(options)} together "
+                                f"(PETSc error {error.ierr})")
+    _checked.add(key)
 
 
 def reason_name(reason: int) -> str:
@@ -86,6 +163,7 @@ class Newton:
 
     def __init__(self, F, u, bcs, atol: float, max_iterations: int = 30, petsc_options: dict | None = None,
                  jit_options: dict | None = None, bounds: tuple[float, float] | None = None, dual=None):
+        check_petsc_options(dict(petsc_options or {}))  # a misspelt option fails here, by name, before any work
         self.u = u
         self.bounds = bounds
         self.atol = atol

@@ -99,10 +99,11 @@ class Solution:
     def converged(self) -> bool:
         return bool(self.continuation.stages) and self.continuation.stages[-1].converged
 
-    def write(self, directory: str | Path) -> Path:
-        """DIR/solution.xdmf (+ .h5), results.json and omega.png, written atomically."""
+    def write(self, directory: str | Path, force: bool = False) -> Path:
+        """DIR/solution.xdmf (+ .h5), results.json and omega.png, under the rule of fem_couette.folders (a
+        folder of someone else's files is refused unless ``force``; no file of theirs is ever replaced)."""
         from .io import write_solution
-        return write_solution(self, Path(directory))
+        return write_solution(self, directory, force=force)
 
 
 def omega_bounds(scene: Scene, margin: float = 0.05) -> tuple[float, float]:

@@ -23,9 +23,11 @@ resumed run), its field is reloaded from omega.npz, so that a resumed sweep foll
 same keys, as an uninterrupted one. (If omega.npz is missing or unreadable, the case starts from rest and is
 stored under its cold key.) A case that failed to converge is stored too, as case.json with its diagnosis
 (delete the folder to retry it); an unexpected error (memory, ...) is a row but is not stored, and is retried.
-Ctrl-C or a killed process loses no finished case: a case folder appears only complete (the partial sibling
-``.KEY.partial-*`` of an interrupted write is removed then, or by the next run), and the tables are rewritten
-after every case and, on Ctrl-C, once more from what is stored. Run one sweep at a time per OUT.
+Ctrl-C, SIGTERM or a killed process loses no finished case: a case folder appears only complete (it is staged
+in OUT/cases/.fem-couette-stage-* and renamed into place; an interrupted stage is removed then, or by the next
+run), and the tables are rewritten after every case and, on Ctrl-C or SIGTERM, once more from what is stored.
+OUT follows the rule of fem_couette.folders: one sweep at a time (a second one is refused while the first
+holds the store's lock), and nothing but the store's own files is ever replaced.
 
 Parallel. ``processes=N`` splits the ordered cases into N contiguous chunks, each one chain in its own process
 (multiprocessing, spawn; MPI.COMM_SELF); the first case of each chunk starts from rest (so its key, and
@@ -47,12 +49,9 @@ import io as _io
 import itertools
 import json
 import math
-import os
 import queue as _queue
-import shutil
 import time
 import traceback
-import uuid
 import xml.etree.ElementTree as ET
 from collections import Counter
 from dataclasses import dataclass
@@ -60,8 +59,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import folders
 from ._backend import MPI
-from .interrupts import interrupt_deferred
+from .interrupts import handle_termination, interrupt_deferred, signal_number
 from .scene import Scene, SceneError, _fmt, replace
 
 UNITS = {"R_s": ("geometry", "disc_radius"), "d": ("material", "grain_diameter")}
@@ -77,11 +77,12 @@ FIELD_FILES = ("solution.xdmf", "solution.h5", "results.json", "omega.npz", "cas
 
 
 class Interrupted(KeyboardInterrupt):
-    """Ctrl-C during a sweep: ``stored`` of ``total`` cases are in OUT/cases and in the tables."""
+    """Ctrl-C or SIGTERM (``signum``) during a sweep: ``stored`` of ``total`` cases are in OUT/cases and in
+    the tables."""
 
-    def __init__(self, stored: int, total: int, out: Path):
-        super().__init__(stored, total, out)
-        self.stored, self.total, self.out = stored, total, out
+    def __init__(self, stored: int, total: int, out: Path, signum: int = 2):
+        super().__init__(stored, total, out, signum)
+        self.stored, self.total, self.out, self.signum = stored, total, out, signum
 
     def __str__(self) -> str:
         return (f"interrupted: {self.stored} of {self.total} cases are stored in {self.out / 'cases'} and listed "
@@ -390,17 +391,29 @@ def _load_field(path: Path, comm):
 
 
 def _store(out: Path, record: dict, sol, comm) -> None:
-    """OUT/cases/KEY/, atomically: the fields, results.json and omega.npz of a solution, and case.json."""
+    """OUT/cases/KEY/: the fields, results.json and omega.npz of a solution, and case.json (its row, written
+    last: a case is stored when its case.json is). Staged beside it and renamed into place whole, or
+    committed file by file into a folder of that key that is already there (folders.place)."""
     from . import io
 
-    with io.atomic_directory(out / "cases" / record["key"], comm) as tmp:
+    cases = out / "cases"
+    stage = comm.bcast(folders.new_stage(cases) if comm.rank == 0 else None, root=0)
+    try:
         if sol is not None:
-            io.write_fields(sol, tmp / "solution.xdmf")
-            _save_field(sol, tmp / "omega.npz")
+            io.write_fields(sol, stage / "solution.xdmf")
+            _save_field(sol, stage / "omega.npz")
             if comm.rank == 0:
-                io.write_json(tmp / "results.json", io.results(sol))
+                result = io.results(sol)
+                result["files"] = folders.describe(stage, ("solution.xdmf", "solution.h5"))
+                io.write_json(stage / "results.json", result)
         if comm.rank == 0:
-            io.write_json(tmp / "case.json", record)
+            names = [n for n in FIELD_FILES if n != "case.json"]
+            io.write_json(stage / "case.json", {**record, "files": folders.describe(stage, names)})
+            folders.place(stage, cases / record["key"], "case.json", lambda name: name in FIELD_FILES)
+        comm.barrier()
+    finally:
+        if comm.rank == 0:
+            folders.remove_stage(stage)  # gone already when placed
 
 
 def _stored(out: Path, key: str, comm) -> dict | None:
@@ -478,12 +491,8 @@ def _stored_rows(cases: list[Case], out: Path, comm) -> list[dict]:
 def _worker(number: int, cases: list[Case], out: str, messages) -> None:
     """One chain in a spawned process (MPI.COMM_SELF); reports each row to the parent through ``messages``."""
     import multiprocessing
-    import signal
 
-    def terminate(signum, frame):
-        raise SystemExit(1)  # unwinds atomic_directory, which removes a partial case folder
-
-    signal.signal(signal.SIGTERM, terminate)
+    handle_termination()  # SIGTERM from the parent unwinds like Ctrl-C: a staged case folder is removed
     parent = multiprocessing.parent_process()
 
     def report(row, solved):
@@ -495,7 +504,7 @@ def _worker(number: int, cases: list[Case], out: str, messages) -> None:
         _chain(cases, Path(out), MPI.COMM_SELF, report)
         messages.put(("done", number, None))
     except KeyboardInterrupt:
-        pass  # Ctrl-C reaches every process of the group; the parent handles it
+        pass  # Ctrl-C reaches every process of the group, SIGTERM comes from the parent: it handles both
     except BaseException as err:  # noqa: BLE001 - hand it to the parent
         try:
             messages.put(("error", number, err))
@@ -553,17 +562,6 @@ def _processes(parts: list[list[Case]], out: Path, report) -> list[dict]:
 
 
 # ------------------------------------------------------------------------------------------------ output
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    """Write a file through a sibling temporary and a rename: readers see the old or the new file, whole."""
-    tmp = path.with_name(f".{path.name}.partial-{uuid.uuid4().hex[:8]}")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def _csv_text(rows: list[dict], swept: list[str]) -> str:
@@ -624,34 +622,33 @@ class _Series:
 class _Tables:
     """OUT/sweep.csv, sweep.json and sweep.xdmf, rewritten (atomically) whenever a row arrives."""
 
-    def __init__(self, out: Path, scene: Scene, vary, cases: list[Case], warm: bool, processes: int):
-        self.out, self.scene, self.vary, self.total = out, scene, vary, len(cases)
+    def __init__(self, folder: folders.OutputFolder, scene: Scene, vary, cases: list[Case], warm: bool,
+                 processes: int):
+        self.folder, self.out = folder, folder.path
+        self.scene, self.vary, self.total = scene, vary, len(cases)
         self.warm, self.processes = warm, processes
         self.rows: dict[int, dict] = {}
-        self.series = _Series(out)
+        self.series = _Series(self.out)
 
     def add(self, row: dict) -> None:
         self.rows[row["index"]] = row
         self.write()
 
     def write(self, rows: list[dict] | None = None) -> None:
+        """The three tables, committed together with sweep.json last (folders.commit), so that a sweep.json
+        on disk always describes the sweep.csv and sweep.xdmf beside it."""
         if rows is not None:
             self.rows = {row["index"]: row for row in rows}
         ordered = [self.rows[i] for i in sorted(self.rows)]
         swept = [key for key, _ in self.vary]
-        from .io import write_json
-
-        _atomic_text(self.out / "sweep.csv", _csv_text(ordered, swept))
-        tmp = self.out / f".sweep.json.partial-{uuid.uuid4().hex[:8]}"
-        try:
-            write_json(tmp, {"scene": self.scene.to_dict(), "vary": [[k, list(v)] for k, v in self.vary],
-                             "warm": self.warm, "processes": self.processes, "cases": self.total,
-                             "complete": len(ordered) == self.total, "rows": ordered})
-            os.replace(tmp, self.out / "sweep.json")
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
-        _atomic_text(self.out / "sweep.xdmf", self.series.text(ordered))
+        stage = self.folder.stage(collective=False)
+        (stage / "sweep.csv").write_text(_csv_text(ordered, swept))
+        (stage / "sweep.xdmf").write_text(self.series.text(ordered))
+        folders.write_json(stage / "sweep.json", {
+            "scene": self.scene.to_dict(), "vary": [[k, list(v)] for k, v in self.vary], "warm": self.warm,
+            "processes": self.processes, "cases": self.total, "complete": len(ordered) == self.total,
+            "rows": ordered, "files": folders.describe(stage, ("sweep.csv", "sweep.xdmf"))})
+        self.folder.commit(stage, "sweep.json", collective=False)
 
 
 def _duration(seconds: float) -> str:
@@ -703,49 +700,46 @@ class _Progress:
                  f"{values} (H/R_s {row['height_ratio']:.4f}): {status} | ETA {_duration(eta)}")
 
 
-def _clean_partials(out: Path) -> None:
-    """Remove what interrupted writes left behind (hidden .KEY.partial-*/.old-* folders, table temporaries)."""
-    for folder in (out / "cases", out):
-        for path in folder.glob(".*.partial-*"):
-            shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
-    for path in (out / "cases").glob(".*.old-*"):
-        shutil.rmtree(path, ignore_errors=True)
+TABLE_FILES = ("sweep.csv", "sweep.xdmf", "sweep.json")  # and cases/: folders.OUTPUTS["sweep"]
 
 
-def run(scene: Scene, vary: list[tuple[str, list[float]]], out: Path, processes: int = 1, warm: bool = True,
-        comm=MPI.COMM_WORLD, log=None) -> list[dict]:
+def run(scene: Scene, vary: list[tuple[str, list[float]]], out, processes: int = 1, warm: bool = True,
+        comm=MPI.COMM_WORLD, log=None, force: bool = False) -> list[dict]:
     """Run (or resume) a sweep; returns its rows in sweep order, also written to OUT/sweep.{csv,json,xdmf}.
 
     ``vary``: [(key, values), ...] as parse_vary gives them (the Cartesian product, the last key fastest).
-    ``processes``: chains in that many spawned processes (only with a one-process ``comm``). ``warm=False``:
-    every case from rest. ``log``: called with one progress line per case (on rank 0). Each row holds
-    ``index``, ``values`` ({key: value}) and ROW_KEYS (``case_dir`` relative to OUT). Raises SceneError on bad
-    input before anything is solved or written, and Interrupted (a KeyboardInterrupt) on Ctrl-C, after
-    rewriting the tables from the store."""
-    out = Path(out).absolute()
+    ``out``: the store, a path or an open folders.OutputFolder (the rule of fem_couette.folders; ``force`` as
+    there). ``processes``: chains in that many spawned processes (only with a one-process ``comm``).
+    ``warm=False``: every case from rest. ``log``: called with one progress line per case (on rank 0). Each
+    row holds ``index``, ``values`` ({key: value}) and ROW_KEYS (``case_dir`` relative to OUT). Raises
+    SceneError on bad input before anything is solved or written, and Interrupted (a KeyboardInterrupt) on
+    Ctrl-C or SIGTERM, after rewriting the tables from the store."""
     if not isinstance(processes, int) or isinstance(processes, bool) or processes < 1:
         raise SceneError(f"--processes {processes!r}: must be a positive integer")
     if processes > 1 and comm.size > 1:
         raise SceneError(f"--processes {processes} under mpiexec -n {comm.size}: use one or the other")
     cases = plan(scene, vary, warm, processes)
     processes = min(processes, len(cases))
-    if comm.rank == 0:
-        (out / "cases").mkdir(parents=True, exist_ok=True)
-        _clean_partials(out)
-    comm.barrier()
-    tables = _Tables(out, scene, vary, cases, warm, processes) if comm.rank == 0 else None
-    report = _Progress(len(cases), log if comm.rank == 0 else None, tables)
-    try:
-        if processes == 1:
-            rows = _chain(cases, out, comm, report)
-        else:
-            rows = _processes([[cases[i] for i in r] for r in chunks(len(cases), processes)], out, report)
-    except KeyboardInterrupt:
-        stored = _stored_rows(cases, out, comm)
+    with folders.result_folder(out, comm, force=force, names=folders.OUTPUTS["sweep"]) as folder:
+        out = folder.path
         if comm.rank == 0:
-            _clean_partials(out)
-            tables.write(stored)
-        raise Interrupted(len(stored), len(cases), out) from None
-    if comm.rank == 0:
-        tables.write(rows)
+            folder.adopt("cases/")
+            (out / "cases").mkdir(exist_ok=True)
+            folders.remove_leftovers(out / "cases")  # the lock is held and no worker runs yet
+        comm.barrier()
+        tables = _Tables(folder, scene, vary, cases, warm, processes) if comm.rank == 0 else None
+        report = _Progress(len(cases), log if comm.rank == 0 else None, tables)
+        try:
+            if processes == 1:
+                rows = _chain(cases, out, comm, report)
+            else:
+                rows = _processes([[cases[i] for i in r] for r in chunks(len(cases), processes)], out, report)
+        except KeyboardInterrupt as err:
+            with interrupt_deferred():  # a second Ctrl-C must not cut the tables short
+                stored = _stored_rows(cases, out, comm)
+                if comm.rank == 0:
+                    tables.write(stored)
+            raise Interrupted(len(stored), len(cases), out, signal_number(err)) from None
+        if comm.rank == 0:
+            tables.write(rows)
     return rows

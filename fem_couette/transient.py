@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analysis
+from . import analysis, folders
 from ._backend import MPI, PETSc, dolfinx
 from .solver import ContinuationResult, ConvergenceError, Newton, Stage
 from .steady import Solution, Timings, build_problem, build_section, disc_reaction, omega_bounds, torque_scale, torques
@@ -107,15 +107,20 @@ HISTORY_KEYS = ("t", "dt", "newton_iterations", "error_estimate", "torque", "pre
                 "surface_band_centre/R_s", "axis_band_centre/R_s", "omega_rate", "torque_rate")
 
 
-def spinup(scene, comm=MPI.COMM_WORLD, out: Path | None = None, log=None) -> SpinupResult:
-    """Integrate from rest to the steady state; with ``out``, write DIR/spinup.xdmf (a time series),
-    DIR/history.csv, the final fields (solution.xdmf, omega.png) and results.json, atomically."""
-    from .io import atomic_directory
+SPINUP_FILES = folders.OUTPUTS["spinup"]
 
+
+def spinup(scene, comm=MPI.COMM_WORLD, out=None, log=None, force: bool = False) -> SpinupResult:
+    """Integrate from rest to the steady state; with ``out`` (a path or an open folders.OutputFolder), write
+    DIR/spinup.xdmf (a time series), DIR/history.csv, the final fields (solution.xdmf, omega.png) and
+    results.json, staged while the run goes and committed at its end (fem_couette.folders)."""
     if out is None:
         return _spinup(scene, comm, None, log)
-    with atomic_directory(Path(out), comm) as tmp:
-        return _spinup(scene, comm, tmp, log)
+    with folders.result_folder(out, comm, force=force, names=SPINUP_FILES) as folder:
+        stage = folder.stage()
+        result = _spinup(scene, comm, stage, log)
+        folder.commit(stage, "results.json")
+    return result
 
 
 def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
@@ -245,6 +250,7 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
 
 
 def _write(result: SpinupResult, folder: Path) -> None:
+    from .folders import describe
     from .io import declare_precision, results, write_fields, write_json, write_picture
 
     sol = result.solution
@@ -260,4 +266,5 @@ def _write(result: SpinupResult, folder: Path) -> None:
         record = results(sol)
         record["converged"] = result.steady
         record["spinup"] = result.summary()
+        record["files"] = describe(folder, [n for n in SPINUP_FILES if n != "results.json"])
         write_json(folder / "results.json", record)

@@ -29,10 +29,9 @@ from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 import fem_couette
-import fem_couette.io as fio
 import fem_couette.steady
 import fem_couette.transient
-from fem_couette import cli, scene
+from fem_couette import cli, folders, scene
 from fem_couette.scene import SceneError
 from conftest import toml_document, toml_value
 
@@ -600,19 +599,7 @@ def test_solve_invalid_scene_touches_nothing(change, via_set, command, out_mode,
             assert not (tmp / "runs").exists()
 
 
-# ------------------------------------------------------------------------------------------- 5. atomic output
-
-class FakeComm:
-    rank, size = 0, 1
-
-    @staticmethod
-    def bcast(x):
-        return x
-
-    @staticmethod
-    def barrier():
-        return None
-
+# ------------------------------------------------------------------------------------------- 5. output folders
 
 class Boom(Exception):
     pass
@@ -622,69 +609,101 @@ class BaseBoom(BaseException):
     pass
 
 
-@_settings(100)
-@given(dir_name=file_names, depth=st.integers(0, 2), existing=st.one_of(st.none(), trees), siblings=trees,
-       written=trees, raises=st.sampled_from([None, Boom, BaseBoom, OSError]))
-def test_atomic_directory(dir_name, depth, existing, siblings, written, raises):
-    """A body that raises leaves DIR (or its absence) and everything beside it as it was, and no .DIR.partial-*;
-    one that succeeds leaves DIR holding exactly what it wrote, and nothing else changed."""
-    assume(depth > 0 or dir_name != "siblings")
+def _files_of(tree: dict, prefix: str = "") -> dict[str, bytes]:
+    out = {}
+    for name, content in tree.items():
+        if isinstance(content, dict):
+            out.update(_files_of(content, f"{prefix}{name}/"))
+        else:
+            out[f"{prefix}{name}"] = content
+    return out
+
+
+@_settings(150)
+@given(existing=trees, ours=st.sets(st.integers(0, 20), max_size=6), staged=trees, record=st.booleans())
+def test_commit_never_touches_a_file_it_does_not_own(existing, ours, staged, record):
+    """folders.commit(STAGE, DIR, record, owned): a staged file that would replace one not owned is refused
+    before anything moves (DIR as it was); otherwise every file not owned is as it was, every staged file is
+    in DIR with its bytes, the record among them, and STAGE is gone."""
+    staged = {**staged, "record.json": b'{"files": {}}'} if record else staged
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        rel = Path(*[f"p{i}" for i in range(depth)], dir_name)
-        target = tmp / rel
-        _write_tree(tmp / "siblings", siblings)
-        if existing is not None:
-            _write_tree(target, existing)
+        target, stage = tmp / "DIR", tmp / "DIR" / ".fem-couette-stage-1-abcdef01"
+        _write_tree(target, existing)
+        existing_files = sorted(_files_of(existing))
+        owned = {existing_files[i % len(existing_files)] for i in ours} if existing_files else set()
+        _write_tree(stage, staged)
+        staged_files = _files_of(staged)
+        before = _listing(target)
+        # a staged file whose place in DIR is a folder, or under a name that is a file in DIR, cannot move
+        blocked = any((target / n).is_dir() or any((target / Path(n).parents[i]).is_file()
+                      for i in range(len(Path(n).parts) - 1)) for n in staged_files)
+        assume(not blocked)
+        try:
+            folders.commit(stage, target, "record.json", owned.__contains__)
+        except folders.OutputFolderError:
+            assert any((target / n).exists() and n not in owned for n in staged_files)
+            assert _listing(target) == before
+            return
+        except ValueError:
+            assert not record
+            assert _listing(target) == before
+            return
+        assert record
+        after = _files_of(_tree_of(target))
+        for name, data in _files_of(existing).items():
+            if name not in owned:
+                assert after[name] == data, name
+        for name, data in staged_files.items():
+            assert after[name] == data, name
+        assert not stage.exists()
+
+
+@_settings(100)
+@given(state=st.sampled_from(["missing", "empty", "ours", "theirs"]), depth=st.integers(0, 2), force=st.booleans(),
+       others=trees, outcome=st.sampled_from(["commit", None, Boom, BaseBoom, OSError]))
+def test_output_folder_keeps_others_files(state, depth, force, others, outcome):
+    """OutputFolder over random folders (missing, empty, fem-couette's with a user's files beside, someone
+    else's) and bodies (commit, no commit, raising): a folder of someone else's files is refused unless forced;
+    no file of others is ever changed or removed; a body that does not commit leaves DIR as it was (a folder
+    it created is gone again, its parents too); a commit leaves the result and the marker, nothing else new."""
+    assume(state != "theirs" or others)
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        target = tmp.joinpath(*[f"p{i}" for i in range(depth)], "DIR")
+        _write_tree(tmp / "beside", others)
+        if state != "missing":
+            _write_tree(target, others if state in ("ours", "theirs") else {})
+        if state == "ours":
+            folders._write_marker(target, [])
         before = _listing(tmp)
         try:
-            with fio.atomic_directory(target, FakeComm()) as work:
-                assert work.parent == target.parent
-                assert work.name.startswith(f".{dir_name}.partial-")
-                assert work.is_dir() and not any(work.iterdir())
-                _write_tree(work, written)
-                if raises is not None:
-                    raise raises("body failed")
+            with folders.OutputFolder(target, force=force) as folder:
+                if outcome == "commit":
+                    stage = folder.stage()
+                    (stage / "results.json").write_text("{}")
+                    (stage / "omega.png").write_bytes(b"png")
+                    folder.commit(stage, "results.json")
+                elif outcome is not None:
+                    folder.stage()
+                    raise outcome("body failed")
+        except folders.OutputFolderError:
+            assert state == "theirs" and not force or outcome == "commit" and {"results.json", "omega.png"} & set(others)
+            assert _listing(tmp) == before
+            return
         except (Boom, BaseBoom, OSError) as err:
-            assert raises is not None and type(err) is raises
-        else:
-            assert raises is None
+            assert type(err) is outcome
         after = _listing(tmp)
-        leftovers = [p for p in tmp.rglob("*") if ".partial-" in p.name or ".old-" in p.name]
-        assert not leftovers, leftovers
-
-        def beside(listing):  # everything not in DIR
-            return {k: v for k, v in listing.items() if not Path(k).is_relative_to(rel)}
-
-        # The ancestors that atomic_directory made (mkdir parents=True) for a DIR whose parent did not exist
-        # stay behind, empty, when the body fails: minor, tolerated here (a fix would tighten this to `new == set()`
-        # on failure).
-        ancestors = {f"{Path(*rel.parts[:i])}/" for i in range(1, depth + 1)}
-        new = beside(after).keys() - beside(before).keys()
-        assert new <= ancestors, new
-        assert {k: v for k, v in beside(after).items() if k not in new} == beside(before)
-        if raises is None:
-            assert _tree_of(target) == written
-        elif existing is None:
-            assert not target.exists()
+        for name, data in before.items():  # nothing of before is changed or removed (but fem-couette's marker)
+            assert Path(name).name == folders.MARKER or name in after and after[name] == data, name
+        new = set(after) - set(before)
+        if outcome == "commit":
+            rel = str(target.relative_to(tmp))
+            assert {f"{rel}/results.json", f"{rel}/omega.png"} <= new
+            assert new <= {f"{rel}/results.json", f"{rel}/omega.png", f"{rel}/{folders.MARKER}",
+                           *(f"{Path(*target.relative_to(tmp).parts[:i])}/" for i in range(1, depth + 2))}
         else:
-            assert _tree_of(target) == existing
-
-
-@_settings(60)
-@given(dir_name=file_names, existing=st.one_of(st.none(), trees), new=trees)
-def test_replace_directory(dir_name, existing, new):
-    """replace_directory(NEW, DIR): DIR holds exactly NEW's files, NEW is gone, no .DIR.old-* is left."""
-    with tempfile.TemporaryDirectory() as tmp_name:
-        tmp = Path(tmp_name)
-        source, target = tmp / "source.partial", tmp / dir_name
-        _write_tree(source, new)
-        if existing is not None:
-            _write_tree(target, existing)
-        fio.replace_directory(source, target)
-        assert _tree_of(target) == new
-        assert not source.exists()
-        assert sorted(p.name for p in tmp.iterdir()) == [dir_name]
+            assert after == before, "a run that committed nothing changed something"
 
 
 # ------------------------------------------------------------------------------------------- regressions

@@ -20,7 +20,7 @@ import pytest
 from conftest import COARSE, coarse_scene, toml_document
 
 import fem_couette
-from fem_couette import cli, companion, io, sweep
+from fem_couette import cli, companion, folders, io, sweep
 from fem_couette.scene import SceneError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -301,7 +301,10 @@ def test_interrupted_sweep_keeps_finished_cases(reference, tmp_path, monkeypatch
     assert isinstance(err.value, KeyboardInterrupt)
     assert (err.value.stored, err.value.total) == (2, 5) and "2 of 5 cases" in str(err.value)
     assert _complete_cases(out) == sorted(r["key"] for r in ref_rows[:2])
-    assert sorted(p.name for p in out.iterdir()) == ["cases", "sweep.csv", "sweep.json", "sweep.xdmf"]
+    # nothing stray: the store's files and the marker of the output-folder rule (fem_couette.folders)
+    assert sorted(p.name for p in out.iterdir() if p.name != folders.MARKER) == ["cases", "sweep.csv", "sweep.json",
+                                                                                "sweep.xdmf"]
+    assert folders.read_marker(out)["files"] == ["cases/", "sweep.csv", "sweep.json", "sweep.xdmf"]
     table = json.loads((out / "sweep.json").read_text())
     assert not table["complete"] and [r["key"] for r in table["rows"]] == [r["key"] for r in ref_rows[:2]]
     assert [r["key"] for r in _csv_rows(out)] == [r["key"] for r in ref_rows[:2]]
@@ -580,5 +583,5 @@ def test_api_signatures():
 
     assert list(inspect.signature(sweep.parse_vary).parameters) == ["text", "scene"]
     parameters = inspect.signature(sweep.run).parameters
-    assert list(parameters) == ["scene", "vary", "out", "processes", "warm", "comm", "log"]
+    assert list(parameters) == ["scene", "vary", "out", "processes", "warm", "comm", "log", "force"]
     assert (parameters["processes"].default, parameters["warm"].default, parameters["log"].default) == (1, True, None)
