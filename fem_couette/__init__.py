@@ -1,7 +1,18 @@
-"""fem-couette: finite elements for dense granular flow in the split-bottom Couette cell (local mu(I))."""
+"""fem-couette: finite elements for dense granular flow in the split-bottom Couette cell (local mu(I)).
 
-from .scene import Scene, SceneError, load_scene
-from .errors import ConvergenceError
+``import fem_couette`` is cheap: the scene and the solver are loaded when first used (the command line
+installs its signal handlers before anything heavy is imported)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .errors import ConvergenceError
+    from .scene import Scene, SceneError, load_scene
+
+__version__ = "0.1.0"
+__all__ = ["ConvergenceError", "Scene", "SceneError", "load_scene", "solve"]
 
 
 def solve(scene, comm=None, log=None, initial=None, section=None):
@@ -13,5 +24,13 @@ def solve(scene, comm=None, log=None, initial=None, section=None):
     return steady.solve(scene, comm or MPI.COMM_WORLD, log=log, initial=initial, section=section)
 
 
-__all__ = ["ConvergenceError", "Scene", "SceneError", "load_scene", "solve"]
-__version__ = "0.1.0"
+def __getattr__(name: str):
+    if name in ("Scene", "SceneError", "load_scene"):
+        from . import scene
+
+        return getattr(scene, name)
+    if name == "ConvergenceError":
+        from .errors import ConvergenceError
+
+        return ConvergenceError
+    raise AttributeError(f"module 'fem_couette' has no attribute {name!r}")

@@ -27,7 +27,7 @@ from pathlib import Path
 
 from .errors import ConvergenceError, SolverOptionError
 from .folders import OUTPUTS, OutputFolder, OutputFolderError
-from .interrupts import handle_termination, signal_number
+from .interrupts import checkpoint, handle_termination, signal_number, under_mpiexec
 from .scene import SceneError, derived_numbers, load_scene
 
 EXIT_INTERNAL = 1  # a bug
@@ -55,6 +55,7 @@ class _Console:
     def __init__(self):
         self.rank = _environment_rank()
         self.closed = False
+        self.folder = None  # the output folder of the run, once open
 
     def say(self, message: str) -> None:
         if self.rank != 0 or self.closed:
@@ -185,14 +186,25 @@ def default_folder(command: str, scene, **settings) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     console = _Console()
-    handle_termination()
+    collective = under_mpiexec()
+    handle_termination(collective)
     try:
-        return _main(argv, console)
+        code = _main(argv, console)
+        if collective:  # a signal that came after the last checkpoint (interrupts.py)
+            from ._backend import MPI
+
+            checkpoint(MPI.COMM_WORLD)
+        return code
     except KeyboardInterrupt as err:
         signum = signal_number(err)
         stored = getattr(err, "stored", None) is not None  # a sweep's Interrupted says what it kept
-        detail = str(err).removeprefix("interrupted: ") if stored else (
-            "stopped before its result was complete; the output folder holds what it held before")
+        folder = console.folder
+        if stored:
+            detail = str(err).removeprefix("interrupted: ")
+        elif folder is not None and folder.committed:
+            detail = f"after its result was written, complete, to {folder.path}"
+        else:
+            detail = "stopped before its result was complete; the output folder holds what it held before"
         return console.error(f"error: {'interrupted' if signum == signal.SIGINT else 'terminated'}: {detail} "
                              f"({signal.Signals(signum).name})", 128 + signum)
     except (SceneError, SolverOptionError, OutputFolderError) as err:
@@ -240,8 +252,7 @@ def _main(argv, console: _Console) -> int:
         out = args.out if args.out is not None else default_folder(args.command, scene)
         OutputFolder(out, force=args.force, names=OUTPUTS[args.command]).check()
         _check_size(args, scene)
-    from ._backend import MPI
-
+    MPI = _heavy_imports()
     comm = MPI.COMM_WORLD
     if scene.solver.petsc_options:  # a misspelt option is refused by name before any work
         from .solver import check_petsc_options
@@ -255,6 +266,7 @@ def _main(argv, console: _Console) -> int:
         from .transient import spinup
 
         with OutputFolder(out, comm, force=args.force, names=OUTPUTS["spinup"]) as folder:
+            console.folder = folder
             result = spinup(scene, comm, out=folder, log=log)
         q = result.solution.qoi
         log(f"{scene.name}: {'steady' if result.steady else 'NOT steady'} at t = {result.history[-1]['t']:.4g} s "
@@ -270,6 +282,7 @@ def _main(argv, console: _Console) -> int:
     from .io import write_solution
 
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["solve"]) as folder:
+        console.folder = folder
         sol = solve(scene, comm, log=log)
         write_solution(sol, folder)
     q = sol.qoi
@@ -279,6 +292,21 @@ def _main(argv, console: _Console) -> int:
                 + f", torque {q['torque']['reaction']:.5g} N m; {sol.dofs} dofs, "
                 f"{sol.continuation.iterations} Newton iterations, {sol.timings.total:.1f} s -> {folder.path}")
     return 0
+
+
+def _heavy_imports():
+    """DOLFINx, PETSc, SciPy and Gmsh, imported with Ctrl-C and SIGTERM held until they are loaded (at most a
+    second or two): an interrupt inside the import of an extension module can leave it half-initialised, and
+    VTK's did segfault at exit (2 of 40 random signals into a solve, when the picture was drawn by pyvista).
+    Returns mpi4py's MPI."""
+    from .interrupts import interrupt_deferred
+
+    with interrupt_deferred():
+        import gmsh  # noqa: F401
+
+        from . import steady  # noqa: F401
+        from ._backend import MPI
+    return MPI
 
 
 def _check_size(args, scene, what: str = "this run") -> None:
@@ -294,10 +322,11 @@ def _reproduce(args, console: _Console, log) -> int:
         raise SceneError(f"--processes {args.processes}: must be at least 1")
     out = args.out if args.out is not None else Path("runs") / ("reproduce_quick" if args.quick else "reproduce")
     OutputFolder(out, force=args.force, names=OUTPUTS["reproduce"]).check()
+    MPI = _heavy_imports()
     from . import reproduce
-    from ._backend import MPI
 
     with OutputFolder(out, MPI.COMM_WORLD, force=args.force, names=OUTPUTS["reproduce"]) as folder:
+        console.folder = folder
         results = reproduce.run(folder, quick=args.quick, processes=args.processes, log=log)
     t = results["transition"]["0.16"]
     fine = t[max(k for k in t if k.startswith("L"))]
@@ -328,6 +357,7 @@ def _converge(args, scene, comm, console: _Console, log) -> int:
     out = args.out if args.out is not None else default_folder("converge", scene, degrees=degrees, levels=args.levels,
                                      regularisation=regularisations, adaptive=args.adaptive)
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["converge"]) as folder:
+        console.folder = folder
         study = convergence.run(scene, degrees, args.levels, regularisations, comm, log=log,
                                 adaptive_steps=args.adaptive)
         convergence.write(study, folder, comm)
@@ -361,6 +391,7 @@ def _sweep(args, scene, comm, console: _Console, log) -> int:
         _check_size(args, case.scene, f"sweep case {case.index}")
     out = args.out if args.out is not None else default_folder("sweep", scene, vary=vary)
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["sweep"]) as folder:
+        console.folder = folder
         rows = sweep.run(scene, vary, folder, processes=args.processes, warm=not args.cold, comm=comm, log=log)
     failed = [row for row in rows if not row["converged"]]
     iterations = sum(row["newton_iterations"] or 0 for row in rows)
@@ -376,8 +407,8 @@ def _sweep(args, scene, comm, console: _Console, log) -> int:
 
 
 def _coulomb(args, scene, console: _Console, log) -> int:
+    MPI = _heavy_imports()
     from . import companion, sweep
-    from ._backend import MPI
 
     comm = MPI.COMM_WORLD
     heights = sweep.parse_values(args.heights, f"--heights {args.heights}")
@@ -385,6 +416,7 @@ def _coulomb(args, scene, console: _Console, log) -> int:
         raise SceneError(f"--heights {args.heights}: H/R_s must be positive")
     out = args.out if args.out is not None else default_folder("coulomb", scene, heights=heights)
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["coulomb"]) as folder:
+        console.folder = folder
         study = companion.coulomb_study(scene, heights, folder, comm, log=log)
     low_high = study["coexistence"]
     switch = study["switch_height"]

@@ -15,7 +15,6 @@ from ._backend import MPI
 from .scene import Scene, SceneError, _fmt
 from .sweep import _duration
 
-
 UNITS_COULOMB = ("lengths in R_s; surface_pressure in phi rho_s g R_s; torques in 2 pi mu_s phi rho_s g R_s^4; "
                  "*_torque_ratio = T / (2 pi mu_s P_bottom R_s^3), the FEM's torque_normalised")
 

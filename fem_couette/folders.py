@@ -42,9 +42,7 @@ import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-import numpy as np
-
-from .interrupts import interrupt_deferred
+from .interrupts import checkpoint, interrupt_deferred
 
 MARKER = ".fem-couette.json"
 STAGE_PREFIX = ".fem-couette-stage-"
@@ -77,6 +75,8 @@ class FolderBusy(OutputFolderError):
 
 
 def _json_default(value):
+    import numpy as np  # only here: the command line imports this module before anything heavy
+
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, Path):
@@ -215,6 +215,11 @@ def _looks_like_output(folder: Path) -> bool:
     allowed = {".json", ".h5", ".xdmf", ".png", ".pdf", ".csv", ".npz", ".md"}
     return folder.is_dir() and not folder.is_symlink() and all(
         p.suffix in allowed or p.is_dir() for p in folder.rglob("*"))
+
+
+def _leftover(name: str) -> bool:
+    """A name that only fem-couette's staging folders and temporaries have."""
+    return name.startswith(STAGE_PREFIX) or name.startswith(".") and TMP_TAG in name
 
 
 def remove_leftovers(folder: Path) -> list[str]:
@@ -356,7 +361,8 @@ class OutputFolder:
                                     "--force writes beside the files there)")
         if path.is_dir():
             marker = read_marker(path)
-            entries = [e for e in os.listdir(path) if e != MARKER]
+            # a run killed before its first commit leaves only its staging folder (no marker yet): not foreign
+            entries = [e for e in os.listdir(path) if e != MARKER and not _leftover(e)]
             if marker is None and entries and not self.force:
                 raise OutputFolderError(
                     f"--out {path}: refused, the folder holds files that fem-couette did not write ({entries[0]}"
@@ -477,6 +483,8 @@ class OutputFolder:
     def stage(self, collective: bool = True) -> Path:
         """A fresh staging folder inside this folder, the same path on every rank (collective unless
         ``collective=False``: then made by the caller's rank alone)."""
+        if collective:
+            checkpoint(self.comm)  # under mpiexec a recorded Ctrl-C is raised here, on every rank
         def make():
             stage = new_stage(self.path)
             self.stages.append(stage)
@@ -499,6 +507,7 @@ class OutputFolder:
             self.stages.remove(stage)
             self.committed = True
         if collective:
+            checkpoint(self.comm)
             self._collective(move)
         elif self._rank() == 0:
             move()
@@ -510,14 +519,6 @@ class OutputFolder:
             self.files.add(relative)
             _write_marker(self.path, self.files)
         self.committed = True
-
-    def write_file(self, relative: str, data: str | bytes) -> None:
-        """One file replaced atomically (rank 0), e.g. a table that grows while a sweep runs."""
-        if self._rank() == 0:
-            if (self.path / relative).exists() and not self.owns(relative):
-                raise OutputFolderError(f"{self.path / relative} exists and was not written by fem-couette")
-            self.adopt(relative)
-            write_atomic(self.path / relative, data)
 
 
 @contextlib.contextmanager

@@ -4,6 +4,13 @@ A run ends on SIGINT (Ctrl-C) with KeyboardInterrupt and on SIGTERM with :class:
 KeyboardInterrupt too, so that every clean-up path (a staging folder removed, a sweep's workers stopped, a
 Newton solve stopped at its next convergence test) is the same for both; the command line turns them into
 exit codes 130 and 143.
+
+Under MPI an exception raised wherever the signal happens to land would leave the ranks at different places,
+one unwinding while another waits in a collective for ever (seen: mpiexec -n 2 hung at 100 % CPU after one
+Ctrl-C, rank 0 in a JIT broadcast, rank 1 in the output folder's barrier). mpiexec (Hydra) passes SIGINT and
+SIGTERM on to every rank; with ``handle_signals(collective=True)`` a signal is only recorded, and
+:func:`checkpoint` raises it on every rank at once, at points that all ranks pass together: every Newton
+convergence test, each staging and commit of an output folder, and between the cases of a sweep.
 """
 
 from __future__ import annotations
@@ -21,15 +28,61 @@ class Terminated(KeyboardInterrupt):
     signum = signal.SIGTERM
 
 
+_pending: list[int] = []  # signals recorded in collective mode, not yet raised
+_collective = False
+
+
 def _raise_terminated(signum, frame):
     raise Terminated()
 
 
-def handle_termination() -> None:
-    """SIGTERM raises :class:`Terminated` (main thread; a SIGTERM that is ignored stays ignored)."""
-    if threading.current_thread() is threading.main_thread() and \
-            signal.getsignal(signal.SIGTERM) is not signal.SIG_IGN:
-        signal.signal(signal.SIGTERM, _raise_terminated)
+def _record(signum, frame):
+    _pending.append(signum)
+
+
+def handle_termination(collective: bool = False) -> None:
+    """SIGTERM raises :class:`Terminated` (main thread; a SIGTERM that is ignored stays ignored). With
+    ``collective`` (a run under mpiexec), SIGINT and SIGTERM are only recorded, for :func:`checkpoint`."""
+    global _collective
+    if threading.current_thread() is not threading.main_thread():
+        return
+    _collective = collective
+    for s in HELD if collective else (signal.SIGTERM,):
+        if signal.getsignal(s) is not signal.SIG_IGN:
+            signal.signal(s, _record if collective else _raise_terminated)
+
+
+def under_mpiexec() -> bool:
+    """Whether this process is one of several MPI ranks, read from the launcher's environment (MPICH/Hydra,
+    Open MPI, PMIx) so that it is known before MPI is imported."""
+    import os
+
+    return any(os.environ.get(name, "1").isdigit() and int(os.environ[name]) > 1
+               for name in ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "PMIX_SIZE") if name in os.environ)
+
+
+def _raise(signum: int) -> None:
+    raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
+def pending() -> bool:
+    """Whether a signal was recorded and not yet raised (collective mode)."""
+    return bool(_pending)
+
+
+def checkpoint(comm=None) -> None:
+    """Raise a recorded signal, on every rank of ``comm`` at once (collective: call it where all ranks do).
+    Nothing to do outside collective mode: there the handlers raise by themselves."""
+    if not _collective:
+        return
+    signum = max(_pending, default=0)
+    if comm is not None and comm.size > 1:
+        from mpi4py import MPI
+
+        signum = comm.allreduce(signum, op=MPI.MAX)
+    if signum:
+        _pending.clear()
+        _raise(signum)
 
 
 def signal_number(err: KeyboardInterrupt) -> int:

@@ -18,7 +18,6 @@ from .rheology import MuI
 from .scene import derived_numbers
 from .weakform import radius, strain_rate_squared
 
-
 INERTIAL_NUMBER_CAP = 100.0
 
 

@@ -1,51 +1,73 @@
-"""Pictures of a solution: the Omega field of the radial section (pyvista, off-screen)."""
+"""Pictures of a solution and of studies (matplotlib, Agg): the Omega field of the radial section, the
+convergence of the quantities of interest, the adapted meshes."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
+MAX_ASPECT = 3.0  # picture height / width of the section, beyond which a tall section is drawn narrower
+WIDTH_INCHES, DPI = 7.0, 160  # 1120 pixels wide
 
-MAX_ASPECT = 3.0  # picture height / width, beyond which a section is drawn smaller
+
+def _pyplot():
+    """matplotlib's pyplot on the Agg backend (no screen), imported with signals held: an interrupt inside the
+    import of an extension module can leave it half-initialised (a segfault at exit, seen with VTK)."""
+    from .interrupts import interrupt_deferred
+
+    with interrupt_deferred():
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    return plt
 
 
 def omega_map(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, path: Path, contours=None) -> Path:
-    """PNG of Omega / Omega_0 on the (r/R_s, z/R_s) section, with the band contour(s) drawn in white."""
-    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")  # no X server needed
-    import pyvista as pv
+    """PNG of Omega / Omega_0 on the (r/R_s, z/R_s) section, with the band contour(s) in white: the lines where
+    Omega is the mean of the neighbouring rigid rotations (analysis.band_contours). The disc (0 <= r <= R_s)
+    is marked under the section. At most 1120 x 3400 pixels, whatever the scene."""
+    plt = _pyplot()
+    from matplotlib.ticker import MaxNLocator
 
     Rs = scene.geometry.disc_radius
     omega0 = scene.drive.disc_angular_velocity
-    rr, zz = np.meshgrid(r / Rs, z / Rs)
-    section = pv.StructuredGrid(rr, zz, np.zeros_like(rr))
-    section.point_data["Omega/Omega_0"] = (field / omega0).ravel(order="F")
-    # a tall section is drawn smaller rather than in a taller picture: at most 1200 x 3800 pixels
-    aspect = min(max(0.35, z[-1] / r[-1]), MAX_ASPECT)
-    plotter = pv.Plotter(off_screen=True, window_size=(1200, int(1200 * aspect) + 200))
-    plotter.add_mesh(section, scalars="Omega/Omega_0", cmap="viridis", clim=(0, 1), lighting=False,
-                     scalar_bar_args={"title": "Omega / Omega_0", "vertical": False})
-    for line in contours or []:
+    x, y = r / Rs, z / Rs
+    aspect = min(max(y[-1] / x[-1], 0.2), MAX_ASPECT)
+    fig, ax = plt.subplots(figsize=(WIDTH_INCHES, 0.9 * WIDTH_INCHES * aspect + 1.4), layout="constrained")
+    dx, dy = (x[1] - x[0]) / 2, (y[1] - y[0]) / 2  # the samples are cell centres of the image: a uniform grid
+    image = ax.imshow(field / omega0, origin="lower", extent=(x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy),
+                      interpolation="bilinear", cmap="viridis", vmin=0.0, vmax=1.0)
+    for k, line in enumerate(contours or []):
         if len(line["r/R_s"]) > 1:
-            pts = np.column_stack([line["r/R_s"], line["z/R_s"], np.full(len(line["r/R_s"]), 1e-3)])
-            plotter.add_mesh(pv.lines_from_points(pts), color="white", line_width=3)
-    plotter.add_text(f"{scene.name}: H/R_s = {scene.geometry.fill_height / Rs:.3f}, "
-                     f"Omega_0 = {omega0:g} rad/s", font_size=10)
-    plotter.show_bounds(xtitle="r / R_s", ytitle="z / R_s", location="outer", font_size=10, fmt="%.2f")  # %.1f mislabelled 0.375 as 0.4
-    plotter.view_xy()
-    plotter.screenshot(str(path))
-    plotter.close()
+            ax.plot(line["r/R_s"], line["z/R_s"], color="white", lw=2.0,
+                    label="band: Omega at the mean of the rigid zones" if k == 0 else None)
+    ax.plot([0, 1], [0, 0], color="tab:red", lw=6, solid_capstyle="butt", clip_on=False,
+            label=f"disc, Omega_0 = {omega0:g} rad/s")
+    ax.set_xlim(x[0], x[-1])
+    ax.set_ylim(y[0], y[-1])
+    ax.set_aspect("equal" if y[-1] / x[-1] <= MAX_ASPECT else "auto")
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
+    ax.set_xlabel("r / R_s", fontsize=12)
+    ax.set_ylabel("z / R_s", fontsize=12)
+    ax.tick_params(labelsize=11)
+    ax.set_title(f"{scene.name}: H/R_s = {scene.geometry.fill_height / Rs:.3f}", fontsize=12)
+    ax.legend(loc="upper right", fontsize=9, framealpha=0.85)
+    bar = fig.colorbar(image, ax=ax, orientation="horizontal", fraction=0.08, pad=0.02, aspect=40)
+    bar.set_label("Omega / Omega_0", fontsize=12)
+    bar.set_ticks([0, 0.25, 0.5, 0.75, 1.0])
+    bar.ax.tick_params(labelsize=11)
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})  # zlib level 6 took 0.23 s, 1 takes 0.03 s
+    plt.close(fig)
     return path
 
 
 def convergence_plot(study, path: Path) -> Path:
     """Error of each quantity of interest against dofs, one line per degree, with the fitted log-log slope
     (error ~ dofs^-s, i.e. h^(2s) in 2D)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     from .convergence import QUANTITIES
 
@@ -77,10 +99,7 @@ def convergence_plot(study, path: Path) -> Path:
 
 def adapted_meshes(sections, path, scene=None, comm=None):
     """The meshes of an adaptive loop side by side (r/R_s, z/R_s); in parallel, every rank's cells."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     from matplotlib.collections import PolyCollection
 
     from ._backend import dolfinx

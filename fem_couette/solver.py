@@ -19,7 +19,7 @@ import numpy as np
 
 from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
 from .errors import ConvergenceError, SolverOptionError
-from .interrupts import interrupt_deferred
+from .interrupts import checkpoint, interrupt_deferred, pending
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _prefix_counter = itertools.count()
@@ -282,6 +282,7 @@ class Newton:
                 reason = self.snes.getConvergedReason()
             except PETSc.Error as err:  # a diverged linear solve can surface as an exception
                 reason = PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE if err.ierr else -1
+        checkpoint(self.u.function_space.mesh.comm)  # under mpiexec: raised here, on every rank together
         history, _ = self.snes.getConvergenceHistory()
         residuals = [float(v) for v in history]
         finite = np.all(np.isfinite(self.u.x.array)) and all(math.isfinite(v) for v in residuals)
@@ -300,7 +301,7 @@ class Newton:
     def _interrupt_requested(self) -> bool:
         """Ctrl-C during this solve, on any rank (all ranks must stop at the same iteration)."""
         comm = self.u.function_space.mesh.comm
-        local = bool(self._interrupts)
+        local = bool(self._interrupts) or pending()
         return comm.allreduce(local, op=MPI.LOR) if comm.size > 1 else local
 
     def roundoff_floor(self) -> float:

@@ -61,7 +61,7 @@ import numpy as np
 
 from . import folders
 from ._backend import MPI
-from .interrupts import handle_termination, interrupt_deferred, signal_number
+from .interrupts import checkpoint, handle_termination, interrupt_deferred, signal_number
 from .scene import Scene, SceneError, _fmt, replace
 
 UNITS = {"R_s": ("geometry", "disc_radius"), "d": ("material", "grain_diameter")}
@@ -459,6 +459,7 @@ def _chain(cases: list[Case], out: Path, comm, report) -> list[dict]:
             row = _row(case, record, keep)
             rows.append(row)
             report(row, solved)
+        checkpoint(comm)  # under mpiexec: a Ctrl-C between cases, on every rank together
         found[case.index] = (key, bool(record["converged"]))
         if needed[case.index] and sol is not None and sol.converged:
             fields[case.index] = sol.omega

@@ -270,7 +270,11 @@ def _signal_at(command: list[str], cwd: Path, signum: int, delay: float) -> tupl
     process = subprocess.Popen(command, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(delay)
     process.send_signal(signum)
-    stdout, stderr = process.communicate(timeout=300)
+    try:
+        stdout, stderr = process.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        pytest.fail(f"{command[:6]} hung after signal {signum} at {delay:.2f} s")
     return process.returncode, stdout, stderr
 
 
@@ -410,6 +414,12 @@ def test_leftovers_of_killed_runs_are_removed(tmp_path):
                                                             "notes.txt", "omega.png", "results.json",
                                                             "solution.h5", "solution.xdmf"])
     _complete(out)
+    # a run killed before its first commit in a folder it created leaves a staging folder and no marker yet
+    fresh = tmp_path / "fresh"
+    (fresh / f"{folders.STAGE_PREFIX}999999-0123abcd").mkdir(parents=True)
+    done = _run("solve", scene, "--out", fresh, "--quiet", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    _complete(fresh)
 
 
 # ------------------------------------------------------------------------------ 7. one run per folder
@@ -476,6 +486,26 @@ def test_errors_print_once_under_mpiexec(tmp_path, case):
     done = _run("solve", scene, "--quiet", *args, cwd=tmp_path, mpi=2)
     assert done.returncode == (3 if case == "no-convergence" else 2), done.stderr
     _one_line(done.stderr)
+
+
+@pytest.mark.skipif(not MPIEXEC.exists(), reason="the venv has no mpiexec (the mpich wheel provides it)")
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_under_mpiexec_stops_every_rank_together(tmp_path, signum):
+    """mpiexec passes a signal on to every rank, each at its own point of the run; raised there, one rank
+    unwound while the other waited in a collective for ever (a hang at 100 % CPU). Now it is raised at the
+    next point that all ranks pass together: one line (mpiexec's own notice goes to stdout), exit 130/143,
+    within the timeout, and nothing written."""
+    scene = _scene(tmp_path, SLOW)
+    out = tmp_path / "out"
+    delay = random.Random(f"mpi{signum}").uniform(2.0, 5.0)
+    code, _, stderr = _signal_at(_command("solve", scene, "--out", out, "--quiet", mpi=2), tmp_path, signum, delay)
+    if code == 0:
+        assert stderr == ""
+        _complete(out)
+        return
+    assert code == 128 + signum, stderr
+    _one_line(stderr, signal.Signals(signum).name)
+    assert not out.exists()
 
 
 # ------------------------------------------------------------------------------ 10. size of a run
