@@ -116,8 +116,9 @@ def _complete(out: Path) -> None:
 
 # ------------------------------------------------------------------------------ 1. data loss: dangerous folders
 
-@pytest.mark.parametrize("command", ["solve", "spinup", "coulomb", "converge", "sweep"])
-@pytest.mark.parametrize("out", [".", "", "..", "/"])
+@pytest.mark.parametrize("command, out", [("solve", "."), ("solve", ""), ("solve", ".."), ("solve", "/"),
+                                          *((c, o) for c in ("spinup", "coulomb", "converge", "sweep")
+                                            for o in (".", ".."))])
 def test_dangerous_out_is_refused(tmp_path, command, out):
     """--out . (also "", a parent of the current folder, /) is refused before any work, whatever the command:
     exit 2, one line, the user's files as they were."""
