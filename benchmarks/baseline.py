@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import fem_couette
-from fem_couette.io import write_json
+from fem_couette.output.files import write_json, write_solution
 
 HERE = Path(__file__).resolve().parent
 SCENES = HERE.parent / "demos" / "scenes"
@@ -26,7 +26,7 @@ def run(scene) -> dict:
     t0 = time.perf_counter()
     sol = fem_couette.solve(scene)
     with tempfile.TemporaryDirectory() as tmp:
-        sol.write(Path(tmp) / "out")
+        write_solution(sol, Path(tmp) / "out")
     wall = time.perf_counter() - t0
     q = sol.qoi
     t = vars(sol.timings)

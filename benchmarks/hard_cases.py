@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 import fem_couette
-from fem_couette.io import write_json
-from fem_couette.studies import write_table
+from fem_couette.output.files import write_json
+from fem_couette.studies.cases import write_table
 
 HERE = Path(__file__).resolve().parent
 R_S = 0.09
@@ -66,8 +66,8 @@ def main() -> None:
     """Resumable: each finished case is written at once; a rerun skips the cases already in the table."""
     import json
 
-    from fem_couette.studies import run_case
-    from fem_couette.scene import replace
+    from fem_couette.studies.cases import run_case
+    from fem_couette.model.scene import replace
 
     quick = "--quick" in sys.argv
     base = fem_couette.load_scene(HERE.parent / "demos/scenes/paper_transition.toml")

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 import fem_couette
-from fem_couette.convergence import QUANTITIES, refined
-from fem_couette.io import write_json
-from fem_couette.scene import replace
+from fem_couette.studies.convergence import QUANTITIES, refined
+from fem_couette.output.files import write_json
+from fem_couette.model.scene import replace
 
 HERE = Path(__file__).resolve().parent
 LEVELS = (-1.75, -1.5, -1.25, -1.0, -0.75, -0.5)

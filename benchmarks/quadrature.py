@@ -6,7 +6,7 @@
 from pathlib import Path
 
 import fem_couette
-from fem_couette.io import write_json
+from fem_couette.output.files import write_json
 
 HERE = Path(__file__).resolve().parent
 

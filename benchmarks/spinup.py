@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 import fem_couette
-from fem_couette.io import write_json
-from fem_couette.transient import spinup
+from fem_couette.output.files import write_json
+from fem_couette.solvers.transient import spinup
 
 HERE = Path(__file__).resolve().parent
 

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 import fem_couette
-from fem_couette.adapt import adaptive
-from fem_couette.convergence import refined, richardson
-from fem_couette.io import write_json
-from fem_couette.scene import replace
+from fem_couette.studies.adaptive import adaptive
+from fem_couette.studies.convergence import refined, richardson
+from fem_couette.output.files import write_json, write_solution
+from fem_couette.model.scene import replace
 
 HERE = Path(__file__).resolve().parent
 QUICK = "--quick" in sys.argv
@@ -95,7 +95,7 @@ def scene_rows(name):
     t0 = time.perf_counter()
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
-        graded[-1].write(Path(tmp) / "out")
+        write_solution(graded[-1], Path(tmp) / "out")
     rows[reference_levels - 1]["timings"]["output"] = time.perf_counter() - t0
     del best
     start = replace(scene, **{"mesh.kind": "uniform", "mesh.cells": [36, 24]})

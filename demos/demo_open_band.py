@@ -35,4 +35,4 @@ if MPI.COMM_WORLD.rank == 0:
           f"{sol.continuation.iterations} Newton iterations")
 
 # Fields for ParaView (solution.xdmf), the numbers (results.json) and a picture (omega.png).
-sol.write("runs/demo_open_band")
+fem_couette.write(sol, "runs/demo_open_band")

@@ -38,4 +38,4 @@ for guide in ("expected", "computed"):
               f"(z/H = {upper['z/R_s'][-1] * Rs / H:.6f})")
 
 # Fields for ParaView (solution.xdmf), the numbers (results.json) and a picture (omega.png): the guided solve.
-sol.write("runs/demo_two_bands")
+fem_couette.write(sol, "runs/demo_two_bands")

@@ -1,3 +1,3 @@
-from .entry import run
+from fem_couette.entry import run
 
 run()

@@ -22,6 +22,7 @@ petsc4py.init(["fem-couette", "-no_signal_handler"])
 
 import dolfinx  # noqa: E402
 import dolfinx.fem.petsc  # noqa: E402,F401
+import dolfinx.io.gmsh  # noqa: E402,F401 - Gmsh itself is imported only when a mesh is made
 import ufl  # noqa: E402
 from mpi4py import MPI  # noqa: E402
 from petsc4py import PETSc  # noqa: E402

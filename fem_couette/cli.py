@@ -25,10 +25,10 @@ import signal
 import sys
 from pathlib import Path
 
-from .errors import ConvergenceError, SolverOptionError
-from .folders import OUTPUTS, OutputFolder, OutputFolderError
-from .interrupts import checkpoint, handle_termination, signal_number, under_mpiexec
-from .scene import SceneError, derived_numbers, load_scene
+from fem_couette.errors import ConvergenceError, SolverOptionError
+from fem_couette.interrupts import checkpoint, handle_termination, signal_number, under_mpiexec
+from fem_couette.model.scene import SceneError, derived_numbers, load_scene
+from fem_couette.output.folders import OUTPUTS, OutputFolder, OutputFolderError
 
 EXIT_INTERNAL = 1  # a bug
 EXIT_INPUT = 2  # a bad scene, key, value, option or file; a refused or busy output folder
@@ -191,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         code = _main(argv, console)
         if collective:  # a signal that came after the last checkpoint (interrupts.py)
-            from ._backend import MPI
+            from fem_couette._backend import MPI
 
             checkpoint(MPI.COMM_WORLD)
         return code
@@ -255,7 +255,7 @@ def _main(argv, console: _Console) -> int:
     MPI = _heavy_imports()
     comm = MPI.COMM_WORLD
     if scene.solver.petsc_options:  # a misspelt option is refused by name before any work
-        from .solver import check_petsc_options
+        from fem_couette.solvers.newton import check_petsc_options
 
         check_petsc_options(scene.solver.petsc_options)
     if args.command == "sweep":
@@ -263,11 +263,11 @@ def _main(argv, console: _Console) -> int:
     if args.command == "converge":
         return _converge(args, scene, comm, console, log)
     if args.command == "spinup":
-        from .transient import spinup
+        from fem_couette.studies import spinup
 
         with OutputFolder(out, comm, force=args.force, names=OUTPUTS["spinup"]) as folder:
             console.folder = folder
-            result = spinup(scene, comm, out=folder, log=log)
+            result = spinup.run(scene, folder, comm, log=log)
         q = result.solution.qoi
         log(f"{scene.name}: {'steady' if result.steady else 'NOT steady'} at t = {result.history[-1]['t']:.4g} s "
             f"after {result.accepted} steps ({result.rejected} rejected), {result.newton_iterations} Newton "
@@ -278,8 +278,8 @@ def _main(argv, console: _Console) -> int:
                 f"{scene.spinup.end_time:g} s, spinup.max_steps {scene.spinup.max_steps}): the last state is in "
                 f"{folder.path} with converged: false; raise spinup.end_time or spinup.max_steps")
         return 0
-    from . import solve
-    from .io import write_solution
+    from fem_couette.output.files import write_solution
+    from fem_couette.solvers.steady import solve
 
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["solve"]) as folder:
         console.folder = folder
@@ -299,18 +299,18 @@ def _heavy_imports():
     second or two): an interrupt inside the import of an extension module can leave it half-initialised, and
     VTK's did segfault at exit (2 of 40 random signals into a solve, when the picture was drawn by pyvista).
     Returns mpi4py's MPI."""
-    from .interrupts import interrupt_deferred
+    from fem_couette.interrupts import interrupt_deferred
 
     with interrupt_deferred():
         import gmsh  # noqa: F401
 
-        from . import steady  # noqa: F401
-        from ._backend import MPI
+        from fem_couette._backend import MPI
+        from fem_couette.solvers import steady  # noqa: F401
     return MPI
 
 
 def _check_size(args, scene, what: str = "this run") -> None:
-    from .sizing import refusal
+    from fem_couette.discretisation.sizing import refusal
 
     reason = None if args.force else refusal(scene, what)
     if reason:
@@ -323,7 +323,7 @@ def _reproduce(args, console: _Console, log) -> int:
     out = args.out if args.out is not None else Path("runs") / ("reproduce_quick" if args.quick else "reproduce")
     OutputFolder(out, force=args.force, names=OUTPUTS["reproduce"]).check()
     MPI = _heavy_imports()
-    from . import reproduce
+    from fem_couette.studies import reproduce
 
     with OutputFolder(out, MPI.COMM_WORLD, force=args.force, names=OUTPUTS["reproduce"]) as folder:
         console.folder = folder
@@ -336,7 +336,7 @@ def _reproduce(args, console: _Console, log) -> int:
 
 
 def _converge(args, scene, comm, console: _Console, log) -> int:
-    from . import convergence
+    from fem_couette.studies import convergence
 
     try:
         degrees = tuple(int(d) for d in args.degrees.split(","))
@@ -350,7 +350,7 @@ def _converge(args, scene, comm, console: _Console, log) -> int:
         raise SceneError(f"--regularisation {args.regularisation!r}: sizes must be positive")
     if not 0 <= args.adaptive <= 20:
         raise SceneError(f"--adaptive {args.adaptive}: 0 to 20 refinement steps")
-    from .scene import replace
+    from fem_couette.model.scene import replace
 
     finest = convergence.refined(replace(scene, **{"solver.degree": max(degrees)}), args.levels - 1)
     _check_size(args, finest, f"the finest solve (P{max(degrees)}, level {args.levels - 1})")
@@ -383,7 +383,7 @@ def convergence_summary(study, degree: int) -> list[str]:
 
 
 def _sweep(args, scene, comm, console: _Console, log) -> int:
-    from . import sweep
+    from fem_couette.studies import sweep
 
     vary = [sweep.parse_vary(text, scene) for text in args.vary]
     cases = sweep.plan(scene, vary, not args.cold, args.processes)  # every case valid, before any work
@@ -408,7 +408,8 @@ def _sweep(args, scene, comm, console: _Console, log) -> int:
 
 def _coulomb(args, scene, console: _Console, log) -> int:
     MPI = _heavy_imports()
-    from . import companion, sweep
+    from fem_couette.studies import coulomb_limit as companion
+    from fem_couette.studies import sweep
 
     comm = MPI.COMM_WORLD
     heights = sweep.parse_values(args.heights, f"--heights {args.heights}")

@@ -8,11 +8,11 @@ import sys
 
 
 def run() -> None:
-    from .interrupts import handle_termination, signal_number, under_mpiexec
+    from fem_couette.interrupts import handle_termination, signal_number, under_mpiexec
 
     handle_termination(collective=under_mpiexec())
     try:
-        from .cli import run as cli_run
+        from fem_couette.cli import run as cli_run
     except KeyboardInterrupt as err:
         signum = signal_number(err)
         print(f"fem-couette: error: {'interrupted' if signum == signal.SIGINT else 'terminated'}: while starting, "

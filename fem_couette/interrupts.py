@@ -15,6 +15,7 @@ convergence test, each staging and commit of an output folder, and between the c
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from contextlib import contextmanager
@@ -55,8 +56,6 @@ def handle_termination(collective: bool = False) -> None:
 def under_mpiexec() -> bool:
     """Whether this process is one of several MPI ranks, read from the launcher's environment (MPICH/Hydra,
     Open MPI, PMIx) so that it is known before MPI is imported."""
-    import os
-
     return any(os.environ.get(name, "1").isdigit() and int(os.environ[name]) > 1
                for name in ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "PMIX_SIZE") if name in os.environ)
 
@@ -77,9 +76,7 @@ def checkpoint(comm=None) -> None:
         return
     signum = max(_pending, default=0)
     if comm is not None and comm.size > 1:
-        from mpi4py import MPI
-
-        signum = comm.allreduce(signum, op=MPI.MAX)
+        signum = max(comm.allgather(signum))
     if signum:
         _pending.clear()
         _raise(signum)

@@ -6,9 +6,9 @@ from conftest import coarse_scene
 
 import fem_couette
 from fem_couette._backend import MPI, dolfinx
-from fem_couette.adapt import adaptive, doerfler, indicator, total
-from fem_couette.mesh import BOUNDARIES, SectionMesh, tag_boundaries
-from fem_couette.transfer import transfer
+from fem_couette.studies.adaptive import adaptive, doerfler, indicator, total
+from fem_couette.discretisation.mesh import BOUNDARIES, SectionMesh, tag_boundaries
+from fem_couette.discretisation.transfer import transfer
 
 
 def _section(n_r, n_z, length=1.0, height=1.0):
@@ -82,10 +82,10 @@ def test_adaptive_loop_reduces_the_estimate_and_refines_the_band():
 
 def test_warm_start_and_primal_dual_reach_the_cold_primal_solution():
     scene = coarse_scene(**{"physics.centripetal_pressure": True})
-    cold = fem_couette.solve(fem_couette.scene.replace(scene, **{"solver.newton": "primal",
+    cold = fem_couette.solve(fem_couette.model.scene.replace(scene, **{"solver.newton": "primal",
                                                                  "solver.continuation_factor": 0.1}))
     dual = fem_couette.solve(scene)
-    neighbour = fem_couette.solve(fem_couette.scene.replace(
+    neighbour = fem_couette.solve(fem_couette.model.scene.replace(
         scene, **{"geometry.fill_height": 0.98 * scene.geometry.fill_height}))
     warm = fem_couette.solve(scene, initial=neighbour.omega)
     for sol in (dual, warm):
@@ -99,7 +99,7 @@ def test_warm_start_and_primal_dual_reach_the_cold_primal_solution():
 def test_sampler_finds_points_on_a_boundary_a_few_ulps_outside_the_mesh():
     """Bisection leaves vertices a few ulps inside z = H; points sampled at z = H exactly must still be found
     (they were not with unpadded bounding boxes: the centripetal pressure became NaN on adapted meshes)."""
-    from fem_couette.sampling import PointSampler
+    from fem_couette.discretisation.sampling import PointSampler
 
     section = _section(9, 5, 1.5, 0.0525)
     x = section.mesh.geometry.x

@@ -14,11 +14,11 @@ import math
 import numpy as np
 import pytest
 
-from fem_couette import weakform
+from fem_couette.model import forms as weakform
 from fem_couette._backend import MPI, PETSc, dolfinx, ufl
-from fem_couette.rheology import MuI
-from fem_couette.sampling import evaluate
-from fem_couette.solver import Newton, continuation
+from fem_couette.model.rheology import MuI
+from fem_couette.discretisation.sampling import evaluate
+from fem_couette.solvers.newton import Newton, continuation
 
 LAW = MuI(mu_s=0.38186, mu_2=0.64346, I_0=0.279, grain_diameter=0.5e-3, grain_density=2450.0)
 R_I, MU_I, PRESSURE, HEIGHT = 0.05, 0.5, 1000.0, 0.005

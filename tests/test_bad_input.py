@@ -268,13 +268,13 @@ def test_newton_failure(capsys, tmp_path, previous):
 
 def test_failed_write_keeps_previous_result(capsys, tiny, previous, monkeypatch):
     """A solve that converges but fails while writing (disk full) leaves DIR as it was and cleans up."""
-    import fem_couette.io
+    import fem_couette.output.files
 
     def disk_full(path, data):
         path.write_text("{ half")
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
-    monkeypatch.setattr(fem_couette.io, "write_json", disk_full)
+    monkeypatch.setattr(fem_couette.output.files, "write_json", disk_full)
     code, _, err = _solve(capsys, tiny, previous.dir)
     assert code == 2
     _check_one_line_error(err, os.strerror(errno.ENOSPC), "results.json")

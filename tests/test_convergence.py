@@ -7,7 +7,7 @@ import pytest
 
 from fem_couette import cli
 from fem_couette._backend import MPI, dolfinx
-from fem_couette.convergence import field_errors, parse_range, richardson
+from fem_couette.studies.convergence import field_errors, parse_range, richardson
 
 
 @pytest.mark.parametrize("order", [1.0, 2.0, 3.0])

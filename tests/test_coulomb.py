@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from fem_couette import coulomb as cb
+from fem_couette.analysis import coulomb as cb
 
 BAND = {"open": cb.open_band, "closed": cb.closed_band}
 

@@ -6,7 +6,7 @@ Every case starts from rest (Omega = 0 inside): the continuation, not the start,
 import pytest
 from conftest import coarse_scene
 
-from fem_couette.studies import run_case
+from fem_couette.studies.cases import run_case
 
 R_S = 0.09
 CASES = {

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 import fem_couette
+from fem_couette.output.files import write_solution
 
 CHECK = Path(__file__).with_name("pvpython_check.py")
 CELLS = [16, 8]
@@ -32,7 +33,7 @@ def solved(tmp_path_factory):
                                           "physics.regularisation_size": 1e-2})
     sol = fem_couette.solve(scene)
     out = tmp_path_factory.mktemp("paraview") / "out"
-    sol.write(out)
+    write_solution(sol, out)
     return scene, out / "solution.xdmf"
 
 

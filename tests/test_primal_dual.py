@@ -6,7 +6,7 @@ import pytest
 
 import fem_couette  # noqa: F401 - imports DOLFINx in the right order
 from fem_couette._backend import MPI, dolfinx, ufl
-from fem_couette.primal_dual import DualDirection
+from fem_couette.solvers.primal_dual import DualDirection
 
 
 def _skewed_mesh():

@@ -29,10 +29,12 @@ from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 import fem_couette
-import fem_couette.steady
-import fem_couette.transient
-from fem_couette import cli, folders, scene
-from fem_couette.scene import SceneError
+import fem_couette.solvers.steady
+import fem_couette.solvers.transient
+from fem_couette import cli
+from fem_couette.output import folders
+from fem_couette.model import scene
+from fem_couette.model.scene import SceneError
 from conftest import toml_document, toml_value
 
 def _settings(n: int):
@@ -587,8 +589,8 @@ def test_solve_invalid_scene_touches_nothing(change, via_set, command, out_mode,
         before = _listing(tmp)
         argv = [command, str(path), *_set_args(sets), "--quiet", *(["--out", str(out)] if out else [])]
         with mock.patch.object(fem_couette, "solve", _tripwire), \
-                mock.patch.object(fem_couette.steady, "solve", _tripwire), \
-                mock.patch.object(fem_couette.transient, "spinup", _tripwire):
+                mock.patch.object(fem_couette.solvers.steady, "solve", _tripwire), \
+                mock.patch.object(fem_couette.solvers.transient, "spinup", _tripwire):
             code, stdout, err = _main(argv)
         assert code == cli.EXIT_INPUT == 2
         assert stdout == ""

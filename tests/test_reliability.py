@@ -3,7 +3,7 @@
 Each test runs ``fem-couette`` in a subprocess (real signals at random times, pipes closed early, concurrent
 runs, folders holding a user's files) and checks: the exit code, exactly one line on stderr and no traceback,
 every file that fem-couette did not write byte for byte as it was, and a result folder that is either
-complete (its results.json describes the files beside it, fem_couette.folders.consistent) or as it was.
+complete (its results.json describes the files beside it, fem_couette.output.folders.consistent) or as it was.
 
 The numbered comments refer to the items of the issue "Never lose a user's file, and stop cleanly".
 """
@@ -27,8 +27,11 @@ from conftest import toml_document
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fem_couette import cli, convergence, folders, sizing
-from fem_couette.scene import load_scene
+from fem_couette import cli
+from fem_couette.studies import convergence
+from fem_couette.output import folders
+from fem_couette.discretisation import sizing
+from fem_couette.model.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
@@ -216,7 +219,7 @@ def test_folder_of_foreign_files_is_refused_and_never_overwritten(tmp_path):
 
 def test_reproduce_defaults_to_a_folder_under_runs(tmp_path, monkeypatch, capsys):
     """reproduce --quick without --out writes runs/reproduce_quick (never the committed paper/)."""
-    from fem_couette import reproduce
+    from fem_couette.studies import reproduce
 
     seen = {}
 
@@ -516,8 +519,8 @@ def test_signal_under_mpiexec_stops_every_rank_together(tmp_path, signum):
 def test_size_estimate_is_close_to_the_mesh(scene_file, finer):
     """sizing.estimate against Gmsh's graded mesh of each paper scene, sizes x 2 to / 4: within 25 %."""
     from fem_couette._backend import MPI
-    from fem_couette.mesh import build_mesh
-    from fem_couette.scene import finer_graded_mesh
+    from fem_couette.discretisation.mesh import build_mesh
+    from fem_couette.model.scene import finer_graded_mesh
 
     scene = finer_graded_mesh(load_scene(ROOT / "demos" / "scenes" / f"{scene_file}.toml"), finer)
     cells = build_mesh(scene, MPI.COMM_SELF).mesh.topology.index_map(2).size_global
@@ -541,8 +544,8 @@ def test_far_outside_the_physics_is_refused(tmp_path):
 
 def test_picture_of_a_tall_section_is_bounded(tmp_path):
     """--force on a tall scene: the picture stays within 1200 x 3800 pixels."""
-    from fem_couette import plots
-    from fem_couette.analysis import PICTURE_SAMPLES
+    from fem_couette.output import plots
+    from fem_couette.analysis.qoi import PICTURE_SAMPLES
 
     scene = load_scene(None, {"geometry.fill_height": 9.0})
     import numpy as np

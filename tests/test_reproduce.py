@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from fem_couette import reproduce
-from fem_couette.reproduce import Plan, crossing, hysteresis, power_law, transition
+from fem_couette.studies import reproduce
+from fem_couette.studies.reproduce import Plan, crossing, hysteresis, power_law, transition
 
 
 def rows_of(h, wp):

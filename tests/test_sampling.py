@@ -5,8 +5,8 @@ import pytest
 
 import fem_couette  # noqa: F401 - imports DOLFINx in the right order
 from fem_couette._backend import MPI, dolfinx
-from fem_couette.analysis import band_contours
-from fem_couette.sampling import PointSampler, grid, lagrange_triangulation
+from fem_couette.analysis.qoi import band_contours
+from fem_couette.discretisation.sampling import PointSampler, grid, lagrange_triangulation
 
 
 def _skewed_mesh(n_r=9, n_z=6):

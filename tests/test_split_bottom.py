@@ -9,10 +9,10 @@ import pytest
 from conftest import coarse_scene
 
 import fem_couette
-from fem_couette.analysis import DEPTHS
-from fem_couette.pressure import CentripetalPressure
-from fem_couette.scene import replace
-from fem_couette.steady import torque_scale
+from fem_couette.analysis.qoi import DEPTHS
+from fem_couette.solvers.centripetal import CentripetalPressure
+from fem_couette.model.scene import replace
+from fem_couette.solvers.steady import torque_scale
 from fem_couette._backend import dolfinx, ufl
 
 
@@ -130,7 +130,7 @@ def test_ctrl_c_inside_newton_is_an_interrupt_not_a_failed_solve(monkeypatch):
     """Ctrl-C inside a PETSc callback used to reach Python as a PETSc error: the Newton solve "failed" and the
     continuation went on. It now stops SNES at its next convergence test, one step later, and raises
     KeyboardInterrupt. (Here the signal comes from the primal-dual update, called by SNES before step 2.)"""
-    from fem_couette import solver
+    from fem_couette.solvers import newton as solver
 
     tests = []
     converged, update = solver.Newton._converged, solver.Newton._update_dual

@@ -20,8 +20,13 @@ import pytest
 from conftest import COARSE, coarse_scene, toml_document
 
 import fem_couette
-from fem_couette import cli, companion, folders, io, sweep
-from fem_couette.scene import SceneError
+from fem_couette import cli
+from fem_couette.studies import coulomb_limit as companion
+from fem_couette.output import folders
+from fem_couette.output import files as io
+from fem_couette.solvers import steady
+from fem_couette.studies import sweep
+from fem_couette.model.scene import SceneError
 
 ROOT = Path(__file__).resolve().parents[1]
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
@@ -81,12 +86,12 @@ def _csv_rows(out: Path) -> list[dict]:
 
 
 class Counter:
-    """Wraps fem_couette.solve to count the solves of a sweep."""
+    """Wraps the steady solver (fem_couette.solvers.steady.solve) to count the solves of a sweep."""
 
     def __init__(self, monkeypatch, fail_at=None, exception=KeyboardInterrupt):
         self.calls, self.fail_at, self.exception = 0, fail_at, exception
-        self.original = fem_couette.solve
-        monkeypatch.setattr(fem_couette, "solve", self)
+        self.original = steady.solve
+        monkeypatch.setattr(steady, "solve", self)
 
     def __call__(self, *args, **kwargs):
         self.calls += 1
@@ -553,9 +558,9 @@ def test_coulomb_units_follow_the_scene(tmp_path):
     """A surcharge and a wider cell enter in units of phi rho_s g R_s and R_s."""
     scene = fem_couette.load_scene(None, {"physics.surface_pressure": 0.6 * 2450 * 9.81 * 0.09 * 0.25,
                                           "geometry.outer_radius": 0.18})
-    study = companion.coulomb_study(scene, [0.5], tmp_path / "c", comm=fem_couette.sweep.MPI.COMM_SELF)
+    study = companion.coulomb_study(scene, [0.5], tmp_path / "c", comm=fem_couette.studies.sweep.MPI.COMM_SELF)
     assert study["surface_pressure"] == pytest.approx(0.25, rel=1e-12) and study["outer_radius"] == 2.0
-    from fem_couette import coulomb
+    from fem_couette.analysis import coulomb
 
     expected = coulomb.open_band(0.5, 0.25, 2.0)
     assert study["rows"][0]["open_surface_radius"] == pytest.approx(expected.end, rel=1e-12)

@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 
-from ._backend import MPI, dolfinx
-from .sampling import PointSampler, tensor_points
+from fem_couette._backend import MPI, dolfinx
+from fem_couette.discretisation.sampling import PointSampler, tensor_points
 
 
 class CentripetalPressure:

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
+import sys
 import weakref
 from collections.abc import Callable
 from contextlib import contextmanager
@@ -17,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
-from .errors import ConvergenceError, SolverOptionError
-from .interrupts import checkpoint, interrupt_deferred, pending
+from fem_couette._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
+from fem_couette.errors import ConvergenceError, SolverOptionError
+from fem_couette.interrupts import checkpoint, interrupt_deferred, pending
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _prefix_counter = itertools.count()
@@ -41,8 +43,6 @@ _checked: set = set()
 @contextmanager
 def _silenced():
     """Standard output and error of the C level to /dev/null (-snes_view and monitors print there)."""
-    import os
-    import sys
 
     sys.stdout.flush()
     sys.stderr.flush()

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._backend import MPI, dolfinx
+from fem_couette._backend import MPI, dolfinx
 
 BOUNDARIES = {"bottom_disc": 1, "bottom_ring": 2, "wall": 3, "free_surface": 4, "axis": 5}
 
@@ -46,8 +46,8 @@ def affine_maps(mesh, cells: np.ndarray | None = None) -> tuple[np.ndarray, ...]
 
 def geo_file() -> Path:
     """meshes/split_bottom.geo, inside the installed package or beside it in a source checkout."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "meshes" / "split_bottom.geo", here.parent / "meshes" / "split_bottom.geo"):
+    package = Path(__file__).resolve().parents[1]  # fem_couette/
+    for candidate in (package / "meshes" / "split_bottom.geo", package.parent / "meshes" / "split_bottom.geo"):
         if candidate.exists():
             return candidate
     raise FileNotFoundError("meshes/split_bottom.geo not found beside the fem_couette package")
@@ -86,7 +86,6 @@ def graded_mesh(scene, comm=MPI.COMM_WORLD, guides: list[tuple[np.ndarray, np.nd
     by default ``expected_band``. Only rank 0's guides are used.
     """
     import gmsh
-    from dolfinx.io import gmsh as gmshio
 
     g, d, m = scene.geometry, scene.material.grain_diameter, scene.mesh
     guides = guides or [expected_band(g.disc_radius, g.fill_height)]
@@ -110,7 +109,7 @@ def graded_mesh(scene, comm=MPI.COMM_WORLD, guides: list[tuple[np.ndarray, np.nd
             gmsh.parser.setNumber(f"{name}_z", [float(v) for v in band_z])
         gmsh.merge(str(geo_file()))
         gmsh.model.mesh.generate(2)
-    data = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=2)
+    data = dolfinx.io.gmsh.model_to_mesh(gmsh.model, comm, 0, gdim=2)
     gmsh.clear()
     groups = {name: group.tag for name, group in data.physical_groups.items() if group.dim == 1}
     assert groups == BOUNDARIES, groups

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ._backend import dolfinx, ufl
-from .rheology import MuI, effective_viscosity
+from fem_couette._backend import dolfinx, ufl
+from fem_couette.model.rheology import MuI, effective_viscosity
 
 
 def radius(mesh):

@@ -15,15 +15,19 @@ interpolating across the non-matching meshes.
 
 from __future__ import annotations
 
+import csv
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import folders
-from ._backend import JIT_OPTIONS, MPI, dolfinx, ufl
-from .scene import Scene, finer_graded_mesh, replace
+from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
+from fem_couette.model.scene import Scene, finer_graded_mesh, replace
+from fem_couette.output import folders
+from fem_couette.output.plots import adapted_meshes, convergence_plot
+from fem_couette.solvers.steady import solve
+from fem_couette.studies.adaptive import adaptive
 
 QUANTITIES = {
     "precession": lambda q: q["precession"],
@@ -120,7 +124,6 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
     degree); with ``adaptive_steps``, also the adaptive loop (fem_couette.adapt) of the last degree from the
     coarsest mesh. Return the rows, the Richardson estimates, the reference values and the field errors
     (the reference comes from the h-refinement of the last degree, never from the adaptive meshes)."""
-    from . import solve
 
     study = Study(scene)
     finest = {}
@@ -145,7 +148,6 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
 
     best = degrees[-1]
     if adaptive_steps:
-        from .adapt import adaptive
 
         result = adaptive(replace(scene, **{"solver.degree": best}), adaptive_steps, comm=comm, log=log)
         for step, record in enumerate(result.steps):
@@ -209,9 +211,7 @@ def write(study: Study, directory, comm=MPI.COMM_WORLD, force: bool = False) -> 
     """DIR/convergence.json, convergence.csv (one row per solve), convergence.png and, after an adaptive loop,
     adapted_meshes.png; staged and committed with convergence.json last (fem_couette.folders). ``directory``:
     a path or an open folders.OutputFolder."""
-    import csv
 
-    from .plots import convergence_plot
 
     with folders.result_folder(directory, comm, force=force, names=CONVERGENCE_FILES) as folder:
         stage = folder.stage()
@@ -221,9 +221,8 @@ def write(study: Study, directory, comm=MPI.COMM_WORLD, force: bool = False) -> 
                 writer = csv.DictWriter(f, fieldnames=keys)
                 writer.writeheader()
                 writer.writerows(study.rows)
-            convergence_plot(study, stage / "convergence.png")
+            convergence_plot(study.rows, study.reference, QUANTITIES, stage / "convergence.png")
         if study.adapted_sections:
-            from .plots import adapted_meshes
             adapted_meshes(study.adapted_sections, stage / "adapted_meshes.png", scene=study.scene)
         if comm.rank == 0:
             record = study.to_dict()

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.optimize import least_squares, leastsq
 from scipy.special import erf
 
-from .sampling import PointSampler, grid, lagrange_triangulation
+from fem_couette.discretisation.sampling import PointSampler, grid, lagrange_triangulation
 
 OPEN_BELOW = 0.03  # omega_p below: the band reaches the free surface (Jop 2008)
 CLOSED_ABOVE = 0.97  # omega_p above: the band closes into a dome under a resting surface

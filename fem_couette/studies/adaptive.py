@@ -19,8 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._backend import JIT_OPTIONS, MPI, dolfinx, ufl
-from .mesh import SectionMesh, tag_boundaries
+from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
+from fem_couette.discretisation.mesh import SectionMesh, tag_boundaries
+from fem_couette.solvers.steady import solve
 
 
 def recovered_gradient(omega: dolfinx.fem.Function, quadrature_degree: int) -> dolfinx.fem.Function:
@@ -119,7 +120,6 @@ class AdaptiveResult:
 def adaptive(scene, steps: int = 4, fraction: float = 0.8, comm=MPI.COMM_WORLD, log=None) -> AdaptiveResult:
     """Solve on the scene's mesh, then ``steps`` times: estimate, mark (Doerfler ``fraction``), refine, and
     solve again starting from the previous solution (mesh sequencing)."""
-    from .steady import solve
 
     g = scene.geometry
     result = AdaptiveResult()

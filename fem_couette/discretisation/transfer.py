@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._backend import MPI, dolfinx
+from fem_couette._backend import MPI, dolfinx
 
 
 def _extent(mesh) -> np.ndarray:

@@ -10,10 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import folders
-from ._backend import MPI
-from .scene import Scene, SceneError, _fmt
-from .sweep import _duration
+from fem_couette._backend import MPI
+from fem_couette.analysis import coulomb
+from fem_couette.model.scene import Scene, SceneError, _fmt
+from fem_couette.output import folders
+from fem_couette.studies.sweep import _duration
 
 UNITS_COULOMB = ("lengths in R_s; surface_pressure in phi rho_s g R_s; torques in 2 pi mu_s phi rho_s g R_s^4; "
                  "*_torque_ratio = T / (2 pi mu_s P_bottom R_s^3), the FEM's torque_normalised")
@@ -38,7 +39,6 @@ def coulomb_study(scene: Scene, heights: list[float], out, comm=MPI.COMM_WORLD, 
     both branches over ``heights`` (H/R_s) and the branch selected at the scene's own height. Writes
     OUT/coulomb.json (all of it), coulomb.csv (the scan rows) and coulomb.png (``out``: a path or an open
     folders.OutputFolder; committed with coulomb.json last, fem_couette.folders); computed on rank 0."""
-    from . import coulomb
 
     m, g = scene.material, scene.geometry
     weight = m.volume_fraction * m.grain_density * scene.drive.gravity * g.disc_radius

@@ -31,9 +31,9 @@ from __future__ import annotations
 import basix.ufl
 import numpy as np
 
-from ._backend import dolfinx, ufl
-from .mesh import affine_maps
-from .weakform import radius
+from fem_couette._backend import dolfinx, ufl
+from fem_couette.discretisation.mesh import affine_maps
+from fem_couette.model.forms import radius
 
 
 class DualDirection:

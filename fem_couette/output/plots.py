@@ -7,6 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fem_couette._backend import dolfinx
+from fem_couette.interrupts import interrupt_deferred
+
 MAX_ASPECT = 3.0  # picture height / width of the section, beyond which a tall section is drawn narrower
 WIDTH_INCHES, DPI = 7.0, 160  # 1120 pixels wide
 
@@ -14,7 +17,6 @@ WIDTH_INCHES, DPI = 7.0, 160  # 1120 pixels wide
 def _pyplot():
     """matplotlib's pyplot on the Agg backend (no screen), imported with signals held: an interrupt inside the
     import of an extension module can leave it half-initialised (a segfault at exit, seen with VTK)."""
-    from .interrupts import interrupt_deferred
 
     with interrupt_deferred():
         import matplotlib
@@ -64,29 +66,28 @@ def omega_map(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, path: Path
     return path
 
 
-def convergence_plot(study, path: Path) -> Path:
+def convergence_plot(rows: list[dict], reference: dict, names, path: Path) -> Path:
     """Error of each quantity of interest against dofs, one line per degree, with the fitted log-log slope
-    (error ~ dofs^-s, i.e. h^(2s) in 2D)."""
+    (error ~ dofs^-s, i.e. h^(2s) in 2D). ``rows``: one per solve (degree, method, dofs, NAME_error);
+    ``reference``: NAME -> {value, source}; ``names``: the quantities, in order."""
     plt = _pyplot()
-
-    from .convergence import QUANTITIES
-
-    names = [n for n in QUANTITIES if any(r.get(f"{n}_error") for r in study.rows)]
+    all_rows = rows
+    names = [n for n in names if any(r.get(f"{n}_error") for r in all_rows)]
     fig, axes = plt.subplots(1, max(1, len(names)), figsize=(3.2 * max(1, len(names)), 3.2), squeeze=False)
     for ax, name in zip(axes[0], names):
-        for method, degree in sorted({(r.get("method", "h"), r["degree"]) for r in study.rows}, reverse=True):
-            rows = [r for r in study.rows if r["degree"] == degree and r.get("method", "h") == method
-                    and r.get(f"{name}_error")]
-            if not rows:
+        for method, degree in sorted({(r.get("method", "h"), r["degree"]) for r in all_rows}, reverse=True):
+            series = [r for r in all_rows if r["degree"] == degree and r.get("method", "h") == method
+                      and r.get(f"{name}_error")]
+            if not series:
                 continue
-            dofs = np.array([r["dofs"] for r in rows], dtype=float)
-            err = np.array([r[f"{name}_error"] for r in rows])
+            dofs = np.array([r["dofs"] for r in series], dtype=float)
+            err = np.array([r[f"{name}_error"] for r in series])
             label = f"P{degree}" + (" adaptive" if method == "adaptive" else "")
-            if len(rows) >= 2:
+            if len(series) >= 2:
                 slope = -np.polyfit(np.log(dofs), np.log(err), 1)[0]
                 label += f" (slope {slope:.2f})"
             ax.loglog(dofs, err, "o-", label=label)
-        ref = study.reference[name]
+        ref = reference[name]
         ax.set_title(f"{name}\nref {ref['value']:.5g} ({ref['source']})", fontsize=8)
         ax.set_xlabel("degrees of freedom")
         ax.legend(fontsize=7)
@@ -102,7 +103,6 @@ def adapted_meshes(sections, path, scene=None, comm=None):
     plt = _pyplot()
     from matplotlib.collections import PolyCollection
 
-    from ._backend import dolfinx
 
     scale = scene.geometry.disc_radius if scene is not None else 1.0
     panels = []

@@ -1,22 +1,28 @@
-"""Output of a solution: DIR/solution.xdmf (+ .h5), DIR/results.json, DIR/omega.png.
+"""Files of a solution: DIR/solution.xdmf (+ .h5), DIR/results.json, DIR/omega.png; of a spin-up also
+DIR/spinup.xdmf (a time series) and DIR/history.csv.
 
-Written under the rule of :mod:`fem_couette.folders`: staged inside DIR, then moved into place file by file,
-results.json last, so that DIR holds the previous result or the new complete one and never loses a file that
-fem-couette did not write.
+Written under the rule of :mod:`fem_couette.output.folders`: staged inside DIR, then moved into place file by
+file, results.json last, so that DIR holds the previous result or the new complete one and never loses a file
+that fem-couette did not write.
 """
 
 from __future__ import annotations
 
+import csv
 import re
 import time
 from pathlib import Path
 
-from . import folders
-from ._backend import JIT_OPTIONS, MPI, dolfinx, ufl
-from .folders import write_json
-from .rheology import MuI
-from .scene import derived_numbers
-from .weakform import radius, strain_rate_squared
+from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
+from fem_couette._version import __version__
+from fem_couette.analysis.qoi import picture_grid
+from fem_couette.model.forms import radius, strain_rate_squared
+from fem_couette.model.rheology import MuI
+from fem_couette.model.scene import derived_numbers
+from fem_couette.output import folders
+from fem_couette.output.folders import write_json
+from fem_couette.output.plots import omega_map
+from fem_couette.solvers.transient import HISTORY_KEYS
 
 INERTIAL_NUMBER_CAP = 100.0
 
@@ -94,7 +100,7 @@ def results(sol) -> dict:
         "mpi_processes": comm.size,
         "wall_time": dict(vars(sol.timings)),
         "qoi": qoi,
-        "versions": {"dolfinx": dolfinx.__version__, "fem_couette": __import__("fem_couette").__version__},
+        "versions": {"dolfinx": dolfinx.__version__, "fem_couette": __version__},
     }
 
 
@@ -114,9 +120,6 @@ def write_fields(sol, path: Path) -> None:
 
 def write_picture(sol, path: Path) -> None:
     """omega.png (collective sampling; drawn on rank 0 only: the sampled grid is the same on every rank)."""
-    from .analysis import picture_grid
-    from .plots import omega_map
-
     r, z, field = picture_grid(sol.omega, sol.scene)
     if sol.omega.function_space.mesh.comm.rank == 0:
         omega_map(r, z, field, sol.scene, path, contours=sol.qoi["band_contours"].values())
@@ -142,3 +145,41 @@ def write_solution(sol, directory, force: bool = False) -> Path:
             write_json(stage / "results.json", record)
         folder.commit(stage, "results.json")
     return folder.path
+
+
+class FieldSeries:
+    """A time series of Omega as P1 fields in one XDMF file (a spin-up's DIR/spinup.xdmf), collective."""
+
+    def __init__(self, path: Path, mesh):
+        self.path = Path(path)
+        self.frame = dolfinx.fem.Function(dolfinx.fem.functionspace(mesh, ("Lagrange", 1)), name="Omega")
+        self.file = dolfinx.io.XDMFFile(mesh.comm, self.path, "w")
+        self.file.write_mesh(mesh)
+
+    def write(self, omega, t: float) -> None:
+        self.frame.interpolate(omega)
+        self.file.write_function(self.frame, t)
+
+    def close(self) -> None:
+        self.file.close()
+        if self.frame.function_space.mesh.comm.rank == 0:
+            declare_precision(self.path)
+
+
+def write_spinup(result, stage: Path) -> None:
+    """The final fields (solution.xdmf, omega.png), DIR/history.csv (one row per accepted step) and
+    results.json with ``converged`` = steady and the spin-up's summary, into ``stage`` (collective)."""
+    sol = result.solution
+    comm = sol.omega.function_space.mesh.comm
+    write_fields(sol, stage / "solution.xdmf")
+    write_picture(sol, stage / "omega.png")
+    if comm.rank == 0:
+        with open(stage / "history.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=HISTORY_KEYS)
+            writer.writeheader()
+            writer.writerows(result.history)
+        record = results(sol)
+        record["converged"] = result.steady
+        record["spinup"] = result.summary()
+        record["files"] = folders.describe(stage, [n for n in folders.OUTPUTS["spinup"] if n != "results.json"])
+        write_json(stage / "results.json", record)

@@ -42,7 +42,10 @@ import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from .interrupts import checkpoint, interrupt_deferred
+import numpy as np  # only here: the command line imports this module before anything heavy
+
+from fem_couette._version import __version__
+from fem_couette.interrupts import checkpoint, interrupt_deferred
 
 MARKER = ".fem-couette.json"
 STAGE_PREFIX = ".fem-couette-stage-"
@@ -75,7 +78,6 @@ class FolderBusy(OutputFolderError):
 
 
 def _json_default(value):
-    import numpy as np  # only here: the command line imports this module before anything heavy
 
     if isinstance(value, np.generic):
         return value.item()
@@ -273,7 +275,6 @@ def read_marker(folder: Path) -> dict | None:
 
 
 def _write_marker(folder: Path, files: Iterable[str]) -> None:
-    from . import __version__
 
     write_atomic(Path(folder) / MARKER, json_text({
         "written_by": "fem-couette", "version": __version__,

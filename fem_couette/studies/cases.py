@@ -8,13 +8,13 @@ import time
 import traceback
 from pathlib import Path
 
-from .scene import Scene, SceneError
-from .solver import ConvergenceError
+from fem_couette.model.scene import Scene, SceneError
+from fem_couette.solvers.newton import ConvergenceError
+from fem_couette.solvers.steady import solve
 
 
 def run_case(scene: Scene, label: str = "", changes: dict | None = None) -> dict:
     """Solve one scene; a failure becomes a row with its diagnosis (reason, stage, message), never a crash."""
-    from . import solve
 
     row = {"case": label or scene.name, "changes": changes or {}, "converged": False}
     t0 = time.perf_counter()

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import CLOSED_ABOVE, OPEN_BELOW
+from fem_couette.analysis.qoi import CLOSED_ABOVE, OPEN_BELOW
 
 
 def _plt():

@@ -5,17 +5,19 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from . import analysis, weakform
-from ._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
-from .mesh import SectionMesh, build_mesh, graded_mesh, guide_path
-from .pressure import CentripetalPressure
-from .rheology import MuI
-from .scene import Scene, finer_graded_mesh, replace
-from .solver import ContinuationResult, ConvergenceError, Newton, continuation
+from fem_couette._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
+from fem_couette.analysis import qoi as analysis
+from fem_couette.discretisation.mesh import SectionMesh, build_mesh, graded_mesh, guide_path
+from fem_couette.discretisation.transfer import transfer
+from fem_couette.model import forms as weakform
+from fem_couette.model.rheology import MuI
+from fem_couette.model.scene import Scene, finer_graded_mesh, replace
+from fem_couette.solvers.centripetal import CentripetalPressure
+from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
+from fem_couette.solvers.primal_dual import DualDirection
 
 
 def boundary_values(V, section: SectionMesh, disc: float, ring: float, wall: float,
@@ -99,12 +101,6 @@ class Solution:
     def converged(self) -> bool:
         return bool(self.continuation.stages) and self.continuation.stages[-1].converged
 
-    def write(self, directory: str | Path, force: bool = False) -> Path:
-        """DIR/solution.xdmf (+ .h5), results.json and omega.png, under the rule of fem_couette.folders (a
-        folder of someone else's files is refused unless ``force``; no file of theirs is ever replaced)."""
-        from .io import write_solution
-        return write_solution(self, directory, force=force)
-
 
 def omega_bounds(scene: Scene, margin: float = 0.05) -> tuple[float, float]:
     """The range of the boundary values, widened by ``margin`` of it (P2/P3 may overshoot slightly at a band):
@@ -184,7 +180,6 @@ def dual_direction(problem: FlowProblem):
     kind = scene.solver.newton
     if kind == "primal" or (kind == "auto" and scene.physics.regularisation != "sqrt"):
         return None
-    from .primal_dual import DualDirection
     return DualDirection(problem.omega, scene.material.mu_s, problem.pressure, problem.eps, scene.quadrature_degree)
 
 
@@ -230,7 +225,6 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
                     after_stage=converge_pressure if centripetal else None, log=log, result=result)
     start = s.regularisation_start * omega_scale
     if initial is not None:
-        from .transfer import transfer
         transfer(initial, problem.omega)
         problem.bc.set(problem.omega.x.array)
         # lambda = 0 first (primal_dual); its full steps can cycle (measured once, on an adapted mesh), where

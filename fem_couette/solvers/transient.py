@@ -13,19 +13,26 @@ err ~ (2/11) |Omega_c - Omega_p|.
 
 from __future__ import annotations
 
-import csv
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from . import analysis, folders
-from ._backend import MPI, PETSc, dolfinx
-from .solver import ContinuationResult, ConvergenceError, Newton, Stage
-from .steady import Solution, Timings, build_problem, build_section, disc_reaction, omega_bounds, torque_scale, torques
-from .weakform import radius
+from fem_couette._backend import MPI, PETSc, dolfinx
+from fem_couette.analysis import qoi as analysis
+from fem_couette.model.forms import radius
+from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, Stage
+from fem_couette.solvers.steady import (
+    Solution,
+    Timings,
+    build_problem,
+    build_section,
+    disc_reaction,
+    omega_bounds,
+    torque_scale,
+    torques,
+)
 
 MILNE = 2.0 / 11.0
 
@@ -107,26 +114,56 @@ HISTORY_KEYS = ("t", "dt", "newton_iterations", "error_estimate", "torque", "pre
                 "surface_band_centre/R_s", "axis_band_centre/R_s", "omega_rate", "torque_rate")
 
 
-SPINUP_FILES = folders.OUTPUTS["spinup"]
+class SteadyState:
+    """Steady when the relative change of Omega (max |dOmega| / Omega_0 per second) and of the disc torque per
+    second both fall below ``tolerance`` (1/s) on ``calm_steps`` successive steps after the ramp."""
+
+    def __init__(self, tolerance: float, calm_steps: int = 2):
+        self.tolerance, self.calm_steps, self.calm = tolerance, calm_steps, 0
+
+    def __call__(self, omega_rate: float, torque_rate: float, ramping: bool) -> bool:
+        calm = omega_rate < self.tolerance and torque_rate < self.tolerance and not ramping
+        self.calm = self.calm + 1 if calm else 0
+        return self.calm >= self.calm_steps
 
 
-def spinup(scene, comm=MPI.COMM_WORLD, out=None, log=None, force: bool = False) -> SpinupResult:
-    """Integrate from rest to the steady state; with ``out`` (a path or an open folders.OutputFolder), write
-    DIR/spinup.xdmf (a time series), DIR/history.csv, the final fields (solution.xdmf, omega.png) and
-    results.json, staged while the run goes and committed at its end (fem_couette.folders)."""
-    if out is None:
-        return _spinup(scene, comm, None, log)
-    with folders.result_folder(out, comm, force=force, names=SPINUP_FILES) as folder:
-        stage = folder.stage()
-        result = _spinup(scene, comm, stage, log)
-        folder.commit(stage, "results.json")
-    return result
+def step_factor(error: float, tolerance: float) -> float:
+    """The next step over this one: 0.9 (tolerance / error)^(1/3) (BDF2's local error is O(dt^3)), kept
+    within [0.2, 2]."""
+    return 2.0 if error == 0 else min(2.0, max(0.2, 0.9 * (tolerance / error) ** (1 / 3)))
 
 
-def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
+class _Norms:
+    """Norms over the free (non-Dirichlet) owned dofs, the same on every rank."""
+
+    def __init__(self, problem, comm):
+        omega = problem.omega
+        V = omega.function_space
+        n_owned = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
+        self.free = np.ones(len(omega.x.array), dtype=bool)
+        self.free[problem.bc.dof_indices()[0]] = False
+        self.free[n_owned:] = False  # each rank judges its owned dofs
+        self.comm = comm
+
+    def max(self, values: np.ndarray) -> float:
+        return self.comm.allreduce(float(np.max(np.abs(values[self.free]), initial=0.0)), op=MPI.MAX)
+
+    def rms(self, values: np.ndarray) -> float:
+        """Root mean square, the usual norm of ODE error control (a max would be ruled by the disc edge)."""
+        v = values[self.free]
+        total = self.comm.allreduce(np.array([np.sum(v**2), len(v)], dtype=float), op=MPI.SUM)
+        return math.sqrt(total[0] / max(total[1], 1.0))
+
+
+def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
+    """Integrate from rest to the steady state (or to spinup.end_time / max_steps: ``steady`` is then False).
+
+    ``series``: called with the section's mesh, it returns an object whose ``write(omega, t)`` takes a frame
+    every spinup.output_every steps and the last state, and whose ``close()`` ends it (e.g.
+    fem_couette.output.files.FieldSeries); the steady solver's outputs are written by the caller."""
     t_start = time.perf_counter()
-    sp, m, dr = scene.spinup, scene.material, scene.drive
-    omega0 = dr.disc_angular_velocity
+    sp, m = scene.spinup, scene.material
+    omega0 = scene.drive.disc_angular_velocity
     section, _ = build_section(scene, comm, log)  # a computed band guide: the steady bands
     problem = build_problem(scene, section)
     problem.eps.value = scene.physics.regularisation_size * abs(omega0)
@@ -135,37 +172,20 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
                           problem.dx, atol=scene.solver.torque_tolerance * torque_scale(scene),
                           max_iterations=scene.solver.max_iterations, petsc_options=scene.solver.petsc_options,
                           bounds=omega_bounds(scene, margin=1.0))  # consistent mass: small steps overshoot
-    V = omega.function_space
-    n_owned = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
-    free = np.ones(len(omega.x.array), dtype=bool)
-    free[problem.bc.dof_indices()[0]] = False
-    free[n_owned:] = False  # each rank judges its owned dofs
+    norms = _Norms(problem, comm)
 
     def disc_velocity(t):
         return omega0 if sp.ramp_time == 0 else omega0 * min(1.0, t / sp.ramp_time)
-
-    def global_max(values):
-        return comm.allreduce(float(np.max(values, initial=0.0)), op=MPI.MAX)
-
-    def global_rms(values):  # the usual norm of ODE error control: a max would be ruled by the disc edge
-        total = comm.allreduce(np.array([np.sum(values**2), len(values)], dtype=float), op=MPI.SUM)
-        return math.sqrt(total[0] / max(total[1], 1.0))
 
     problem.set_disc_velocity(0.0)
     omega.x.array[:] = problem.bc.g.x.array  # rest: the ring and the wall as given, grains still
     times, states = [0.0], [omega.x.array.copy()]
     probes = analysis.Probes(section.mesh, scene)
-
-    series, frame = None, None
-    if folder is not None:
-        V1 = dolfinx.fem.functionspace(section.mesh, ("Lagrange", 1))
-        frame = dolfinx.fem.Function(V1, name="Omega")
-        series = dolfinx.io.XDMFFile(comm, folder / "spinup.xdmf", "w")
-        series.write_mesh(section.mesh)
-
+    frames = series(section.mesh) if series is not None else None
+    steady = SteadyState(sp.steady_tolerance)
     result = SpinupResult(solution=None)
     stages = []
-    t, dt, dt_previous, torque_old, calm = 0.0, sp.initial_step, None, None, 0
+    t, dt, dt_previous, torque_old = 0.0, sp.initial_step, None, None
     try:
         while True:
             if result.accepted >= sp.max_steps or t >= sp.end_time * (1 - 1e-12):
@@ -192,15 +212,15 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
                         f"spinup.initial_step or a larger spinup.ramp_time.")
                 continue
             # the error of the step: BDF2 against the quadratic predictor (only from the third state on)
-            error = MILNE * global_rms((omega.x.array - predicted)[free]) / abs(omega0) if len(states) >= 3 else 0.0
-            factor = 2.0 if error == 0 else min(2.0, max(0.2, 0.9 * (sp.time_tolerance / error) ** (1 / 3)))
+            error = MILNE * norms.rms(omega.x.array - predicted) / abs(omega0) if len(states) >= 3 else 0.0
+            factor = step_factor(error, sp.time_tolerance)
             if error > sp.time_tolerance:
                 result.rejected += 1
                 dt *= factor
                 continue
             result.accepted += 1
             stages.append(stage)
-            omega_rate = global_max(np.abs(omega.x.array - states[-1])[free]) / abs(omega0) / dt
+            omega_rate = norms.max(omega.x.array - states[-1]) / abs(omega0) / dt
             times.append(t_new)
             states.append(omega.x.array.copy())
             del times[:-3], states[:-3]
@@ -217,26 +237,21 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
                 "surface_band_centre/R_s": q["surface_band"]["centre/R_s"] if q["surface_band"] else math.nan,
                 "axis_band_centre/R_s": q["axis_band"]["centre/R_s"] if q["axis_band"] else math.nan,
                 "omega_rate": omega_rate, "torque_rate": torque_rate})
-            if series is not None and (result.accepted % sp.output_every == 0):
-                frame.interpolate(omega)
-                series.write_function(frame, t_new)
+            if frames is not None and result.accepted % sp.output_every == 0:
+                frames.write(omega, t_new)
             if log and result.accepted % 10 == 0:
                 log(f"t = {t_new:.4g} s, dt = {dt:.3g} s, omega_p = {q['precession']:.4f}, torque {torque:.5g} N m, "
                     f"dOmega/dt / Omega_0 = {omega_rate:.2e} 1/s")
             t, dt_previous, torque_old = t_new, dt, torque
             dt *= factor
-            ramping = t < sp.ramp_time
-            calm = calm + 1 if (omega_rate < sp.steady_tolerance and torque_rate < sp.steady_tolerance
-                                and not ramping) else 0
-            if calm >= 2:
+            if steady(omega_rate, torque_rate, ramping=t < sp.ramp_time):
                 result.steady = True
                 break
-        if series is not None and result.accepted % sp.output_every != 0:  # the final state, once
-            frame.interpolate(omega)
-            series.write_function(frame, t)
+        if frames is not None and result.accepted % sp.output_every != 0:  # the final state, once
+            frames.write(omega, t)
     finally:
-        if series is not None:
-            series.close()
+        if frames is not None:
+            frames.close()
     result.wall_time = comm.allreduce(time.perf_counter() - t_start, op=MPI.MAX)
 
     qoi = analysis.quantities(omega, scene)
@@ -244,27 +259,4 @@ def _spinup(scene, comm, folder: Path | None, log) -> SpinupResult:
     timings = Timings(total=result.wall_time, solve=result.wall_time)
     result.solution = Solution(scene, section, omega, problem.pressure, problem.viscosity,
                                ContinuationResult(stages), qoi, timings)
-    if folder is not None:
-        _write(result, folder)
     return result
-
-
-def _write(result: SpinupResult, folder: Path) -> None:
-    from .folders import describe
-    from .io import declare_precision, results, write_fields, write_json, write_picture
-
-    sol = result.solution
-    comm = sol.omega.function_space.mesh.comm
-    write_fields(sol, folder / "solution.xdmf")
-    write_picture(sol, folder / "omega.png")
-    if comm.rank == 0:
-        declare_precision(folder / "spinup.xdmf")
-        with open(folder / "history.csv", "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=HISTORY_KEYS)
-            writer.writeheader()
-            writer.writerows(result.history)
-        record = results(sol)
-        record["converged"] = result.steady
-        record["spinup"] = result.summary()
-        record["files"] = describe(folder, [n for n in SPINUP_FILES if n != "results.json"])
-        write_json(folder / "results.json", record)

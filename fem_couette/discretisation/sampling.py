@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.spatial import Delaunay
 
-from ._backend import MPI, dolfinx
-from .mesh import affine_maps, geometry_nodes
+from fem_couette._backend import MPI, dolfinx
+from fem_couette.discretisation.mesh import affine_maps, geometry_nodes
 
 
 class PointSampler:
@@ -179,7 +180,6 @@ def lagrange_triangulation(u: dolfinx.fem.Function) -> tuple[np.ndarray, np.ndar
     For P1 this is the field itself; for P2/P3 it is what ParaView draws. It costs O(dofs), where a sampling
     grid of one point per grain costs O(points) whatever the mesh (25 of 100 ms of a 124-dof solve).
     """
-    from scipy.spatial import Delaunay
 
     V = u.function_space
     index_map = V.dofmap.index_map

@@ -49,7 +49,9 @@ import io as _io
 import itertools
 import json
 import math
+import multiprocessing
 import queue as _queue
+import sys
 import time
 import traceback
 import xml.etree.ElementTree as ET
@@ -57,12 +59,17 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
+import basix.ufl
 import numpy as np
+from scipy.spatial import cKDTree
 
-from . import folders
-from ._backend import MPI
-from .interrupts import checkpoint, handle_termination, interrupt_deferred, signal_number
-from .scene import Scene, SceneError, _fmt, replace
+from fem_couette._backend import MPI, dolfinx, ufl
+from fem_couette.errors import ConvergenceError
+from fem_couette.interrupts import checkpoint, handle_termination, interrupt_deferred, signal_number
+from fem_couette.model.scene import Scene, SceneError, _fmt, replace
+from fem_couette.output import files as io
+from fem_couette.output import folders
+from fem_couette.solvers import steady
 
 UNITS = {"R_s": ("geometry", "disc_radius"), "d": ("material", "grain_diameter")}
 MAX_VALUES = 100_000  # values of one --vary
@@ -311,20 +318,14 @@ def _row(case: Case, record: dict, stored: bool = True) -> dict:
 def _solve(case: Case, key: str, start: str | None, source, comm) -> tuple[dict, object, bool]:
     """Solve one case. Returns (record, solution or None, whether to store it): a Newton failure is stored
     with its diagnosis; any other error becomes a row only (it may not recur)."""
-    import fem_couette
-
-    from .solver import ConvergenceError
-
     t0 = time.perf_counter()
     try:
-        sol = fem_couette.solve(case.scene, comm, initial=source)
+        sol = steady.solve(case.scene, comm, initial=source)
     except ConvergenceError as err:
         wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
         return _record(case.scene, key, start, wall=wall, diagnosis=" ".join(str(err).splitlines())), None, True
     except Exception as err:  # noqa: BLE001 - a sweep reports every failure as a row, whatever it is
         if comm.size > 1:  # possibly on some ranks only, the others waiting in a collective: end the run
-            import sys
-
             print(f"fem-couette: error: rank {comm.rank}: case {case.index}: {type(err).__name__}: {err}\n"
                   f"{traceback.format_exc()}", file=sys.stderr, flush=True)
             comm.Abort(1)
@@ -338,7 +339,6 @@ def _solve(case: Case, key: str, start: str | None, source, comm) -> tuple[dict,
 def _save_field(sol, path: Path) -> None:
     """omega.npz: the P1 mesh (points, cells) and Omega at its dofs (dof_points, omega, degree), gathered on
     rank 0 (collective). Enough to rebuild the exact field on any number of processes."""
-    from ._backend import dolfinx
 
     omega = sol.omega
     V = omega.function_space
@@ -371,10 +371,7 @@ def _load_field(path: Path, comm):
     data = comm.bcast(data, root=0)
     if data is None:
         return None
-    import basix.ufl
-    from scipy.spatial import cKDTree
 
-    from ._backend import dolfinx, ufl
 
     element = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(2,)))
     cells = data["cells"] if comm.rank == 0 else np.empty((0, 3), dtype=np.int64)
@@ -394,7 +391,6 @@ def _store(out: Path, record: dict, sol, comm) -> None:
     """OUT/cases/KEY/: the fields, results.json and omega.npz of a solution, and case.json (its row, written
     last: a case is stored when its case.json is). Staged beside it and renamed into place whole, or
     committed file by file into a folder of that key that is already there (folders.place)."""
-    from . import io
 
     cases = out / "cases"
     stage = comm.bcast(folders.new_stage(cases) if comm.rank == 0 else None, root=0)
@@ -491,7 +487,6 @@ def _stored_rows(cases: list[Case], out: Path, comm) -> list[dict]:
 
 def _worker(number: int, cases: list[Case], out: str, messages) -> None:
     """One chain in a spawned process (MPI.COMM_SELF); reports each row to the parent through ``messages``."""
-    import multiprocessing
 
     handle_termination()  # SIGTERM from the parent unwinds like Ctrl-C: a staged case folder is removed
     parent = multiprocessing.parent_process()
@@ -514,7 +509,6 @@ def _worker(number: int, cases: list[Case], out: str, messages) -> None:
 
 
 def _processes(parts: list[list[Case]], out: Path, report) -> list[dict]:
-    import multiprocessing
 
     context = multiprocessing.get_context("spawn")
     messages = context.Queue()

@@ -10,6 +10,7 @@ the computed numbers only; OUT/reproduction.json holds them all.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -17,10 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import coulomb, figures, folders
-from .analysis import CLOSED_ABOVE, OPEN_BELOW
-from .convergence import refined
-from .scene import Scene, load_scene, replace
+from fem_couette._backend import MPI
+from fem_couette.analysis import coulomb
+from fem_couette.analysis.qoi import CLOSED_ABOVE, OPEN_BELOW, picture_grid
+from fem_couette.discretisation.sampling import grid
+from fem_couette.model.scene import Scene, load_scene, replace
+from fem_couette.output import figures, folders
+from fem_couette.solvers.steady import solve
+from fem_couette.studies import sweep
+from fem_couette.studies.convergence import refined
 
 PAPER = {  # Jop (2008) as summarised in ../shared/REFERENCES.md
     "transition_height": 0.70, "exponent": 0.38, "open_case": 105 / 180, "transition_case": 126.5 / 180,
@@ -136,7 +142,6 @@ def run(out, quick: bool = False, processes: int = 2, log=None, force: bool = Fa
     """Everything: sweeps, figures, OUT/REPORT.md and OUT/reproduction.json. ``out``: a path or an open
     folders.OutputFolder (the rule of fem_couette.folders; the sweep stores are OUT/sweeps/NAME, each a
     folder of its own)."""
-    from ._backend import MPI
 
     with folders.result_folder(out, MPI.COMM_WORLD, force=force, names=REPORT_FILES) as folder:
         if MPI.COMM_WORLD.rank == 0:
@@ -145,7 +150,6 @@ def run(out, quick: bool = False, processes: int = 2, log=None, force: bool = Fa
 
 
 def _run(folder, quick: bool, processes: int, log) -> dict:
-    from . import sweep
 
     t_start = time.perf_counter()
     plan = Plan.quick() if quick else Plan.full()
@@ -219,7 +223,6 @@ def _run(folder, quick: bool, processes: int, log) -> dict:
 
 def case_qoi(out: Path, sweep_name: str, row: dict) -> dict:
     """The full quantities of interest of a sweep case (its results.json under OUT/sweeps/NAME)."""
-    import json
 
     case = Path(row["case_dir"])
     case = case if case.is_absolute() else out / "sweeps" / sweep_name / case
@@ -384,9 +387,6 @@ def _scaled(scene: Scene, factor: float, rate: float, centripetal: bool) -> Scen
 
 def single_solves(base: Scene, plan: Plan, results: dict, log=None) -> dict:
     """Fig. 2a-c maps, the scaling claim, and the causes tested at the transition centre."""
-    from . import solve
-    from .analysis import picture_grid
-    from .sampling import grid
 
     out = {"maps": [], "scaling": {}, "causes": {}}
     rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
