@@ -52,8 +52,7 @@ def main(argv):
         fail(record, "no such file")
 
     import numpy as np
-    from paraview import servermanager
-    from paraview import simple
+    from paraview import servermanager, simple
     from vtkmodules.util.numpy_support import vtk_to_numpy
 
     record["paraview_version"] = "%d.%d.%d" % (

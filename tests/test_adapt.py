@@ -6,9 +6,10 @@ from conftest import coarse_scene
 
 import fem_couette
 from fem_couette._backend import MPI, dolfinx
-from fem_couette.studies.adaptive import adaptive, doerfler, indicator, total
+from fem_couette.discretisation.indicators import doerfler, indicator, total
 from fem_couette.discretisation.mesh import BOUNDARIES, SectionMesh, tag_boundaries
 from fem_couette.discretisation.transfer import transfer
+from fem_couette.studies.adaptive import adaptive
 
 
 def _section(n_r, n_z, length=1.0, height=1.0):
@@ -24,9 +25,9 @@ def test_recovery_indicator_vanishes_on_a_linear_field(degree):
     V = dolfinx.fem.functionspace(section.mesh, ("Lagrange", degree))
     u = dolfinx.fem.Function(V)
     u.interpolate(lambda x: 1 + 2 * x[0] - 3 * x[1])
-    assert total(indicator(u, None, section, 3 * degree)) < 1e-9
+    assert total(indicator(u, section, 3 * degree)) < 1e-9
     u.interpolate(lambda x: np.sin(3 * x[0]) * x[1] ** 2)  # and it sees a curved one
-    assert total(indicator(u, None, section, 3 * degree)) > 1e-4
+    assert total(indicator(u, section, 3 * degree)) > 1e-4
 
 
 @pytest.mark.parametrize("fraction", [0.3, 0.5, 0.8])

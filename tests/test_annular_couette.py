@@ -14,10 +14,10 @@ import math
 import numpy as np
 import pytest
 
-from fem_couette.model import forms as weakform
 from fem_couette._backend import MPI, PETSc, dolfinx, ufl
-from fem_couette.model.rheology import MuI
 from fem_couette.discretisation.sampling import evaluate
+from fem_couette.model import forms as weakform
+from fem_couette.model.rheology import MuI
 from fem_couette.solvers.newton import Newton, continuation
 
 LAW = MuI(mu_s=0.38186, mu_2=0.64346, I_0=0.279, grain_diameter=0.5e-3, grain_density=2450.0)

@@ -11,12 +11,12 @@ from conftest import coarse_scene
 
 import fem_couette
 from fem_couette._backend import dolfinx
-from fem_couette.studies.convergence import refined
-from fem_couette.output.files import results
 from fem_couette.discretisation.mesh import build_mesh, graded_mesh, guide_path
 from fem_couette.discretisation.sampling import PointSampler
 from fem_couette.model.scene import replace
+from fem_couette.output.files import results
 from fem_couette.solvers.steady import build_section
+from fem_couette.studies.convergence import refined
 
 PAPER_CLOSED = Path(__file__).resolve().parents[1] / "demos/scenes/paper_closed.toml"
 

@@ -7,8 +7,8 @@ orders of P1 and P2 must be 2 and 3 within 0.1.
 import numpy as np
 import pytest
 
-from fem_couette.model import forms as weakform
 from fem_couette._backend import MPI, dolfinx, ufl
+from fem_couette.model import forms as weakform
 from fem_couette.solvers.newton import Newton
 
 

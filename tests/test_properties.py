@@ -25,6 +25,7 @@ from pathlib import Path
 from unittest import mock
 
 import pytest
+from conftest import toml_document, toml_value
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
@@ -32,10 +33,10 @@ import fem_couette
 import fem_couette.solvers.steady
 import fem_couette.solvers.transient
 from fem_couette import cli
-from fem_couette.output import folders
 from fem_couette.model import scene
 from fem_couette.model.scene import SceneError
-from conftest import toml_document, toml_value
+from fem_couette.output import folders
+
 
 def _settings(n: int):
     # database=None: no .hypothesis/ folder in the repository (it is not git-ignored)

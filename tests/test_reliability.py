@@ -28,10 +28,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fem_couette import cli
-from fem_couette.studies import convergence
-from fem_couette.output import folders
 from fem_couette.discretisation import sizing
 from fem_couette.model.scene import load_scene
+from fem_couette.output import folders
+from fem_couette.studies import convergence
 
 ROOT = Path(__file__).resolve().parents[1]
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
@@ -520,9 +520,9 @@ def test_size_estimate_is_close_to_the_mesh(scene_file, finer):
     """sizing.estimate against Gmsh's graded mesh of each paper scene, sizes x 2 to / 4: within 25 %."""
     from fem_couette._backend import MPI
     from fem_couette.discretisation.mesh import build_mesh
-    from fem_couette.model.scene import finer_graded_mesh
+    from fem_couette.model.scene import scale_mesh_sizes
 
-    scene = finer_graded_mesh(load_scene(ROOT / "demos" / "scenes" / f"{scene_file}.toml"), finer)
+    scene = scale_mesh_sizes(load_scene(ROOT / "demos" / "scenes" / f"{scene_file}.toml"), 1 / finer)
     cells = build_mesh(scene, MPI.COMM_SELF).mesh.topology.index_map(2).size_global
     estimate = sizing.estimate(scene)
     assert 0.75 < estimate.cells / cells < 1.25, (cells, estimate)
@@ -544,8 +544,8 @@ def test_far_outside_the_physics_is_refused(tmp_path):
 
 def test_picture_of_a_tall_section_is_bounded(tmp_path):
     """--force on a tall scene: the picture stays within 1200 x 3800 pixels."""
-    from fem_couette.output import plots
     from fem_couette.analysis.qoi import PICTURE_SAMPLES
+    from fem_couette.output import plots
 
     scene = load_scene(None, {"geometry.fill_height": 9.0})
     import numpy as np

@@ -9,11 +9,11 @@ import pytest
 from conftest import coarse_scene
 
 import fem_couette
-from fem_couette.analysis.qoi import DEPTHS
-from fem_couette.solvers.centripetal import CentripetalPressure
-from fem_couette.model.scene import replace
-from fem_couette.solvers.steady import torque_scale
 from fem_couette._backend import dolfinx, ufl
+from fem_couette.analysis.qoi import DEPTHS
+from fem_couette.model.scene import replace
+from fem_couette.solvers.centripetal import CentripetalPressure
+from fem_couette.solvers.steady import torque_scale
 
 
 def pressure_at_dofs(sol):

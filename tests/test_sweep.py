@@ -21,12 +21,12 @@ from conftest import COARSE, coarse_scene, toml_document
 
 import fem_couette
 from fem_couette import cli
-from fem_couette.studies import coulomb_limit as companion
-from fem_couette.output import folders
-from fem_couette.output import files as io
-from fem_couette.solvers import steady
-from fem_couette.studies import sweep
 from fem_couette.model.scene import SceneError
+from fem_couette.output import files as io
+from fem_couette.output import folders
+from fem_couette.solvers import steady
+from fem_couette.studies import coulomb_limit as companion
+from fem_couette.studies import sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 MPIEXEC = Path(sys.executable).parent / "mpiexec"

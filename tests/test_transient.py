@@ -8,9 +8,9 @@ import pytest
 from conftest import coarse_scene
 
 import fem_couette
-from fem_couette.model import forms as weakform
 from fem_couette._backend import MPI, PETSc, dolfinx, ufl
 from fem_couette.discretisation.sampling import evaluate
+from fem_couette.model import forms as weakform
 from fem_couette.solvers.transient import TimeStepper, bdf2_weights, extrapolate, spinup
 
 DIFFUSIVITY, HEIGHT = 1.0, 1.0  # eta / (phi rho_s) and H

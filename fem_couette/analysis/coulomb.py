@@ -56,7 +56,6 @@ from scipy.optimize import brentq, minimize_scalar
 SHOOT_RTOL = 1e-11  # relative tolerance of the shooting integration (DOP853) for roots and folds
 SEARCH_RTOL = 1e-9  # ... for the grid that brackets them
 NODES = 200  # polygon nodes of the coarse level (the fine level has 2N)
-BRANCHES = ("open", "closed")
 
 
 @dataclass(frozen=True)
@@ -92,20 +91,10 @@ class Band:
         """T / (2 pi mu_s P_bottom R_s^3), P_bottom = phi rho_s g H + p_surface."""
         return self.torque / (self.height_ratio + self.surface_pressure)
 
-    @property
-    def arclength(self) -> np.ndarray:
-        """s along r, z (for r(s), z(s)), from the disc edge."""
-        return np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(self.r), np.diff(self.z)))])
-
 
 def disc_slip_torque(height_ratio, surface_pressure=0.0) -> float:
     """Slip along the whole disc (z_c -> 0): int_0^1 P(0) r^2 dr = (H + p) / 3."""
     return (height_ratio + surface_pressure) / 3.0
-
-
-def fenistein_surface_position(height_ratio) -> float:
-    """Experimental (Fenistein, van Hecke et al.) r_c / R_s = 1 - (H / R_s)^(5/2)."""
-    return 1.0 - height_ratio**2.5
 
 
 def band_torque(r, z, fill_height, surface_pressure=0.0) -> float:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from fem_couette._backend import MPI, dolfinx
+from fem_couette.model.laws import fenistein_centre
 
 BOUNDARIES = {"bottom_disc": 1, "bottom_ring": 2, "wall": 3, "free_surface": 4, "axis": 5}
 
@@ -62,7 +63,7 @@ def expected_band(disc_radius: float, fill_height: float, n: int = 9) -> tuple[n
     ratio = fill_height / disc_radius
     t = np.linspace(0.0, 1.0, n)
     if ratio < 0.7:
-        r_c = disc_radius * (1 - ratio**2.5)
+        r_c = disc_radius * fenistein_centre(ratio)
         return disc_radius - (disc_radius - r_c) * t**1.5, fill_height * t
     dome = 0.7 * disc_radius
     angle = t * math.pi / 2
@@ -127,9 +128,8 @@ def uniform_mesh(scene, comm=MPI.COMM_WORLD) -> SectionMesh:
     return SectionMesh(mesh, tag_boundaries(mesh, g.disc_radius, g.outer_radius, g.fill_height), dict(BOUNDARIES))
 
 
-def tag_boundaries(mesh, disc_radius: float, outer_radius: float, fill_height: float,
-                   inner_radius: float = 0.0) -> dolfinx.mesh.MeshTags:
-    """Facet tags of BOUNDARIES located by facet midpoints (``axis`` is r = inner_radius)."""
+def tag_boundaries(mesh, disc_radius: float, outer_radius: float, fill_height: float) -> dolfinx.mesh.MeshTags:
+    """Facet tags of BOUNDARIES located by facet midpoints."""
     tdim = mesh.topology.dim
     mesh.topology.create_connectivity(tdim - 1, tdim)
     tol = 1e-10 * outer_radius
@@ -138,7 +138,7 @@ def tag_boundaries(mesh, disc_radius: float, outer_radius: float, fill_height: f
         "bottom_ring": lambda x: np.isclose(x[1], 0, atol=tol) & (x[0] >= disc_radius - tol),
         "wall": lambda x: np.isclose(x[0], outer_radius, atol=tol),
         "free_surface": lambda x: np.isclose(x[1], fill_height, atol=tol),
-        "axis": lambda x: np.isclose(x[0], inner_radius, atol=tol),
+        "axis": lambda x: np.isclose(x[0], 0.0, atol=tol),
     }
     facets = dolfinx.mesh.exterior_facet_indices(mesh.topology)
     midpoints = dolfinx.mesh.compute_midpoints(mesh, tdim - 1, facets).T

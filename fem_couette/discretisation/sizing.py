@@ -21,6 +21,8 @@ import math
 import os
 from dataclasses import dataclass
 
+from fem_couette.model.laws import fenistein_centre
+
 # Beyond these a run is refused unless forced (--force).
 MAX_HEIGHT_RATIO = 5.0  # H/R_s: the closed dome reaches ~0.7 R_s; grains above 5 R_s only add resting weight
 MAX_DOFS = 2_000_000
@@ -64,7 +66,7 @@ def _band_length(disc_radius: float, fill_height: float) -> float:
     (Ramanujan's perimeter)."""
     ratio = fill_height / disc_radius
     if ratio < 0.7:
-        return math.hypot(fill_height, disc_radius * ratio**2.5)
+        return math.hypot(fill_height, disc_radius * (1 - fenistein_centre(ratio)))
     a, b = disc_radius, 0.7 * disc_radius
     return math.pi / 4 * (3 * (a + b) - math.sqrt((3 * a + b) * (a + 3 * b)))
 

@@ -35,10 +35,6 @@ class MuI:
         gd = strain_rate * self.grain_diameter
         return self.mu_s + (self.mu_2 - self.mu_s) * gd / (self.I_0 * (pressure / self.grain_density) ** 0.5 + gd)
 
-    def inverse_friction(self, mu):
-        """I(mu) = I_0 (mu - mu_s) / (mu_2 - mu) for mu_s <= mu < mu_2."""
-        return self.I_0 * (mu - self.mu_s) / (self.mu_2 - mu)
-
 
 def effective_viscosity(law: MuI, strain_rate_squared, pressure, kind: str, eps, exp=None):
     """eta with |tau| = eta |gamma_dot|, regularised so that it is finite where |gamma_dot| -> 0.

@@ -439,9 +439,10 @@ def replace(scene: Scene, **changes: Any) -> Scene:
 MESH_SIZES = ("size", "disc_edge_size", "band_size", "surface_size")  # of a graded mesh, in grain diameters
 
 
-def finer_graded_mesh(scene: Scene, factor: float) -> Scene:
-    """The scene with every size of its graded mesh divided by ``factor`` (the zones unchanged)."""
-    return replace(scene, **{f"mesh.{k}": getattr(scene.mesh, k) / factor for k in MESH_SIZES})
+def scale_mesh_sizes(scene: Scene, scale: float) -> Scene:
+    """The scene with every size of its graded mesh times ``scale`` (< 1 refines, > 1 coarsens; the zones
+    unchanged)."""
+    return replace(scene, **{f"mesh.{k}": getattr(scene.mesh, k) * scale for k in MESH_SIZES})
 
 
 def derived_numbers(scene: Scene) -> dict[str, float | None]:

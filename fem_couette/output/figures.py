@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from fem_couette.analysis.qoi import CLOSED_ABOVE, OPEN_BELOW
+from fem_couette.model.laws import fenistein_centre
 
 
 def _plt():
@@ -63,7 +64,7 @@ def band_positions(bands: list[dict], stem: Path, fenistein=None, coulomb=None) 
             ax.plot(c["r"], c["z"], "-", color="0.6", lw=0.8, label="Coulomb limit (Unger et al. 2004)" if k == 0 else None)
     if fenistein is not None:
         h = np.linspace(0.0, 0.72, 100)
-        ax.plot(1 - h**2.5, h, "k-.", lw=1.5, label="(R_s - R_c)/R_s = (H/R_s)^(5/2)")
+        ax.plot(fenistein_centre(h), h, "k-.", lw=1.5, label="(R_s - R_c)/R_s = (H/R_s)^(5/2)")
     ax.set_xlim(0, 1.2)
     ax.set_ylim(0, 0.9)
     ax.set_aspect("equal")

@@ -26,14 +26,14 @@ class CentripetalPressure:
     """
 
     def __init__(self, omega: dolfinx.fem.Function, volume_fraction: float, grain_density: float,
-                 outer_radius: float, fill_height: float, spacing: float, inner_radius: float = 0.0):
+                 outer_radius: float, fill_height: float, spacing: float):
         V = omega.function_space
         self.omega = omega
         self.field = dolfinx.fem.Function(V, name="centripetal_pressure")
         self.density = volume_fraction * grain_density
-        n_r = max(2, math.ceil((outer_radius - inner_radius) / spacing))
+        n_r = max(2, math.ceil(outer_radius / spacing))
         n_z = max(2, math.ceil(fill_height / spacing))
-        self.r = np.linspace(inner_radius, outer_radius, n_r + 1)
+        self.r = np.linspace(0.0, outer_radius, n_r + 1)
         self.z = np.linspace(0.0, fill_height, n_z + 1)
         self.sampler = PointSampler(V.mesh, tensor_points(self.r, self.z))
         coords = V.tabulate_dof_coordinates()[:, :2]

@@ -131,10 +131,6 @@ class ContinuationResult:
     stages: list[Stage] = field(default_factory=list)
 
     @property
-    def converged_stages(self) -> list[Stage]:
-        return [s for s in self.stages if s.converged]
-
-    @property
     def iterations(self) -> int:
         return sum(s.iterations for s in self.stages)
 

@@ -14,7 +14,7 @@ from fem_couette.discretisation.mesh import SectionMesh, build_mesh, graded_mesh
 from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
-from fem_couette.model.scene import Scene, finer_graded_mesh, replace
+from fem_couette.model.scene import Scene, replace, scale_mesh_sizes
 from fem_couette.solvers.centripetal import CentripetalPressure
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 from fem_couette.solvers.primal_dual import DualDirection
@@ -290,7 +290,7 @@ def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionM
     m = scene.mesh
     if m.kind != "graded" or m.band_guide != "computed":
         return build_mesh(scene, comm), None
-    coarse = replace(finer_graded_mesh(scene, 1.0 / m.guide_coarsening), **{"mesh.band_guide": "expected"})
+    coarse = replace(scale_mesh_sizes(scene, m.guide_coarsening), **{"mesh.band_guide": "expected"})
     first = solve(coarse, comm, log)
     Rs = scene.geometry.disc_radius
     lines = [np.column_stack([c["r/R_s"], c["z/R_s"]]) * Rs for c in first.qoi["band_contours"].values()]

@@ -91,7 +91,7 @@ class TimeStepper:
         self.dt.value = dt
         for constant, value in zip(self.weights, bdf2_weights(dt, dt_previous)):
             constant.value = value
-        return self.newton.solve(dt)
+        return self.newton.solve()  # Stage.eps is the regularisation: NaN here, the time step is in the history
 
 
 @dataclass

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
-from fem_couette.model.scene import Scene, finer_graded_mesh, replace
+from fem_couette.model.scene import Scene, replace, scale_mesh_sizes
 from fem_couette.output import folders
 from fem_couette.output.plots import adapted_meshes, convergence_plot
 from fem_couette.solvers.steady import solve
@@ -43,7 +43,7 @@ def refined(scene: Scene, level: int) -> Scene:
     """The scene with h divided by 2^level."""
     if scene.mesh.kind == "uniform":
         return replace(scene, **{"mesh.cells": [n * 2**level for n in scene.mesh.cells]})
-    return finer_graded_mesh(scene, 2**level)
+    return scale_mesh_sizes(scene, 2.0**-level)
 
 
 def richardson(values: list[float | None]) -> dict:

@@ -22,6 +22,7 @@ from fem_couette._backend import MPI
 from fem_couette.analysis import coulomb
 from fem_couette.analysis.qoi import CLOSED_ABOVE, OPEN_BELOW, picture_grid
 from fem_couette.discretisation.sampling import grid
+from fem_couette.model.laws import fenistein_centre
 from fem_couette.model.scene import Scene, load_scene, replace
 from fem_couette.output import figures, folders
 from fem_couette.solvers.steady import solve
@@ -340,7 +341,7 @@ def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
         coarse = fig2d[0].get(h)
         res["fenistein"].append({"height_ratio": r["height_ratio"], "ours": 1 - r["surface_centre"],
                                  "error": error(r["surface_centre"], coarse and coarse["surface_centre"]),
-                                 "law": r["height_ratio"] ** 2.5})
+                                 "law": 1 - fenistein_centre(r["height_ratio"])})
     # Fig. 4 trend: the open surface width grows with H (the paper's open heights, at both levels)
     widths = {level: [r["surface_width"] for _, r in sorted(fig2d[level].items())] for level in plan.levels}
     first, last = min(fig2d[finest]), max(fig2d[finest])
