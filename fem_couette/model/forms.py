@@ -1,11 +1,18 @@
-"""Weak forms of the steady azimuthal flow, u_theta = r Omega(r, z), in the axisymmetric measure r dr dz.
+"""The weak form of the azimuthal flow u_theta = r Omega(r, z), as named terms, in the axisymmetric measure
+r dr dz.
 
-Momentum (theta component of div tau = 0, tau = eta gamma_dot, |gamma_dot| = r |grad Omega|):
-    (1/r^2) d/dr(r^2 tau_r_theta) + d/dz tau_theta_z = 0
-weak form, for every w vanishing on the Dirichlet boundaries:
-    F(Omega; w) = int eta r^2 grad(Omega) . grad(w) r dr dz = 0.
-The free surface (tau . n = 0) and the axis (weight r^3 -> 0) are natural. F is per radian: a residual entry
-is an out-of-balance torque / (2 pi).
+Momentum (theta component of phi rho_s du_theta/dt = div tau, tau = eta gamma_dot, |gamma_dot| = r |grad Omega|):
+    phi rho_s r dOmega/dt = (1/r^2) d/dr(r^2 tau_r_theta) + d/dz tau_theta_z
+weak form, for every w vanishing on the Dirichlet boundaries, the sum of the terms a problem uses:
+
+    "momentum"  int eta r^2 grad(Omega) . grad(w) r dr dz
+    "inertia"   int phi rho_s r^2 dOmega/dt w r dr dz          (the spin-up; dOmega/dt from the time stepper)
+    "source"    - int f w r dr dz                               (manufactured solutions)
+
+F(Omega; w) = sum of the terms = 0 (``weak_form``). The free surface (tau . n = 0) and the axis (weight
+r^3 -> 0) are natural. F is per radian: a residual entry is an out-of-balance torque / (2 pi). The Jacobian of
+primal-dual Newton adds the term "primal_dual_direction" (``primal_dual_direction``; solvers.primal_dual says
+why). A new model (the non-local fluidity) adds its terms here.
 """
 
 from __future__ import annotations
@@ -52,15 +59,47 @@ class Viscosity:
 
 
 def momentum(omega, w, eta, dx):
-    """Named term "momentum": int eta r^2 grad(Omega) . grad(w) r dr dz."""
+    """Term "momentum": int eta r^2 grad(Omega) . grad(w) r dr dz."""
     r = radius(omega.function_space.mesh)
     return eta * r**2 * ufl.inner(ufl.grad(omega), ufl.grad(w)) * r * dx
 
 
+def inertia(rate, w, mass_density, dx):
+    """Term "inertia": int phi rho_s r^2 dOmega/dt w r dr dz (``rate``: the time stepper's dOmega/dt)."""
+    r = radius(w.ufl_function_space().mesh)
+    return mass_density * r**2 * rate * w * r * dx
+
+
 def source(f, w, dx):
-    """Named term "source": - int f w r dr dz (manufactured solutions only)."""
+    """Term "source": - int f w r dr dz (manufactured solutions only)."""
     r = radius(w.ufl_function_space().mesh)
     return -f * w * r * dx
+
+
+def weak_form(terms: dict):
+    """F(Omega; w): the sum of the named terms a problem uses, e.g. {"momentum": ..., "inertia": ...}."""
+    if not terms:
+        raise ValueError("a weak form needs at least one term")
+    forms = iter(terms.values())
+    total = next(forms)
+    for form in forms:
+        total = total + form
+    return total
+
+
+def primal_dual_direction(omega, trial, w, direction, mu_s, pressure, eps, dx):
+    """Jacobian term "primal_dual_direction" (solvers.primal_dual): with g = r grad(Omega), dg = r grad(trial),
+    s = sqrt(|g|^2 + eps^2) and the direction lambda ~ g / s,
+
+        int mu_s P / s [g (g.dg) / s^2 - (lambda (g.dg) + g (lambda.dg)) / (2 s)] . r grad(w) r dr dz,
+
+    added to the exact Jacobian of "momentum" for the sqrt regularisation."""
+    r = radius(omega.function_space.mesh)
+    g, dg, gw = r * ufl.grad(omega), r * ufl.grad(trial), r * ufl.grad(w)
+    s = ufl.sqrt(ufl.inner(g, g) + eps**2)
+    return mu_s * pressure / s * ufl.inner(
+        g * ufl.inner(g, dg) / s**2 - (direction * ufl.inner(g, dg) + g * ufl.inner(direction, dg)) / (2 * s),
+        gw) * r * dx
 
 
 def boundary_torque(omega, eta, ds):

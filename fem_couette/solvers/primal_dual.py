@@ -33,7 +33,7 @@ import numpy as np
 
 from fem_couette._backend import dolfinx, ufl
 from fem_couette.discretisation.mesh import affine_maps
-from fem_couette.model.forms import radius
+from fem_couette.model import forms
 
 
 class DualDirection:
@@ -69,15 +69,11 @@ class DualDirection:
         self._work = dolfinx.fem.Function(V)
 
     def jacobian(self, residual, w):
-        """J_lambda: the exact Jacobian of ``residual`` with the yield block's rank-one term in lambda."""
-        omega, lam = self.omega, self.direction
+        """J_lambda: the exact Jacobian of ``residual`` plus the term "primal_dual_direction" (model.forms)."""
+        omega = self.omega
         trial = ufl.TrialFunction(omega.function_space)
-        r = radius(omega.function_space.mesh)
-        g, dg, gw = r * ufl.grad(omega), r * ufl.grad(trial), r * ufl.grad(w)
-        s = ufl.sqrt(ufl.inner(g, g) + self.eps**2)
-        correction = self.mu_s * self.pressure / s * ufl.inner(
-            g * ufl.inner(g, dg) / s**2 - (lam * ufl.inner(g, dg) + g * ufl.inner(lam, dg)) / (2 * s), gw) * r
-        return ufl.derivative(residual, omega, trial) + correction * self.dx
+        return ufl.derivative(residual, omega, trial) + forms.primal_dual_direction(
+            omega, trial, w, self.direction, self.mu_s, self.pressure, self.eps, self.dx)
 
     def scaled_gradient(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """g = r grad(u) at the quadrature points of every local cell, as its r and z components (cells, points),

@@ -121,7 +121,8 @@ def torque_scale(scene: Scene) -> float:
 @dataclass
 class FlowProblem:
     """Everything the steady and the transient solvers share: mesh, space, boundary data, pressure,
-    regularised viscosity and the steady residual F(Omega; w) (the weak form, named "momentum")."""
+    regularised viscosity and the named terms of the steady weak form (model.forms: "momentum"); ``residual``
+    is their sum F(Omega; w)."""
 
     scene: Scene
     section: SectionMesh
@@ -135,7 +136,11 @@ class FlowProblem:
     eps: dolfinx.fem.Constant
     viscosity: object
     dx: object
-    residual: object
+    terms: dict
+
+    @property
+    def residual(self):
+        return weakform.weak_form(self.terms)
 
     def set_disc_velocity(self, value: float) -> None:
         """Dirichlet data for a disc turning at ``value`` (the ramped start of the transient)."""
@@ -170,8 +175,8 @@ def build_problem(scene: Scene, section: SectionMesh) -> FlowProblem:
     eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(s.regularisation_start * abs(dr.disc_angular_velocity)))
     viscosity = weakform.Viscosity(MuI.from_material(m), ph.regularisation, eps)(omega, pressure)
     dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": scene.quadrature_degree})
-    residual = weakform.momentum(omega, w, viscosity, dx)
-    return FlowProblem(scene, section, omega, w, bc, disc, rest, pressure, centripetal, eps, viscosity, dx, residual)
+    terms = {"momentum": weakform.momentum(omega, w, viscosity, dx)}
+    return FlowProblem(scene, section, omega, w, bc, disc, rest, pressure, centripetal, eps, viscosity, dx, terms)
 
 
 def dual_direction(problem: FlowProblem):

@@ -21,7 +21,7 @@ import numpy as np
 
 from fem_couette._backend import MPI, PETSc, dolfinx
 from fem_couette.analysis import qoi as analysis
-from fem_couette.model.forms import radius
+from fem_couette.model import forms
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, Stage
 from fem_couette.solvers.steady import (
     Solution,
@@ -66,9 +66,10 @@ def extrapolate(times: list[float], states: list[np.ndarray], t: float) -> np.nd
 
 
 class TimeStepper:
-    """One implicit step of  M dOmega/dt + F_steady(Omega; w) = 0  with M = mass_density r^2 (measure r)."""
+    """One implicit step of the steady terms plus "inertia" (model.forms), mass density phi rho_s:
+    ``steady_terms`` are the named terms of the steady problem (or a single steady form)."""
 
-    def __init__(self, omega, w, steady_residual, mass_density, bcs, dx, atol: float,
+    def __init__(self, omega, w, steady_terms, mass_density, bcs, dx, atol: float,
                  max_iterations: int = 30, petsc_options: dict | None = None, bounds=None):
         mesh = omega.function_space.mesh
         V = omega.function_space
@@ -78,8 +79,9 @@ class TimeStepper:
         self.dt = dolfinx.fem.Constant(mesh, PETSc.ScalarType(1.0))
         a0, a1, a2 = self.weights
         rate = (a0 * omega + a1 * self.previous[0] + a2 * self.previous[1]) / self.dt
-        r = radius(mesh)
-        self.residual = mass_density * r**2 * rate * w * r * dx + steady_residual
+        terms = steady_terms if isinstance(steady_terms, dict) else {"momentum": steady_terms}
+        self.terms = {**terms, "inertia": forms.inertia(rate, w, mass_density, dx)}
+        self.residual = forms.weak_form(self.terms)
         self.newton = Newton(self.residual, omega, bcs, atol=atol, max_iterations=max_iterations,
                              petsc_options=petsc_options, bounds=bounds)
 
@@ -168,7 +170,7 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
     problem = build_problem(scene, section)
     problem.eps.value = scene.physics.regularisation_size * abs(omega0)
     omega = problem.omega
-    stepper = TimeStepper(omega, problem.w, problem.residual, m.volume_fraction * m.grain_density, [problem.bc],
+    stepper = TimeStepper(omega, problem.w, problem.terms, m.volume_fraction * m.grain_density, [problem.bc],
                           problem.dx, atol=scene.solver.torque_tolerance * torque_scale(scene),
                           max_iterations=scene.solver.max_iterations, petsc_options=scene.solver.petsc_options,
                           bounds=omega_bounds(scene, margin=1.0))  # consistent mass: small steps overshoot
