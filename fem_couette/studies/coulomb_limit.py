@@ -14,7 +14,7 @@ from fem_couette._backend import MPI
 from fem_couette.analysis import coulomb
 from fem_couette.model.scene import Scene, SceneError, _fmt
 from fem_couette.output import folders
-from fem_couette.studies.sweep import _duration
+from fem_couette.studies.sweep import duration
 
 UNITS_COULOMB = ("lengths in R_s; surface_pressure in phi rho_s g R_s; torques in 2 pi mu_s phi rho_s g R_s^4; "
                  "*_torque_ratio = T / (2 pi mu_s P_bottom R_s^3), the FEM's torque_normalised")
@@ -75,7 +75,7 @@ def coulomb_study(scene: Scene, heights: list[float], out, comm=MPI.COMM_WORLD, 
                                  if r[k] is not None)
                 eta = (time.perf_counter() - t0) / (i + 1) * (len(heights) - i - 1)
                 log(f"{i + 1:>{len(str(len(heights)))}}/{len(heights)} H/R_s {H:.4f}: {ends or 'no minimum'}; "
-                    f"selected {r['selected']} | ETA {_duration(eta)}")
+                    f"selected {r['selected']} | ETA {duration(eta)}")
         study = {"scene": scene.name, "height_ratio": H_scene, "surface_pressure": p, "outer_radius": R_o,
                  "selected": _coulomb_row(coulomb, H_scene, p, R_o)["selected"], "coexistence": coexistence,
                  "switch_height": switch, "note": "; ".join(notes), "units": UNITS_COULOMB,
