@@ -54,7 +54,7 @@ def test_power_law_recovers_an_exact_exponent(alpha):
 
 def test_scaled_scene_doubles_lengths_and_multiplies_the_rate_by_sqrt2():
     base = reproduce.base_scene(Plan.full())
-    big = reproduce._scaled(base, 2.0, 0.16, False)
+    big = reproduce.scaled(base, 2.0, 0.16, False)
     assert big.geometry.disc_radius == pytest.approx(2 * base.geometry.disc_radius)
     assert big.geometry.fill_height == pytest.approx(big.geometry.disc_radius / 2)
     assert big.drive.disc_angular_velocity == pytest.approx(0.16 * math.sqrt(2))
