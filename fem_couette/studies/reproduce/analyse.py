@@ -23,17 +23,33 @@ def case_qoi(out: Path, sweep_name: str, row: dict) -> dict:
     return json.loads((case / "results.json").read_text())["qoi"]
 
 
+class Levels:
+    """The mesh levels of a plan: the finest, and the error bar of a number there (its difference from the
+    default mesh, None when the plan has one level)."""
+
+    def __init__(self, plan: Plan):
+        self.finest = max(plan.levels)
+
+    def error(self, fine, coarse):
+        return difference(fine, coarse) if self.finest else None
+
+    def with_error(self, fine, coarse) -> dict:
+        return {"value": fine, "error": self.error(fine, coarse)}
+
+
 def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
+    """Every number of the report, from the sweeps of ``data`` (and the stored cases under OUT/sweeps)."""
     s = data["sweeps"]
-    res = {"transition": {}, "hysteresis": {}, "exponent": {}}
-    finest = max(plan.levels)
+    return {**transitions(s, plan), **exponents(s, plan, base, out), **rate_limit(s, plan),
+            **open_bands(s, plan)}
 
-    def error(fine, coarse):  # the discretisation error bar: finest level against the default mesh
-        return difference(fine, coarse) if finest else None
 
-    def with_error(fine, coarse) -> dict:
-        return {"value": fine, "error": error(fine, coarse)}
-
+def transitions(s: dict, plan: Plan) -> dict:
+    """The open -> closed transition at each rate (start, centre, end, width), its hysteresis between the
+    increasing and decreasing sweeps, its continuity (the steepest interval sampled 8x finer), and on the
+    paper's grid."""
+    res = {"transition": {}, "hysteresis": {}}
+    finest = Levels(plan).finest
     for rate in plan.rates:
         coarse = transition(s[f"H_up_{rate:g}_L0"])
         fine = transition(s[f"H_up_{rate:g}_L{finest}"]) if finest else coarse
@@ -55,6 +71,14 @@ def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
                 "ratio": fine_steps["largest_step"] / sampled["largest_step"] if sampled["largest_step"] else None}
     if plan.paper_grid:
         res["transition"]["0.16 paper grid"] = transition(s["H_up_0.16_paper_grid"])
+    return res
+
+
+def exponents(s: dict, plan: Plan, base: Scene, out: Path) -> dict:
+    """The width exponent alpha (W ~ Omega_0^alpha) at H/R_s = 0.5 and 0.84, over parts of the rate range,
+    measured below the surface, locally between neighbouring rates, and under each tested cause."""
+    res = {"exponent": {}}
+    finest = Levels(plan).finest
     rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
 
     def exponent(rows_by_level: dict[int, list[tuple[float, float]]]) -> dict:
@@ -107,6 +131,15 @@ def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
                              [r["surface_width"] for r in reference])
         res["exponent_causes"][label] = {"exponent": fit["exponent"], "fit_error": fit["fit_error"],
                                          "default_mesh_exponent": base_fit["exponent"]}
+    return res
+
+
+def rate_limit(s: dict, plan: Plan) -> dict:
+    """The slowest open cases at H/R_s = 0.5 (towards the rate-independent limit) and the mesh error of the
+    surface width at each rate."""
+    levels = Levels(plan)
+    finest, error = levels.finest, levels.error
+    res = {}
     by_rate = {level: {r["values"]["drive.disc_angular_velocity"]: r for r in s[f"rate_0.5_L{level}"] if r["converged"]}
                for level in plan.levels}
     slow = sorted((r for r in by_rate[finest].values() if r["surface_centre"]),
@@ -119,11 +152,20 @@ def analyse(data: dict, plan: Plan, base: Scene, out: Path) -> dict:
             "torque_ratio": r["torque_normalised"],
             "surface_centre_error": error(r["surface_centre"], coarse.get("surface_centre")),
             "torque_ratio_error": error(r["torque_normalised"], coarse.get("torque_normalised"))})
-    fast = plan.rates[1]
     res["rate_0.5_width_error"] = {  # mesh error of the H/R_s = 0.5 surface width at each rate
         f"{w:g}": error(by_rate[finest][w]["surface_width"], by_rate[0][w]["surface_width"])
         for w in by_rate[finest] if w in by_rate[0] and by_rate[finest][w]["surface_width"]}
 
+    return res
+
+
+def open_bands(s: dict, plan: Plan) -> dict:
+    """The open bands of Fig. 2d against the Fenistein law, the growth of their width with H, and their
+    broadening at the second rate."""
+    levels = Levels(plan)
+    finest, error, with_error = levels.finest, levels.error, levels.with_error
+    fast = plan.rates[1]
+    res = {}
     def open_rows(name):
         return {round(r["height_ratio"], 6): r for r in s[name]
                 if r["converged"] and r["regime"] == "open" and r["surface_centre"]}
