@@ -1,8 +1,10 @@
 """Scene: the whole description of one split-bottom Couette computation, read from TOML.
 
-A scene is a tree of dataclasses. Every key has a default, every value is range-checked, and an unknown key
-is an error, so a typo never silently falls back to a default. Units are SI; mesh sizes are in grain
-diameters, regularisation sizes relative to the typical strain rate ``Omega_0``.
+A scene is a tree of dataclasses. Every key has a default, a unit and a meaning, and the checks of its value
+stand beside it, in the field's metadata (``key``); ``validate`` runs them all, then the few checks that relate
+two keys (RELATIONS). An unknown key is an error, so a typo never silently falls back to a default. Units are
+SI; mesh sizes are in grain diameters, regularisation sizes relative to the typical strain rate ``Omega_0``.
+The table of keys in the documentation is generated from this module (``key_table``).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import dataclasses
 import math
 import re
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,13 +23,42 @@ class SceneError(ValueError):
     """A scene value, key or file that cannot be used; the message names it."""
 
 
+@dataclass(frozen=True)
+class Check:
+    """A condition on one value, and what to say when it fails (after "KEY = VALUE: ")."""
+
+    ok: Callable[[Any], bool]
+    text: str
+
+
+POSITIVE = Check(lambda v: v > 0 and math.isfinite(v), "must be positive and finite")
+NON_NEGATIVE = Check(lambda v: v >= 0 and math.isfinite(v), "must be non-negative and finite")
+FINITE = Check(math.isfinite, "must be finite")
+AT_LEAST_1 = Check(lambda v: v >= 1, "must be at least 1")
+
+
+def one_of(*choices: str) -> Check:
+    return Check(lambda v: v in choices, f"must be one of {', '.join(choices)}")
+
+
+def key(default, unit: str, doc: str, *checks: Check):
+    """A scene key: its default, its unit ("1" for a pure number, "" for a name or a switch), what it means,
+    and the checks of its value (run in order by ``validate``)."""
+    metadata = {"unit": unit, "doc": doc, "checks": checks}
+    if isinstance(default, list | dict):
+        return field(default_factory=lambda: type(default)(default), metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
 @dataclass
 class Geometry:
-    """Radial section [0, outer_radius] x [0, fill_height]; the bottom is split at disc_radius (m)."""
+    """Radial section [0, outer_radius] x [0, fill_height]; the bottom is split at disc_radius."""
 
-    disc_radius: float = 0.09  # R_s = 180 d
-    outer_radius: float = 0.135  # R_o = 1.5 R_s: far enough that the wall barely touches the band
-    fill_height: float = 0.06325  # H = 126.5 d, the paper's transition height
+    disc_radius: float = key(0.09, "m", "R_s, the radius of the turning disc (180 d)", POSITIVE)
+    outer_radius: float = key(0.135, "m", "R_o, the outer wall (1.5 R_s: the paper does not state it; "
+                              "benchmarks/outer_radius.md shows its influence)", POSITIVE)
+    fill_height: float = key(0.06325, "m", "H, the height of the grains (126.5 d, the paper's transition height)",
+                             POSITIVE)
 
 
 @dataclass
@@ -36,22 +68,25 @@ class Material:
     Defaults: the glass beads of Jop, Forterre & Pouliquen, Nature 441, 727 (2006).
     """
 
-    grain_diameter: float = 0.5e-3
-    grain_density: float = 2450.0
-    volume_fraction: float = 0.6
-    mu_s: float = math.tan(math.radians(20.9))
-    mu_2: float = math.tan(math.radians(32.76))
-    I_0: float = 0.279
+    grain_diameter: float = key(0.5e-3, "m", "d", POSITIVE)
+    grain_density: float = key(2450.0, "kg/m^3", "rho_s", POSITIVE)
+    volume_fraction: float = key(0.6, "1", "phi", POSITIVE, Check(lambda v: v <= 1, "must be at most 1"))
+    mu_s: float = key(math.tan(math.radians(20.9)), "1", "static friction coefficient (tan 20.9 deg)", POSITIVE)
+    mu_2: float = key(math.tan(math.radians(32.76)), "1", "limiting friction coefficient at large I "
+                      "(tan 32.76 deg)", POSITIVE)
+    I_0: float = key(0.279, "1", "inertial number at which mu is half-way from mu_s to mu_2", POSITIVE)
 
 
 @dataclass
 class Drive:
-    """Angular velocities of the bottom disc, the bottom ring and the wall (rad/s), and gravity (m/s^2)."""
+    """Angular velocities of the bottom disc, the bottom ring and the wall, and gravity."""
 
-    disc_angular_velocity: float = 0.16
-    ring_angular_velocity: float = 0.0
-    wall_angular_velocity: float = 0.0
-    gravity: float = 9.81
+    disc_angular_velocity: float = key(0.16, "rad/s", "Omega_0; also sets the strain-rate scale", FINITE,
+                                       Check(lambda v: v != 0, "must be non-zero (it sets the scales)"))
+    ring_angular_velocity: float = key(0.0, "rad/s", "the bottom ring (r > R_s); Omega_0 for a rigid rotation",
+                                       FINITE)
+    wall_angular_velocity: float = key(0.0, "rad/s", "the outer wall", FINITE)
+    gravity: float = key(9.81, "m/s^2", "g", FINITE, Check(lambda v: v >= 0, "must not be negative"))
 
 
 REGULARISATIONS = ("sqrt", "papanastasiou")
@@ -61,110 +96,100 @@ REGULARISATIONS = ("sqrt", "papanastasiou")
 class Physics:
     """Which terms the model carries.
 
-    centripetal_pressure: add phi rho_s int_0^r Omega^2 r' dr' to the hydrostatic pressure (flat surface).
     regularisation: how |gamma_dot| -> 0 is made finite, with size eps = regularisation_size * Omega_0:
       "sqrt":          eta = mu(I) P / sqrt(|gamma_dot|^2 + eps^2); the stress is mu(I) P (1 - eps^2/2|gamma_dot|^2)
                        where |gamma_dot| >> eps, and the rigid zones creep at |gamma_dot| ~ eps.
       "papanastasiou": eta = mu_s P (1 - exp(-|gamma_dot|/eps)) / |gamma_dot| + (mu(I) - mu_s) P / |gamma_dot|;
                        only the yield part is regularised, with an exponentially small error where
                        |gamma_dot| >> eps.
-    surface_pressure: a surcharge (Pa) added to P; 0 is the paper's stress-free surface.
     """
 
-    centripetal_pressure: bool = False
-    regularisation: str = "sqrt"
-    regularisation_size: float = 1e-4
-    surface_pressure: float = 0.0
+    centripetal_pressure: bool = key(False, "", "add phi rho_s int_0^r Omega^2 r' dr' to the hydrostatic pressure "
+                                     "(the paper's flat-surface model)")
+    regularisation: str = key("sqrt", "", "how |gamma_dot| -> 0 is made finite: sqrt or papanastasiou",
+                              one_of(*REGULARISATIONS))
+    regularisation_size: float = key(1e-4, "Omega_0", "eps at the end of the continuation", POSITIVE)
+    surface_pressure: float = key(0.0, "Pa", "a surcharge on the free surface; 0 is the paper's stress-free surface",
+                                  NON_NEGATIVE)
 
 
 MESH_KINDS = ("graded", "uniform")
 BAND_GUIDES = ("expected", "computed")
 NEWTON_KINDS = ("auto", "primal", "primal-dual")
+CELLS = Check(lambda v: len(v) == 2 and min(v) >= 1, "must be two positive integers [n_r, n_z]")
 
 
 @dataclass
 class Mesh:
-    """Mesh of the radial section.
+    """Mesh of the radial section: "graded" (Gmsh, meshes/split_bottom.geo, sizes in grain diameters) or
+    "uniform" (a structured grid of cells = [n_r, n_z] rectangles, each cut into two triangles; the paper's
+    72 x 72 finite-difference grid is cells = [72, 72])."""
 
-    kind "graded": Gmsh (meshes/split_bottom.geo), sizes in grain diameters: ``size`` far away, ``disc_edge_size``
-    within ``disc_edge_zone`` of the disc edge (r = R_s, z = 0) where the bottom velocity jumps, ``band_size``
-    within ``band_zone`` of the band, ``surface_size`` within ``surface_zone`` of the free surface.
-    ``band_guide`` says where the band is: "expected", a guess from H / R_s (mesh.expected_band: Fenistein's
-    open path or a dome); "computed", the band contours (both bands in the two-band regime) of a first solve
-    on meshes ``guide_coarsening`` times coarser in every size, which is then also Newton's start.
-    kind "uniform": a structured grid of ``cells`` = [n_r, n_z] rectangles, each cut into two triangles (the
-    paper's 72 x 72 finite-difference grid is cells = [72, 72]).
-    """
-
-    kind: str = "graded"
-    size: float = 8.0
-    disc_edge_size: float = 0.5
-    disc_edge_zone: float = 15.0
-    band_size: float = 3.0
-    band_zone: float = 15.0
-    surface_size: float = 4.0
-    surface_zone: float = 5.0
-    band_guide: str = "expected"
-    guide_coarsening: float = 4.0
-    cells: list[int] = field(default_factory=lambda: [72, 72])
+    kind: str = key("graded", "", "graded (Gmsh) or uniform (structured, mesh.cells)", one_of(*MESH_KINDS))
+    size: float = key(8.0, "d", "far-field size of a graded mesh", POSITIVE)
+    disc_edge_size: float = key(0.5, "d", "size at the disc edge (R_s, 0), where the bottom velocity jumps",
+                                POSITIVE)
+    disc_edge_zone: float = key(15.0, "d", "radius of the zone around the disc edge", POSITIVE)
+    band_size: float = key(3.0, "d", "size along the band", POSITIVE)
+    band_zone: float = key(15.0, "d", "half width of the zone around the band", POSITIVE)
+    surface_size: float = key(4.0, "d", "size under the free surface", POSITIVE)
+    surface_zone: float = key(5.0, "d", "depth of the zone under the free surface", POSITIVE)
+    band_guide: str = key("expected", "", "where the band is: expected (a guess from H / R_s: Fenistein's open "
+                          "path or a dome) or computed (the band contours, both bands in the two-band regime, of a "
+                          "first solve on meshes guide_coarsening times coarser; also Newton's start, its time "
+                          "counted as mesh time)", one_of(*BAND_GUIDES))
+    guide_coarsening: float = key(4.0, "1", "how much coarser (every size) the first solve of a computed guide is",
+                                  Check(lambda v: v >= 1 and math.isfinite(v), "must be finite and at least 1"))
+    cells: list[int] = key([72, 72], "", "[n_r, n_z] rectangles of a uniform mesh", CELLS)
 
 
 @dataclass
 class Solver:
-    """Discretisation and Newton continuation.
+    """Discretisation and Newton continuation (solvers.newton, solvers.steady).
 
     Newton (PETSc SNES, MUMPS LU) is run for a sequence of regularisation sizes from ``regularisation_start``
     down to physics.regularisation_size; each stage divides the size by a factor that starts at
     ``continuation_factor``, grows when Newton needs at most ``easy_iterations`` and is cut (the stage retried
-    from the last converged field) when Newton fails, at most ``max_cuts`` times in a row.
-    ``newton``: "primal" is Newton with the exact Jacobian and a backtracking line search; "primal-dual"
-    (fem_couette.primal_dual) carries the yield direction as a bounded dual variable and takes full steps;
-    "auto" picks primal-dual for the sqrt regularisation. Measured on the paper scenes (benchmarks/newton.md):
-    primal-dual with one continuation stage (factor 1e-4) needs 36-42 iterations from rest where primal with
-    factor 0.1 needed 83-110; one warm-started solve from a neighbouring solution needs 18-21.
-    ``start_at_target``: primal-dual Newton first solves at the target regularisation straight from rest
-    (its first step is the lagged-viscosity one; its budget is 2 x ``max_iterations``, that of the two stages it
-    replaces), and runs the continuation only if that fails: 21-26 Newton iterations where the continuation
-    took 28-36 (paper scenes, graded P2 at h x 4 and h / 2).
-    Convergence: residual norm (an out-of-balance torque) below ``torque_tolerance`` times the torque scale
-    mu_s phi rho_s g H R_s^3.
-    ``petsc_options`` are passed to PETSc as they are (e.g. {snes_monitor = ""}).
+    from the last converged field) when Newton fails, at most ``max_cuts`` times in a row. Iteration counts of
+    each variant: benchmarks/newton.md.
     """
 
-    degree: int = 2
-    quadrature_degree: int = 0  # 0: 3 * degree. benchmarks/quadrature.md (paper_open): P2 at 4 points needed
-    #   126 Newton iterations, at 6 only 88 (10: 84); QoIs move by < 2 % of their own discretisation error
-    regularisation_start: float = 1.0
-    start_at_target: bool = True
-    continuation_factor: float = 1e-4
-    easy_iterations: int = 4
-    max_cuts: int = 6
-    torque_tolerance: float = 1e-10
-    newton: str = "auto"  # "primal", "primal-dual" (sqrt regularisation only), "auto": primal-dual where it applies
-    max_iterations: int = 30
-    petsc_options: dict[str, Any] = field(default_factory=dict)
+    degree: int = key(2, "", "Lagrange degree 1, 2 or 3", Check(lambda v: v in (1, 2, 3), "must be 1, 2 or 3"))
+    quadrature_degree: int = key(0, "", "quadrature degree of the nonlinear forms, fixed; 0 = 3 x degree "
+                                 "(benchmarks/quadrature.md)", Check(lambda v: v >= 0, "must be >= 0 (0 = automatic)"))
+    regularisation_start: float = key(1.0, "Omega_0", "eps of the first continuation stage", POSITIVE)
+    start_at_target: bool = key(True, "", "primal-dual Newton first tries the target eps from rest (with the "
+                                "budget of two stages), the continuation only if that fails")
+    continuation_factor: float = key(1e-4, "1", "first eps ratio between stages",
+                                     Check(lambda v: 0 < v < 1, "must lie in (0, 1)"))
+    easy_iterations: int = key(4, "", "a stage in at most this many iterations grows the step", AT_LEAST_1)
+    max_cuts: int = key(6, "", "step cuts in a row before Newton gives up", Check(lambda v: v >= 0, "must be >= 0"))
+    torque_tolerance: float = key(1e-10, "1", "Newton's tolerance on the residual (an out-of-balance torque), "
+                                  "relative to mu_s P_bottom R_s^3", POSITIVE)
+    newton: str = key("auto", "", "primal-dual (sqrt regularisation only), primal (exact Jacobian, line search), or "
+                      "auto (primal-dual where it applies)", one_of(*NEWTON_KINDS))
+    max_iterations: int = key(30, "", "Newton iterations per stage", AT_LEAST_1)
+    petsc_options: dict[str, Any] = key({}, "", "PETSc options of SNES, KSP, PC and Mat, e.g. {snes_monitor = \"\"}; "
+                                        "an unknown one is refused by name")
 
 
 @dataclass
 class Spinup:
-    """Time-dependent solve from rest (``fem-couette spinup``): phi rho_s r^2 dOmega/dt + momentum = 0.
+    """Time-dependent solve from rest (``fem-couette spinup``): the steady terms plus inertia, integrated by
+    variable-step BDF2 (solvers.transient)."""
 
-    Variable-step BDF2 (backward Euler for the first step), step size from a local error estimate
-    (predictor-corrector difference, root mean square over the free dofs) kept below ``time_tolerance`` x Omega_0
-    per step, at most ``max_step``.
-    The disc starts impulsively (ramp_time = 0) or ramps linearly over ``ramp_time``. Steady when the relative
-    change of Omega (max |dOmega| / Omega_0) and of the disc torque per unit time both fall below
-    ``steady_tolerance`` (1/s) on two successive steps. XDMF frames every ``output_every`` steps.
-    """
-
-    ramp_time: float = 0.0
-    initial_step: float = 1e-4
-    max_step: float = 1.0
-    time_tolerance: float = 1e-3
-    steady_tolerance: float = 1e-4
-    end_time: float = 1000.0
-    max_steps: int = 5000
-    output_every: int = 5
+    ramp_time: float = key(0.0, "s", "the disc ramps up linearly over this time; 0 = an impulsive start",
+                           NON_NEGATIVE)
+    initial_step: float = key(1e-4, "s", "the first time step", POSITIVE)
+    max_step: float = key(1.0, "s", "the largest time step", POSITIVE)
+    time_tolerance: float = key(1e-3, "Omega_0", "local error per step (root mean square over the free dofs)",
+                                POSITIVE)
+    steady_tolerance: float = key(1e-4, "1/s", "steady when the relative change rates of Omega and of the torque "
+                                  "stay below this for two steps", POSITIVE)
+    end_time: float = key(1000.0, "s", "stop (not steady) at this time", POSITIVE)
+    max_steps: int = key(5000, "", "stop (not steady) after this many accepted steps", AT_LEAST_1)
+    output_every: int = key(5, "", "a frame of spinup.xdmf every this many accepted steps (and the last)",
+                            AT_LEAST_1)
 
 
 @dataclass
@@ -283,81 +308,58 @@ def check_name(name: Any) -> None:
         raise SceneError(f"name = {_fmt(name)}: must be a plain file name (no '/', not empty, '.' or '..')")
 
 
-def _positive(key: str, value: float) -> None:
-    if not (value > 0 and math.isfinite(value)):
-        raise SceneError(f"{key} = {_fmt(value)}: must be positive and finite")
+def _relation(holds: Callable[[Scene], bool], message: Callable[[Scene], str]):
+    return holds, message
+
+
+RELATIONS = (  # checks that relate two keys, after every key's own checks
+    _relation(lambda s: s.geometry.disc_radius < s.geometry.outer_radius,
+              lambda s: f"geometry.disc_radius = {_fmt(s.geometry.disc_radius)}: must be smaller than "
+                        f"geometry.outer_radius = {_fmt(s.geometry.outer_radius)}"),
+    _relation(lambda s: s.material.mu_2 > s.material.mu_s,
+              lambda s: f"material.mu_2 = {_fmt(s.material.mu_2)}: must be larger than material.mu_s = "
+                        f"{_fmt(s.material.mu_s)}"),
+    _relation(lambda s: s.drive.gravity != 0 or s.physics.surface_pressure != 0,
+              lambda s: "drive.gravity = 0.0 with physics.surface_pressure = 0.0: the pressure would vanish"),
+    _relation(lambda s: s.solver.regularisation_start >= s.physics.regularisation_size,
+              lambda s: f"solver.regularisation_start = {_fmt(s.solver.regularisation_start)}: must be at least "
+                        f"physics.regularisation_size = {_fmt(s.physics.regularisation_size)}"),
+    _relation(lambda s: s.solver.newton != "primal-dual" or s.physics.regularisation == "sqrt",
+              lambda s: f"solver.newton = 'primal-dual': needs physics.regularisation = 'sqrt', "
+                        f"not {_fmt(s.physics.regularisation)}"),
+    _relation(lambda s: s.spinup.initial_step <= s.spinup.max_step,
+              lambda s: f"spinup.initial_step = {_fmt(s.spinup.initial_step)}: must not exceed spinup.max_step = "
+                        f"{_fmt(s.spinup.max_step)}"),
+)
 
 
 def validate(scene: Scene) -> None:
-    """Raise SceneError naming the first key whose value is out of range."""
-    g, m, d, p, me, s = scene.geometry, scene.material, scene.drive, scene.physics, scene.mesh, scene.solver
-    for section, obj in (("geometry", g), ("material", m)):
-        for f in dataclasses.fields(obj):
-            _positive(f"{section}.{f.name}", getattr(obj, f.name))
-    if g.disc_radius >= g.outer_radius:
-        raise SceneError(
-            f"geometry.disc_radius = {_fmt(g.disc_radius)}: must be smaller than geometry.outer_radius = {_fmt(g.outer_radius)}")
-    if m.volume_fraction > 1:
-        raise SceneError(f"material.volume_fraction = {_fmt(m.volume_fraction)}: must be at most 1")
-    if m.mu_2 <= m.mu_s:
-        raise SceneError(f"material.mu_2 = {_fmt(m.mu_2)}: must be larger than material.mu_s = {_fmt(m.mu_s)}")
-    for f in dataclasses.fields(d):
-        v = getattr(d, f.name)
-        if not math.isfinite(v):
-            raise SceneError(f"drive.{f.name} = {_fmt(v)}: must be finite")
-    if d.disc_angular_velocity == 0:
-        raise SceneError("drive.disc_angular_velocity = 0.0: must be non-zero (it sets the scales)")
-    if d.gravity < 0:
-        raise SceneError(f"drive.gravity = {_fmt(d.gravity)}: must not be negative")
-    if p.regularisation not in REGULARISATIONS:
-        raise SceneError(f"physics.regularisation = {_fmt(p.regularisation)}: must be one of {', '.join(REGULARISATIONS)}")
-    _positive("physics.regularisation_size", p.regularisation_size)
-    if not (p.surface_pressure >= 0 and math.isfinite(p.surface_pressure)):
-        raise SceneError(f"physics.surface_pressure = {_fmt(p.surface_pressure)}: must be non-negative and finite")
-    if d.gravity == 0 and p.surface_pressure == 0:
-        raise SceneError("drive.gravity = 0.0 with physics.surface_pressure = 0.0: the pressure would vanish")
-    if me.kind not in MESH_KINDS:
-        raise SceneError(f"mesh.kind = {_fmt(me.kind)}: must be one of {', '.join(MESH_KINDS)}")
-    for key in ("size", "disc_edge_size", "disc_edge_zone", "band_size", "band_zone", "surface_size", "surface_zone"):
-        _positive(f"mesh.{key}", getattr(me, key))
-    if me.band_guide not in BAND_GUIDES:
-        raise SceneError(f"mesh.band_guide = {_fmt(me.band_guide)}: must be one of {', '.join(BAND_GUIDES)}")
-    if not (me.guide_coarsening >= 1 and math.isfinite(me.guide_coarsening)):
-        raise SceneError(f"mesh.guide_coarsening = {_fmt(me.guide_coarsening)}: must be finite and at least 1")
-    if len(me.cells) != 2 or min(me.cells) < 1:
-        raise SceneError(f"mesh.cells = {_fmt(me.cells)}: must be two positive integers [n_r, n_z]")
-    if s.degree not in (1, 2, 3):
-        raise SceneError(f"solver.degree = {_fmt(s.degree)}: must be 1, 2 or 3")
-    if s.quadrature_degree < 0:
-        raise SceneError(f"solver.quadrature_degree = {_fmt(s.quadrature_degree)}: must be >= 0 (0 = automatic)")
-    _positive("solver.regularisation_start", s.regularisation_start)
-    if s.regularisation_start < p.regularisation_size:
-        raise SceneError(
-            f"solver.regularisation_start = {_fmt(s.regularisation_start)}: must be at least "
-            f"physics.regularisation_size = {_fmt(p.regularisation_size)}")
-    if not 0 < s.continuation_factor < 1:
-        raise SceneError(f"solver.continuation_factor = {_fmt(s.continuation_factor)}: must lie in (0, 1)")
-    for key in ("easy_iterations", "max_iterations"):
-        if getattr(s, key) < 1:
-            raise SceneError(f"solver.{key} = {_fmt(getattr(s, key))}: must be at least 1")
-    if s.max_cuts < 0:
-        raise SceneError(f"solver.max_cuts = {_fmt(s.max_cuts)}: must be >= 0")
-    _positive("solver.torque_tolerance", s.torque_tolerance)
-    if s.newton not in NEWTON_KINDS:
-        raise SceneError(f"solver.newton = {_fmt(s.newton)}: must be one of {', '.join(NEWTON_KINDS)}")
-    if s.newton == "primal-dual" and p.regularisation != "sqrt":
-        raise SceneError(f"solver.newton = 'primal-dual': needs physics.regularisation = 'sqrt', "
-                         f"not {_fmt(p.regularisation)}")
-    sp = scene.spinup
-    if not (sp.ramp_time >= 0 and math.isfinite(sp.ramp_time)):
-        raise SceneError(f"spinup.ramp_time = {_fmt(sp.ramp_time)}: must be non-negative and finite")
-    for key in ("initial_step", "max_step", "time_tolerance", "steady_tolerance", "end_time"):
-        _positive(f"spinup.{key}", getattr(sp, key))
-    if sp.initial_step > sp.max_step:
-        raise SceneError(f"spinup.initial_step = {_fmt(sp.initial_step)}: must not exceed spinup.max_step = {_fmt(sp.max_step)}")
-    for key in ("max_steps", "output_every"):
-        if getattr(sp, key) < 1:
-            raise SceneError(f"spinup.{key} = {_fmt(getattr(sp, key))}: must be at least 1")
+    """Raise SceneError naming the first key whose value fails a check of its own (the field's metadata, in
+    the order of the sections and keys), then the first failed relation between keys."""
+    for section, cls in _SECTION_CLASSES.items():
+        values = getattr(scene, section)
+        for f in dataclasses.fields(cls):
+            value = getattr(values, f.name)
+            for check in f.metadata.get("checks", ()):
+                if not check.ok(value):
+                    raise SceneError(f"{section}.{f.name} = {_fmt(value)}: {check.text}")
+    for holds, message in RELATIONS:
+        if not holds(scene):
+            raise SceneError(message(scene))
+
+
+def key_table() -> str:
+    """The table of every scene key (markdown): default, unit, meaning and the allowed values, from the fields'
+    metadata (the documentation's scene page is generated from it)."""
+    lines = ["| key | default | unit | meaning | allowed |", "|---|---|---|---|---|"]
+    for section, cls in _SECTION_CLASSES.items():
+        defaults = cls()
+        for f in dataclasses.fields(cls):
+            checks = "; ".join(c.text.removeprefix("must be ") for c in f.metadata.get("checks", ()))
+            doc = f.metadata.get("doc", "").replace("|", "/")
+            lines.append(f"| `{section}.{f.name}` | `{_fmt(getattr(defaults, f.name))}` | {f.metadata.get('unit') or '-'} "
+                         f"| {doc} | {checks or '-'} |")
+    return "\n".join(lines)
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
