@@ -60,6 +60,17 @@ def _pvpython(xdmf: Path, reader: str) -> dict:
 
 
 @pytest.mark.parametrize("reader", ["Xdmf3ReaderT", "Xdmf3ReaderS"])
+def test_every_field_is_in_one_dataset(solved, reader):
+    """A Calculator on Omega and the pressure needs them on one dataset: the fields come as one block (the
+    boundaries are a second one), not one block per field as DOLFINx writes them."""
+    _, xdmf = solved
+    seen = _pvpython(xdmf, reader)
+    carriers = [b for b in seen["blocks"] if b["point_arrays"]]
+    assert len(carriers) == 1 and set(carriers[0]["point_arrays"]) == FIELDS, seen["blocks"]
+    assert len(seen["blocks"]) == 2
+
+
+@pytest.mark.parametrize("reader", ["Xdmf3ReaderT", "Xdmf3ReaderS"])
 def test_solution_opens_in_paraview(solved, reader):
     scene, xdmf = solved
     seen = _pvpython(xdmf, reader)

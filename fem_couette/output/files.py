@@ -8,8 +8,10 @@ that fem-couette did not write.
 
 from __future__ import annotations
 
+import copy
 import csv
 import re
+import xml.etree.ElementTree as ET
 import time
 from pathlib import Path
 
@@ -78,6 +80,27 @@ def declare_precision(xdmf: Path) -> None:
     xdmf.write_text(re.sub(r"<DataItem([^>]*)>([^<]*)</DataItem>", declare, xdmf.read_text()))
 
 
+XINCLUDE = "https://www.w3.org/2001/XInclude"
+
+
+def one_dataset(xdmf: Path) -> None:
+    """Rewrite a solution.xdmf of DOLFINx (a mesh grid, the boundaries grid, one temporal collection per
+    function) as the grid "solution", the mesh with every field as an Attribute, and the grid "boundaries": so
+    ParaView opens the fields as one dataset (a Calculator sees Omega and the pressure at once). The data in
+    the .h5 are untouched."""
+    ET.register_namespace("xi", XINCLUDE)
+    tree = ET.parse(xdmf)
+    domain = tree.getroot().find("Domain")
+    solution = domain.find("Grid[@Name='mesh']")
+    solution.set("Name", "solution")
+    for collection in domain.findall("Grid[@CollectionType='Temporal']"):
+        solution.extend(copy.deepcopy(a) for a in collection.iter("Attribute"))
+        domain.remove(collection)
+    ET.indent(tree)
+    xdmf.write_text('<?xml version="1.0"?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n'
+                    + ET.tostring(tree.getroot(), "unicode") + "\n")
+
+
 def results(sol) -> dict:
     """The results.json record: resolved scene, convergence, cost and the quantities of interest."""
     stages = sol.continuation.stages
@@ -105,7 +128,8 @@ def results(sol) -> dict:
 
 
 def write_fields(sol, path: Path) -> None:
-    """solution.xdmf (+ .h5): mesh, facet tags and the P1 output fields (collective)."""
+    """solution.xdmf (+ .h5): one grid "solution" with the P1 output fields, and the facet tags (grid
+    "boundaries"), collective."""
     comm = sol.omega.function_space.mesh.comm
     fields = output_fields(sol)
     with dolfinx.io.XDMFFile(comm, path, "w") as xdmf:
@@ -116,6 +140,7 @@ def write_fields(sol, path: Path) -> None:
             xdmf.write_function(f)
     if comm.rank == 0:
         declare_precision(path)
+        one_dataset(path)
 
 
 def write_picture(sol, path: Path) -> None:

@@ -29,7 +29,7 @@ def csv_text(rows: list[dict], swept: list[str]) -> str:
 
 class Series:
     """sweep.xdmf: a temporal collection with one grid per converged case (time = case index) whose data
-    items point into cases/KEY/solution.h5; each case's grid is read once from its own solution.xdmf."""
+    items point into cases/KEY/solution.h5; each case's grid "solution" is read once from its own solution.xdmf."""
 
     def __init__(self, out: Path):
         self.out = out
@@ -41,16 +41,13 @@ class Series:
                 domain = ET.parse(self.out / case_dir / "solution.xdmf").getroot().find("Domain")
             except (OSError, ET.ParseError):
                 domain = None
-            mesh = domain.find("Grid[@Name='mesh']") if domain is not None else None
-            if mesh is None:
+            solution = domain.find("Grid[@Name='solution']") if domain is not None else None
+            if solution is None:
                 self.grids[case_dir] = None
                 return None
             grid = ET.Element("Grid", Name="case", GridType="Uniform")
-            grid.extend(copy.deepcopy(mesh.find(tag)) for tag in ("Topology", "Geometry"))
-            for collection in domain.findall("Grid[@CollectionType='Temporal']"):
-                attribute = collection.find("Grid/Attribute")
-                if attribute is not None:
-                    grid.append(copy.deepcopy(attribute))
+            grid.extend(copy.deepcopy(solution.find(tag)) for tag in ("Topology", "Geometry"))
+            grid.extend(copy.deepcopy(a) for a in solution.findall("Attribute"))
             for item in grid.iter("DataItem"):
                 item.text = f"{case_dir}/{item.text.strip()}"
             self.grids[case_dir] = grid

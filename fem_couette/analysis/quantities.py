@@ -1,0 +1,66 @@
+"""One record of the quantities of interest of a solve, flat, each field with its unit and definition.
+
+Every table of results is made of these fields: a sweep's rows, a convergence study's rows, a spin-up's
+history, the hard cases, results.json's ``quantities`` (with its ``units`` block). The detailed analysis
+(band contours, the bands below the surface) stays in the ``qoi`` dictionary of analysis.qoi.quantities.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+SCHEMA_VERSION = 2  # of results.json: 2 added quantities, units and files
+
+
+def _q(unit: str, definition: str):
+    return field(default=None, metadata={"unit": unit, "definition": definition})
+
+
+@dataclass(frozen=True)
+class Quantities:
+    """The quantities of interest of one solution (None where a flow has none: no surface band when closed)."""
+
+    precession: float | None = _q("1", "omega_p = 1 - Omega(0, H) / Omega_0, the precession of the top")
+    regime: str | None = _q("", "open (omega_p < 0.03), closed (omega_p > 0.97) or intermediate")
+    omega_top: float | None = _q("rad/s", "Omega(0, H), the rotation of the top of the axis")
+    surface_centre: float | None = _q("R_s", "r_c of the fit Omega/Omega_0 = 1/2 + 1/2 erf((r_c - r)/W) on the "
+                                      "free surface (not for closed flows)")
+    surface_width: float | None = _q("R_s", "W of the same fit")
+    axis_centre: float | None = _q("R_s", "z_c of the same fit along the axis in z (not for open flows)")
+    axis_width: float | None = _q("R_s", "W of the fit along the axis")
+    torque: float | None = _q("N m", "the torque the disc exerts on the grains, 2 pi F(Omega; w_disc) (the "
+                              "reaction of its Dirichlet condition)")
+    torque_boundary: float | None = _q("N m", "the same from the stress on the disc, 2 pi int eta r^3 dOmega/dn dr")
+    torque_normalised: float | None = _q("1", "torque / (2 pi mu_s P_bottom R_s^3), P_bottom = phi rho_s g H + "
+                                         "p_surface")
+    height_ratio: float | None = _q("1", "H / R_s")
+
+    @classmethod
+    def from_qoi(cls, qoi: dict | None, scene=None) -> Quantities:
+        """From the detailed analysis (analysis.qoi.quantities, with the torques of solvers.steady.torques)."""
+        height = scene.geometry.fill_height / scene.geometry.disc_radius if scene is not None else None
+        if not qoi:
+            return cls(height_ratio=height)
+        surface, axis = qoi.get("surface_band") or {}, qoi.get("axis_band") or {}
+        torque = qoi.get("torque") or {}
+        return cls(precession=qoi.get("precession"), regime=qoi.get("regime"), omega_top=qoi.get("omega_top"),
+                   surface_centre=surface.get("centre/R_s"), surface_width=surface.get("width/R_s"),
+                   axis_centre=axis.get("centre/R_s"), axis_width=axis.get("width/R_s"),
+                   torque=torque.get("reaction"), torque_boundary=torque.get("boundary"),
+                   torque_normalised=torque.get("normalised"), height_ratio=height)
+
+    def row(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+NAMES = tuple(f.name for f in dataclasses.fields(Quantities))
+UNITS = {f.name: f.metadata["unit"] for f in dataclasses.fields(Quantities)}
+
+
+def units_table() -> str:
+    """The fields of Quantities as a markdown table (name, unit, definition), for the documentation."""
+    lines = ["| quantity | unit | definition |", "|---|---|---|"]
+    lines += [f"| `{f.name}` | {f.metadata['unit'] or '-'} | {f.metadata['definition']} |"
+              for f in dataclasses.fields(Quantities)]
+    return "\n".join(lines)
