@@ -66,8 +66,8 @@ def main() -> None:
     """Resumable: each finished case is written at once; a rerun skips the cases already in the table."""
     import json
 
-    from fem_couette.studies.cases import run_case
     from fem_couette.model.scene import replace
+    from fem_couette.studies.cases import run_case
 
     quick = "--quick" in sys.argv
     base = fem_couette.load_scene(HERE.parent / "demos/scenes/paper_transition.toml")

@@ -18,14 +18,14 @@ from pathlib import Path
 import numpy as np
 
 import fem_couette
-from fem_couette.studies.convergence import QUANTITIES, refined
-from fem_couette.output.files import write_json
 from fem_couette.model.scene import replace
+from fem_couette.output.files import write_json
+from fem_couette.studies.convergence import refined
 
 HERE = Path(__file__).resolve().parent
 LEVELS = (-1.75, -1.5, -1.25, -1.0, -0.75, -0.5)
 GUIDES = (("expected", 4.0), ("computed", 3.0), ("computed", 4.0), ("computed", 5.0))
-KEYS = {k: QUANTITIES[k] for k in ("precession", "surface_centre", "axis_centre")}
+KEYS = ("precession", "surface_centre", "axis_centre")  # of analysis.quantities.Quantities
 
 
 def main():
@@ -43,7 +43,7 @@ def main():
                 row = {"scene": name, "level": level, "guide": guide, "coarsening": coarsening,
                        "dofs": sol.dofs, "wall_s": sol.timings.total}
                 for k in keys:
-                    row[f"{k}_error"] = abs(KEYS[k](sol.qoi) - reference[k]["value"])
+                    row[f"{k}_error"] = abs(getattr(sol.quantities, k) - reference[k]["value"])
                 rows.append(row)
                 print(name, level, guide, coarsening, sol.dofs, {k: f"{row[f'{k}_error']:.4f}" for k in keys},
                       flush=True)

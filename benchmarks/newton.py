@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 
 import fem_couette
-from fem_couette.studies.convergence import refined
-from fem_couette.output.files import write_json
 from fem_couette.model.scene import replace
+from fem_couette.output.files import write_json
 from fem_couette.studies.cases import write_table
+from fem_couette.studies.convergence import refined
 
 HERE = Path(__file__).resolve().parent
 CONTINUATION = {"solver.start_at_target": False}

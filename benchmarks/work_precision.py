@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 
 import fem_couette
+from fem_couette.analysis.quantities import Quantities
+from fem_couette.model.scene import replace
+from fem_couette.output.files import write_json, write_solution
 from fem_couette.studies.adaptive import adaptive
 from fem_couette.studies.convergence import refined, richardson
-from fem_couette.output.files import write_json, write_solution
-from fem_couette.model.scene import replace
 
 HERE = Path(__file__).resolve().parent
 QUICK = "--quick" in sys.argv
@@ -31,10 +32,9 @@ ANCHOR = "uniform P1 72x72"
 
 
 def quantities(qoi: dict) -> dict:
-    band = qoi["surface_band"] or {}
-    axis = qoi["axis_band"] or {}
-    return {"precession": qoi["precession"], "surface_centre": band.get("centre/R_s"),
-            "axis_centre": axis.get("centre/R_s"), "torque": qoi["torque"]["reaction"]}
+    q = Quantities.from_qoi(qoi)
+    return {"precession": q.precession, "surface_centre": q.surface_centre, "axis_centre": q.axis_centre,
+            "torque": q.torque}
 
 
 def record(method, scene_name, sol, wall, **extra):

@@ -1,36 +1,78 @@
 """fem-couette: finite elements for dense granular flow in the split-bottom Couette cell (local mu(I)).
 
-``import fem_couette`` is cheap: the scene and the solver are loaded when first used (the command line
-installs its signal handlers before anything heavy is imported)."""
+    import fem_couette
+    scene = fem_couette.load_scene("demos/scenes/paper_open.toml", {"geometry.fill_height": 0.045})
+    sol = fem_couette.solve(scene)
+    sol.quantities.precession, sol.quantities.surface_centre
+    fem_couette.write(sol, "runs/open")
+
+``import fem_couette`` is cheap: everything is loaded when first used (the command line installs its signal
+handlers before anything heavy is imported). ``fem_couette.sweep``, ``fem_couette.convergence`` and
+``fem_couette.reproduce`` are the studies' modules.
+"""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import importlib
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from fem_couette._version import __version__
 
 if TYPE_CHECKING:
+    from fem_couette.analysis.quantities import Quantities
     from fem_couette.errors import ConvergenceError
     from fem_couette.model.scene import Scene, SceneError, load_scene
+    from fem_couette.solvers.steady import Solution
+    from fem_couette.solvers.transient import SpinupResult
 
-__version__ = "0.1.0"
-__all__ = ["ConvergenceError", "Scene", "SceneError", "load_scene", "solve"]
+__all__ = ["ConvergenceError", "Quantities", "Scene", "SceneError", "Solution", "__version__", "load_scene",
+           "solve", "spinup", "write"]
+
+_LAZY = {  # attribute -> module that defines it (an attribute of that name) or is it (the module itself)
+    "Scene": "fem_couette.model.scene", "SceneError": "fem_couette.model.scene", "load_scene": "fem_couette.model.scene",
+    "ConvergenceError": "fem_couette.errors", "Quantities": "fem_couette.analysis.quantities",
+    "Solution": "fem_couette.solvers.steady",
+}
+_MODULES = {"sweep": "fem_couette.studies.sweep", "convergence": "fem_couette.studies.convergence",
+            "reproduce": "fem_couette.studies.reproduce"}
 
 
-def solve(scene, comm=None, log=None, initial=None, section=None):
-    """Steady solve of a Scene (``initial``: a neighbouring solution's Omega to start from); see
-    :func:`fem_couette.solvers.steady.solve`."""
+def solve(scene: Scene, comm: Any = None, log=None, initial=None, section=None) -> Solution:
+    """The steady state of ``scene`` (fem_couette.solvers.steady.solve); raises ConvergenceError rather than
+    return an unconverged field.
+
+    ``comm``: the MPI communicator (default MPI.COMM_WORLD); ``log``: called with one line per continuation
+    stage; ``initial``: a converged Omega (a dolfinx Function) of a neighbouring problem to start Newton from,
+    on any mesh of the section (stretched if H or R_o differ); ``section``: a prebuilt mesh (adaptivity).
+    """
     from fem_couette._backend import MPI
     from fem_couette.solvers import steady
 
     return steady.solve(scene, comm or MPI.COMM_WORLD, log=log, initial=initial, section=section)
 
 
+def write(solution: Solution, directory: str | Path, force: bool = False) -> Path:
+    """DIR/solution.xdmf (+ .h5), results.json, omega.png and omega.npz of a solution, under the rule of
+    fem_couette.output.folders (a folder of someone else's files is refused unless ``force``; no file of
+    theirs is ever replaced). Returns the folder."""
+    from fem_couette.output.files import write_solution
+
+    return write_solution(solution, directory, force=force)
+
+
+def spinup(scene: Scene, comm: Any = None, log=None) -> SpinupResult:
+    """The time-dependent solve from rest to the steady state (fem_couette.solvers.transient.spinup): its
+    ``solution``, ``history`` (one row per accepted step) and ``steady``."""
+    from fem_couette._backend import MPI
+    from fem_couette.solvers import transient
+
+    return transient.spinup(scene, comm or MPI.COMM_WORLD, log)
+
+
 def __getattr__(name: str):
-    if name in ("Scene", "SceneError", "load_scene"):
-        from fem_couette.model import scene
-
-        return getattr(scene, name)
-    if name == "ConvergenceError":
-        from fem_couette.errors import ConvergenceError
-
-        return ConvergenceError
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    if name in _MODULES:
+        return importlib.import_module(_MODULES[name])
     raise AttributeError(f"module 'fem_couette' has no attribute {name!r}")

@@ -1,17 +1,9 @@
 """Command line: ``fem-couette solve|spinup|converge|sweep|coulomb|reproduce|show``. Knows scenes, files, signals
-and exit codes; nothing of UFL.
+and exit codes (EXIT_CODES); nothing of UFL.
 
-Every way a run ends is one line (on rank 0 only, under MPI) and an exit code:
-
-    0    done
-    1    internal error (a bug: the line names the exception; FEM_COUETTE_TRACEBACK=1 shows the traceback)
-    2    bad input: a scene, key, value, option or file; an output folder that is refused or in use
-    3    not converged: Newton failed, a spin-up is not steady at its end time, sweep cases failed
-    130  interrupted by Ctrl-C (SIGINT)
-    143  terminated (SIGTERM)
-
-Output folders follow the rule of fem_couette.folders. A closed standard output (``| head``) ends the printing
-quietly; the run goes on and ends as it would have.
+Every way a run ends is one line (on rank 0 only, under MPI) and an exit code. Output folders follow the rule of
+fem_couette.output.folders. A closed standard output (``| head``) ends the printing quietly; the run goes on and
+ends as it would have.
 """
 
 from __future__ import annotations
@@ -25,6 +17,7 @@ import signal
 import sys
 from pathlib import Path
 
+from fem_couette._version import __version__
 from fem_couette.errors import ConvergenceError, SolverOptionError
 from fem_couette.interrupts import checkpoint, handle_termination, signal_number, under_mpiexec
 from fem_couette.model.scene import SceneError, derived_numbers, load_scene
@@ -36,7 +29,24 @@ EXIT_CONVERGENCE = 3  # Newton (or the pressure fixed point) failed; a spin-up n
 EXIT_INTERRUPTED = 128 + signal.SIGINT  # 130: Ctrl-C (a sweep keeps its finished cases)
 EXIT_TERMINATED = 128 + signal.SIGTERM  # 143: SIGTERM, handled as Ctrl-C is
 
-WRITING = ("solve", "spinup", "converge", "sweep", "coulomb", "reproduce")
+EXIT_CODES = {
+    0: "done",
+    EXIT_INTERNAL: "internal error, a bug (the line names the exception; FEM_COUETTE_TRACEBACK=1 shows where)",
+    EXIT_INPUT: "bad input: a scene value or key, a file, a PETSc option (unknown, or a bad value), an output "
+                "folder refused or in use",
+    EXIT_CONVERGENCE: "not converged: Newton failed, a spin-up not steady at spinup.end_time (its last state is "
+                      "written, converged: false), sweep cases that failed",
+    EXIT_INTERRUPTED: "Ctrl-C (SIGINT): stopped cleanly, nothing half-written",
+    EXIT_TERMINATED: "SIGTERM: the same",
+}
+DESCRIPTION = """Finite elements for dense granular flow in the split-bottom Couette cell (local mu(I) rheology).
+
+  fem-couette solve demos/scenes/paper_transition.toml --out runs/transition
+  fem-couette show SCENE             the resolved scene, every default filled in
+  fem-couette COMMAND --help         the options of a command
+
+Exit codes:
+""" + "\n".join(f"  {code:<4} {meaning}" for code, meaning in EXIT_CODES.items())
 SUFFIX = {"spinup": "_spinup", "converge": "_convergence", "sweep": "_sweep", "coulomb": "_coulomb"}
 
 
@@ -123,8 +133,10 @@ def _out_path(text: str) -> Path | str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fem-couette", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = _Parser(prog="fem-couette", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"fem-couette {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND",
+                                title="commands")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("scene", type=Path, help="scene file (TOML)")
     common.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -140,8 +152,10 @@ def _parser() -> argparse.ArgumentParser:
     output.add_argument("--quiet", action="store_true", help="no progress lines")
     petsc = argparse.ArgumentParser(add_help=False)
     petsc.add_argument("--petsc", help='raw PETSc options, e.g. "-snes_monitor -snes_linesearch_type l2"')
-    sub.add_parser("solve", parents=[common, output, petsc],
-                   help="steady solve; writes DIR/solution.xdmf, results.json, omega.png")
+    solve = sub.add_parser("solve", parents=[common, output, petsc],
+                           help="steady solve; writes DIR/solution.xdmf, results.json, omega.png")
+    solve.add_argument("--initial", type=Path, metavar="DIR",
+                       help="start Newton from the result in DIR (its omega.npz: a solve or a sweep case, any mesh)")
     sub.add_parser("spinup", parents=[common, output, petsc],
                    help="time-dependent solve from rest to the steady state (scene section [spinup]); "
                         "writes DIR/spinup.xdmf (time series), history.csv, solution.xdmf, results.json")
@@ -281,9 +295,10 @@ def _main(argv, console: _Console) -> int:
     from fem_couette.output.files import write_solution
     from fem_couette.solvers.steady import solve
 
+    initial = _initial(args.initial, comm) if args.initial is not None else None
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["solve"]) as folder:
         console.folder = folder
-        sol = solve(scene, comm, log=log)
+        sol = solve(scene, comm, log=log, initial=initial)
         write_solution(sol, folder)
     q = sol.qoi
     band = q["surface_band"] or q["axis_band"]
@@ -292,6 +307,17 @@ def _main(argv, console: _Console) -> int:
                 + f", torque {q['torque']['reaction']:.5g} N m; {sol.dofs} dofs, "
                 f"{sol.continuation.iterations} Newton iterations, {sol.timings.total:.1f} s -> {folder.path}")
     return 0
+
+
+def _initial(folder: Path, comm):
+    """Omega of an earlier result (DIR/omega.npz of a solve or a sweep case), to start Newton from."""
+    from fem_couette.output.files import load_field
+
+    field = load_field(folder / "omega.npz", comm) if (folder / "omega.npz").is_file() else None
+    if field is None:
+        raise SceneError(f"--initial {folder}: no readable omega.npz there (the result folder of a solve or of a "
+                         "sweep case)")
+    return field
 
 
 def _heavy_imports():

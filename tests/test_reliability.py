@@ -415,7 +415,7 @@ def test_leftovers_of_killed_runs_are_removed(tmp_path):
     _unchanged(user)
     assert not legacy.exists()
     assert sorted(p.name for p in out.iterdir()) == sorted([".fem-couette.json", ".hidden.partial-notours",
-                                                            "notes.txt", "omega.png", "results.json",
+                                                            "notes.txt", "omega.npz", "omega.png", "results.json",
                                                             "solution.h5", "solution.xdmf"])
     _complete(out)
     # a run killed before its first commit in a folder it created leaves a staging folder and no marker yet

@@ -79,10 +79,13 @@ def _complete_cases(out: Path) -> list[str]:
 
 
 def _csv_rows(out: Path) -> list[dict]:
+    """The cases of sweep.csv (its second line is the units row)."""
     import csv
 
     with open(out / "sweep.csv", newline="") as f:
-        return list(csv.DictReader(f))
+        rows = list(csv.DictReader(f))
+    assert rows and rows[0]["index"] == "unit", "sweep.csv has no units row"
+    return rows[1:]
 
 
 class Counter:

@@ -9,7 +9,7 @@ the disc (r < R_s) from grains at rest; the selected surface minimises the frict
 along its generating curve in the (r, z) section. mu_s and phi rho_s g are overall factors, so here lengths
 are in R_s, pressures in phi rho_s g R_s (``surface_pressure`` p = p_surface / (phi rho_s g R_s)) and
 ``torque`` is T / (2 pi mu_s phi rho_s g R_s^4) = int (H + p - z) r^2 ds; ``torque_ratio`` = torque / (H + p)
-= T / (2 pi mu_s P_bottom R_s^3), the FEM solver's "reaction/(2 pi mu_s P_bottom R_s^3)".
+= T / (2 pi mu_s P_bottom R_s^3), the FEM solver's torque_normalised.
 
 Euler-Lagrange equation. For int F ds, F = P r^2, stationarity is d(F t)/ds = grad F; with the tangent
 t = (cos theta, sin theta):

@@ -348,6 +348,12 @@ def validate(scene: Scene) -> None:
             raise SceneError(message(scene))
 
 
+def key_unit(dotted: str) -> str:
+    """The unit of a scene key ("geometry.fill_height" -> "m"; "" for names and switches)."""
+    section, name = dotted.split(".", 1)
+    return next(f.metadata.get("unit", "") for f in dataclasses.fields(_SECTION_CLASSES[section]) if f.name == name)
+
+
 def key_table() -> str:
     """The table of every scene key (markdown): default, unit, meaning and the allowed values, from the fields'
     metadata (the documentation's scene page is generated from it)."""

@@ -11,13 +11,18 @@ from __future__ import annotations
 import copy
 import csv
 import re
-import xml.etree.ElementTree as ET
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
+
+import basix.ufl
+import numpy as np
+from scipy.spatial import cKDTree
 
 from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
 from fem_couette._version import __version__
 from fem_couette.analysis.qoi import picture_grid
+from fem_couette.analysis.quantities import SCHEMA_VERSION, UNITS
 from fem_couette.model.forms import radius, strain_rate_squared
 from fem_couette.model.rheology import MuI
 from fem_couette.model.scene import derived_numbers
@@ -102,26 +107,35 @@ def one_dataset(xdmf: Path) -> None:
 
 
 def results(sol) -> dict:
-    """The results.json record: resolved scene, convergence, cost and the quantities of interest."""
+    """The results.json record (schema SCHEMA_VERSION): the resolved scene, derived numbers, ``converged``,
+    ``quantities`` (the one flat record) with their ``units``, the counts (Newton iterations per stage,
+    factorisations, dofs, cells, processes), ``wall_time`` in seconds per phase (``total``: the solve and its
+    output), the detailed ``qoi`` and the versions. The writer adds ``files``."""
     stages = sol.continuation.stages
     qoi = {k: v for k, v in sol.qoi.items() if not k.startswith("_")}
     comm = sol.omega.function_space.mesh.comm
+    wall_time = dict(vars(sol.timings))
+    wall_time["total"] = sol.timings.total + sol.timings.output
     return {
+        "schema_version": SCHEMA_VERSION,
         "scene": sol.scene.to_dict(),
         "derived": derived_numbers(sol.scene),
         "converged": sol.converged,
+        "quantities": sol.quantities.row(),
+        "units": {**UNITS, "wall_time": "s", "torques in qoi": "N m", "lengths in qoi": "R_s"},
         "newton_iterations": {
             "total": sum(s.iterations for s in stages),
             "per_stage": [s.iterations for s in stages],
             "stages": [{"regularisation": s.eps, "converged": s.converged, "iterations": s.iterations,
                         "reason": s.reason, "residuals": s.residuals} for s in stages],
-            "centripetal_fixed_point": sol.fixed_point_iterations,
+            "centripetal_fixed_point": sol.counts.centripetal_fixed_point,
+            "numeric_factorisations": sol.counts.numeric_factorisations,
         },
         "band_guide": sol.band_guide,
         "dofs": sol.dofs,
         "cells": sol.section.mesh.topology.index_map(2).size_global,
         "mpi_processes": comm.size,
-        "wall_time": dict(vars(sol.timings)),
+        "wall_time": wall_time,
         "qoi": qoi,
         "versions": {"dolfinx": dolfinx.__version__, "fem_couette": __version__},
     }
@@ -163,6 +177,7 @@ def write_solution(sol, directory, force: bool = False) -> Path:
         stage = folder.stage()
         write_fields(sol, stage / "solution.xdmf")
         write_picture(sol, stage / "omega.png")
+        save_field(sol, stage / "omega.npz")
         sol.timings.output = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
         if comm.rank == 0:
             record = results(sol)
@@ -170,6 +185,55 @@ def write_solution(sol, directory, force: bool = False) -> Path:
             write_json(stage / "results.json", record)
         folder.commit(stage, "results.json")
     return folder.path
+
+
+def save_field(sol, path: Path) -> None:
+    """omega.npz: the P1 mesh (points, cells) and Omega at its dofs (dof_points, omega, degree), gathered on
+    rank 0 (collective). Enough to rebuild the exact field on any number of processes (load_field): a sweep
+    restarts its chain from it, and ``fem-couette solve --initial DIR`` starts Newton from it."""
+    omega = sol.omega
+    V = omega.function_space
+    mesh = V.mesh
+    owned = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
+    n_cells = mesh.topology.index_map(mesh.topology.dim).size_local
+    nodes = dolfinx.mesh.entities_to_geometry(mesh, mesh.topology.dim, np.arange(n_cells, dtype=np.int32))
+    local = (V.tabulate_dof_coordinates()[:owned, :2], omega.x.array[:owned].copy(),
+             mesh.geometry.input_global_indices[nodes], mesh.geometry.x[nodes][:, :, :2])
+    gathered = mesh.comm.gather(local, root=0)
+    if mesh.comm.rank != 0:
+        return
+    dof_points, values, ids, x = (np.concatenate([g[k] for g in gathered]) for k in range(4))
+    _, first, inverse = np.unique(ids.ravel(), return_index=True, return_inverse=True)
+    np.savez(path, degree=sol.scene.solver.degree, points=x.reshape(-1, 2)[first],
+             cells=inverse.reshape(ids.shape).astype(np.int64), dof_points=dof_points, omega=values)
+
+
+def load_field(path: Path, comm):
+    """The Omega saved by save_field, rebuilt on ``comm`` (collective); None if it cannot be read."""
+    data = None
+    if comm.rank == 0:
+        try:
+            with np.load(path) as f:
+                data = {k: f[k] for k in ("degree", "points", "cells", "dof_points", "omega")}
+            if data["cells"].ndim != 2 or data["cells"].shape[1] != 3:
+                data = None
+        except (OSError, ValueError, KeyError):
+            data = None
+    data = comm.bcast(data, root=0)
+    if data is None:
+        return None
+    element = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(2,)))
+    cells = data["cells"] if comm.rank == 0 else np.empty((0, 3), dtype=np.int64)
+    points = data["points"] if comm.rank == 0 else np.empty((0, 2))
+    mesh = dolfinx.mesh.create_mesh(comm, cells, element, points)
+    V = dolfinx.fem.functionspace(mesh, ("Lagrange", int(data["degree"])))
+    field = dolfinx.fem.Function(V, name="Omega")
+    distance, nearest = cKDTree(data["dof_points"]).query(V.tabulate_dof_coordinates()[:, :2])
+    scale = float(np.abs(data["points"]).max())
+    if not comm.allreduce(bool(distance.max(initial=0.0) <= 1e-9 * scale), op=MPI.LAND):
+        return None
+    field.x.array[:] = data["omega"][nearest]
+    return field
 
 
 class FieldSeries:

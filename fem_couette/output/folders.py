@@ -56,7 +56,7 @@ LEGACY = re.compile(r"^\.(?P<name>.+)\.(partial|old)-[0-9a-f]{8}$")
 
 # The files (and folders) each command writes at the top of its output folder, its record last.
 OUTPUTS = {
-    "solve": ("solution.xdmf", "solution.h5", "omega.png", "results.json"),
+    "solve": ("solution.xdmf", "solution.h5", "omega.png", "omega.npz", "results.json"),
     "spinup": ("spinup.xdmf", "spinup.h5", "history.csv", "solution.xdmf", "solution.h5", "omega.png",
                "results.json"),
     "converge": ("convergence.csv", "convergence.png", "adapted_meshes.png", "convergence.json"),

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from fem_couette._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
 from fem_couette.analysis import qoi as analysis
+from fem_couette.analysis.quantities import Quantities
 from fem_couette.discretisation.mesh import SectionMesh, build_mesh, graded_mesh, guide_path
 from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
@@ -59,11 +60,19 @@ class Timings:
     jacobian_assembly: float = 0.0
     factorisation: float = 0.0  # MUMPS symbolic + numeric LU
     linear_solve: float = 0.0  # forward and backward substitution
-    numeric_factorisations: float = 0.0  # count of MUMPS numeric LUs (one per Newton step)
     one_factorisation: float = 0.0  # mean time of one numeric LU: the floor for one Newton step
     analysis: float = 0.0
-    output: float = 0.0
-    total: float = 0.0
+    output: float = 0.0  # set by the writer (output.files)
+    total: float = 0.0  # everything above; the writer adds its output time
+
+
+@dataclass
+class Counts:
+    """How much work a solve took (counts, not times)."""
+
+    newton_iterations: int = 0
+    centripetal_fixed_point: int = 0  # Newton re-solves of the centripetal pressure's fixed point
+    numeric_factorisations: int = 0  # MUMPS (or PETSc) numeric LUs, one per Newton step
 
 
 _EVENTS = ("SNESFunctionEval", "SNESJacobianEval", "MatLUFactorSym", "MatLUFactorNum", "KSPSolve")
@@ -75,22 +84,35 @@ def _event_times() -> dict[str, float]:
     t = {name: i.get("time", 0.0) for name, i in info.items()}
     return {"residual_assembly": t["SNESFunctionEval"], "jacobian_assembly": t["SNESJacobianEval"],
             "factorisation": t["MatLUFactorSym"] + t["MatLUFactorNum"], "linear_solve": t["KSPSolve"],
-            "numeric_factorisations": float(info["MatLUFactorNum"].get("count", 0)),
+            "_numeric_factorisations": int(info["MatLUFactorNum"].get("count", 0)),
             "_numeric_time": t["MatLUFactorNum"]}
 
 
 @dataclass
 class Solution:
+    """A converged steady solution and what it took.
+
+    ``omega``: the dolfinx Function Omega(r, z); ``pressure``, ``viscosity``: UFL expressions of P and eta;
+    ``qoi``: the detailed analysis (analysis.qoi.quantities and the torques); ``quantities``: the one flat
+    record with units (analysis.quantities.Quantities); ``continuation``: every Newton stage; ``timings``:
+    seconds per phase; ``counts``: iterations and factorisations; ``band_guide``: the first solve of a computed
+    band guide (dofs, Newton iterations, wall s) or None.
+    """
+
     scene: Scene
     section: SectionMesh
     omega: dolfinx.fem.Function
-    pressure: object  # UFL expression of P
-    viscosity: object  # UFL expression of eta
+    pressure: object
+    viscosity: object
     continuation: ContinuationResult
     qoi: dict
     timings: Timings
-    fixed_point_iterations: int = 0
-    band_guide: dict | None = None  # the first solve of a computed band guide: dofs, Newton iterations, wall s
+    counts: Counts = field(default_factory=Counts)
+    band_guide: dict | None = None
+
+    @property
+    def quantities(self) -> Quantities:
+        return Quantities.from_qoi(self.qoi, self.scene)
 
     @property
     def dofs(self) -> int:
@@ -100,6 +122,10 @@ class Solution:
     @property
     def converged(self) -> bool:
         return bool(self.continuation.stages) and self.continuation.stages[-1].converged
+
+    @property
+    def fixed_point_iterations(self) -> int:
+        return self.counts.centripetal_fixed_point
 
 
 def omega_bounds(scene: Scene, margin: float = 0.05) -> tuple[float, float]:
@@ -195,9 +221,10 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     ``initial``: a converged Omega of a neighbouring problem (a coarser mesh, a nearby scene; any mesh of a
     section that stretches onto this one): Newton starts from it at the target regularisation, and only if
     that fails runs the continuation (from the same start). ``section``: a prebuilt mesh (adaptivity).
+    Build (mesh, forms, Newton), converge (the starts, the continuation, the centripetal pressure), measure.
     """
     PETSc.Log.begin()
-    timings = Timings()
+    timings, counts = Timings(), Counts()
     t_start = time.perf_counter()
     guide = None
     if section is None:
@@ -208,38 +235,79 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     events0 = _event_times()  # after the guide's solve: its assembly and LU are part of the mesh's cost
 
     t0 = time.perf_counter()
-    s, ph = scene.solver, scene.physics
+    problem, newton = build(scene, section)
+    timings.setup = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    result = converge(problem, newton, initial, counts, log)
+    timings.solve = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    qoi = measure(problem, newton)
+    timings.analysis = time.perf_counter() - t0
+
+    events = {key: value - events0[key] for key, value in _event_times().items()}
+    numeric_time = events.pop("_numeric_time")
+    counts.numeric_factorisations = comm.allreduce(events.pop("_numeric_factorisations"), op=MPI.MAX)
+    counts.newton_iterations = result.iterations
+    for key, value in events.items():
+        setattr(timings, key, value)
+    timings.one_factorisation = numeric_time / max(counts.numeric_factorisations, 1)
+    timings.total = time.perf_counter() - t_start
+    for key in vars(timings):
+        setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
+    band_guide = None if guide is None else {
+        "dofs": guide.dofs, "newton_iterations": guide.continuation.iterations, "wall_s": guide.timings.total}
+    return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity, result, qoi, timings,
+                    counts, band_guide)
+
+
+def build(scene: Scene, section: SectionMesh) -> tuple[FlowProblem, Newton]:
+    """The problem on ``section`` and its Newton solver (exact Jacobian, or primal-dual where it applies)."""
+    s = scene.solver
     problem = build_problem(scene, section)
     newton = Newton(problem.residual, problem.omega, [problem.bc], atol=s.torque_tolerance * torque_scale(scene),
                     max_iterations=s.max_iterations, petsc_options=s.petsc_options, bounds=omega_bounds(scene),
                     dual=dual_direction(problem))
-    timings.setup = time.perf_counter() - t0
+    return problem, newton
 
-    t0 = time.perf_counter()
-    fixed_point = {"iterations": 0}
+
+def starts(newton: Newton, scene: Scene, warm: bool) -> list[tuple[str, bool]]:
+    """The Newton solves straight at the target regularisation to try before the continuation, as
+    (name, resume): from a neighbouring field, lambda = 0 first (primal_dual) and then the primal start (its
+    full steps can cycle where the primal start converges; seen once, on an adapted mesh); from rest, the
+    lambda = 0 step where there is a dual (solver.start_at_target)."""
+    if warm:
+        return [("warm start (lambda = 0)", False), ("warm start (primal)", True)]
+    return [("start at the target", False)] if scene.solver.start_at_target and newton.dual is not None else []
+
+
+def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=None) -> ContinuationResult:
+    """Newton from ``initial`` (or rest) at the target regularisation, then, if that fails, the continuation
+    from the same start; with the centripetal pressure converged after each stage by its fixed point."""
+    scene = problem.scene
+    s, ph = scene.solver, scene.physics
     centripetal = problem.centripetal
     omega_scale = abs(scene.drive.disc_angular_velocity)
+    target = ph.regularisation_size * omega_scale
     result = ContinuationResult()
 
     def converge_pressure(stage, final=False):
         if final or stage.eps > target:  # at the target the final, tighter loop follows anyway
-            _converge_centripetal(newton, centripetal, result, scene, fixed_point, stage.eps, final)
+            counts.centripetal_fixed_point += _converge_centripetal(newton, centripetal, result, scene,
+                                                                    counts.centripetal_fixed_point, stage.eps,
+                                                                    final)
 
-    target = ph.regularisation_size * omega_scale
     schedule = dict(factor=s.continuation_factor, easy_iterations=s.easy_iterations, max_cuts=s.max_cuts,
                     after_stage=converge_pressure if centripetal else None, log=log, result=result)
     start = s.regularisation_start * omega_scale
     if initial is not None:
         transfer(initial, problem.omega)
         problem.bc.set(problem.omega.x.array)
-        # lambda = 0 first (primal_dual); its full steps can cycle (measured once, on an adapted mesh), where
-        # the primal start converged: that is the second try, the continuation from the same start the last.
-        tries = [("warm start (lambda = 0)", False), ("warm start (primal)", True)]
-    else:  # from rest, the lambda = 0 step where there is a dual (Solver.start_at_target)
-        tries = [("start at the target", False)] if s.start_at_target and newton.dual is not None else []
+    tries = starts(newton, scene, warm=initial is not None)
     guess = problem.omega.x.array.copy()
-    # From rest, the one Newton solve does the work of the continuation's two stages, and gets their budget:
-    # with max_iterations it failed, still converging, on 7 of the 90 hard cases, which then took 32-39.
+    # From rest, the one Newton solve does the work of the continuation's two stages, and gets their budget
+    # (benchmarks/hard_cases.md: with one stage's budget some cold solves ran out while still converging).
     budget = s.max_iterations * (1 if initial is not None else 2)
     for name, resume in tries:
         if centripetal is not None:  # the pressure of the initial field: it changes little in the fixed point
@@ -263,25 +331,15 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         result = continuation(newton, problem.eps, start, target, **schedule)
     if centripetal is not None:
         converge_pressure(result.stages[-1], final=True)
-    timings.solve = time.perf_counter() - t0
+    return result
 
-    t0 = time.perf_counter()
-    qoi = analysis.quantities(problem.omega, scene)
-    qoi.update(torques(problem, newton.problem.F))
-    timings.analysis = time.perf_counter() - t0
 
-    events = {key: value - events0[key] for key, value in _event_times().items()}
-    numeric_time = events.pop("_numeric_time")
-    for key, value in events.items():
-        setattr(timings, key, value)
-    timings.one_factorisation = numeric_time / max(timings.numeric_factorisations, 1)
-    timings.total = time.perf_counter() - t_start
-    for key in vars(timings):
-        setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
-    band_guide = None if guide is None else {
-        "dofs": guide.dofs, "newton_iterations": guide.continuation.iterations, "wall_s": guide.timings.total}
-    return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity, result, qoi, timings,
-                    fixed_point["iterations"], band_guide)
+def measure(problem: FlowProblem, newton: Newton | None = None) -> dict:
+    """The quantities of interest of the solution held by ``problem`` (analysis.qoi.quantities) and the
+    disc's torques (``torques``; with Newton's compiled residual where there is one)."""
+    qoi = analysis.quantities(problem.omega, problem.scene)
+    qoi.update(torques(problem, newton.problem.F if newton is not None else None))
+    return qoi
 
 
 def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionMesh, Solution | None]:
@@ -307,26 +365,26 @@ def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionM
     return graded_mesh(scene, comm, guides or None), first
 
 
-def _converge_centripetal(newton, centripetal, result, scene, counter, eps_value, final, max_iterations=100):
+def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, final, max_iterations=100) -> int:
     """Relaxed Picard on P_c (Aitken): P_c from Omega, Newton at fixed P_c, until P_c changes by less than
     1e-4 (between continuation stages) or torque_tolerance (at the end) times the pressure scale
-    phi rho_s (g H + Omega_0^2 R_s^2)."""
+    phi rho_s (g H + Omega_0^2 R_s^2). Returns the Newton re-solves it took (``done``: those before it)."""
     m, g = scene.material, scene.geometry
     p_scale = m.volume_fraction * m.grain_density * (scene.drive.gravity * g.fill_height
                                                      + scene.drive.disc_angular_velocity**2 * g.disc_radius**2)
     tolerance = (max(scene.solver.torque_tolerance, 1e-13) if final else 1e-4) * p_scale
     centripetal.restart()
-    change = math.inf
+    change, solves = math.inf, 0
     for _ in range(max_iterations):
         change = centripetal.update()
         if change <= tolerance:
-            return
+            return solves
         stage = newton.solve(eps_value, resume=True)
         result.stages.append(stage)
-        counter["iterations"] += 1
+        solves += 1
         if not stage.converged:
             raise ConvergenceError(
-                f"Newton failed in centripetal-pressure fixed point iteration {counter['iterations']} "
+                f"Newton failed in centripetal-pressure fixed point iteration {done + solves} "
                 f"(regularisation {eps_value:.3e} 1/s): {stage.reason}; residuals {stage.residuals}")
     raise ConvergenceError(
         f"centripetal-pressure fixed point did not converge in {max_iterations} iterations "
@@ -367,4 +425,4 @@ def torques(problem: FlowProblem, residual_form=None) -> dict:
     return {"torque": {"reaction": values["reaction"], "boundary": values["boundary"],
                        # a rigid rotation has no torque at all: its reaction is exactly 0
                        "relative_difference": difference / abs(values["reaction"]) if values["reaction"] else difference,
-                       "reaction/(2 pi mu_s P_bottom R_s^3)": values["reaction"] / scale}}
+                       "normalised": values["reaction"] / scale}}  # T / (2 pi mu_s P_bottom R_s^3)

@@ -21,9 +21,11 @@ import numpy as np
 
 from fem_couette._backend import MPI, PETSc, dolfinx
 from fem_couette.analysis import qoi as analysis
+from fem_couette.analysis.quantities import Quantities
 from fem_couette.model import forms
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, Stage
 from fem_couette.solvers.steady import (
+    Counts,
     Solution,
     Timings,
     build_problem,
@@ -112,8 +114,8 @@ class SpinupResult:
                 "newton_iterations": self.newton_iterations, "wall_time": self.wall_time}
 
 
-HISTORY_KEYS = ("t", "dt", "newton_iterations", "error_estimate", "torque", "precession",
-                "surface_band_centre/R_s", "axis_band_centre/R_s", "omega_rate", "torque_rate")
+HISTORY_KEYS = ("t", "dt", "newton_iterations", "error_estimate", "torque", "precession", "surface_centre",
+                "axis_centre", "omega_rate", "torque_rate")  # the quantities' names as in analysis.quantities
 
 
 class SteadyState:
@@ -231,18 +233,18 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
                 problem.centripetal.update()  # lagged one step: the pressure is explicit in time
             # the stepper's residual: the inertia of the disc's boundary layer included
             torque = 2 * math.pi * comm.allreduce(disc_reaction(stepper.newton.problem.F, problem), op=MPI.SUM)
-            q = analysis.quantities(omega, scene, contours=False, probes=probes)
+            q = Quantities.from_qoi(analysis.quantities(omega, scene, contours=False, probes=probes), scene)
             torque_rate = abs(torque - torque_old) / max(abs(torque), 1e-300) / dt if torque_old is not None else math.inf
             result.history.append({
                 "t": t_new, "dt": dt, "newton_iterations": stage.iterations, "error_estimate": error,
-                "torque": torque, "precession": q["precession"],
-                "surface_band_centre/R_s": q["surface_band"]["centre/R_s"] if q["surface_band"] else math.nan,
-                "axis_band_centre/R_s": q["axis_band"]["centre/R_s"] if q["axis_band"] else math.nan,
+                "torque": torque, "precession": q.precession,
+                "surface_centre": math.nan if q.surface_centre is None else q.surface_centre,
+                "axis_centre": math.nan if q.axis_centre is None else q.axis_centre,
                 "omega_rate": omega_rate, "torque_rate": torque_rate})
             if frames is not None and result.accepted % sp.output_every == 0:
                 frames.write(omega, t_new)
             if log and result.accepted % 10 == 0:
-                log(f"t = {t_new:.4g} s, dt = {dt:.3g} s, omega_p = {q['precession']:.4f}, torque {torque:.5g} N m, "
+                log(f"t = {t_new:.4g} s, dt = {dt:.3g} s, omega_p = {q.precession:.4f}, torque {torque:.5g} N m, "
                     f"dOmega/dt / Omega_0 = {omega_rate:.2e} 1/s")
             t, dt_previous, torque_old = t_new, dt, torque
             dt *= factor
@@ -260,5 +262,5 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
     qoi.update(torques(problem))
     timings = Timings(total=result.wall_time, solve=result.wall_time)
     result.solution = Solution(scene, section, omega, problem.pressure, problem.viscosity,
-                               ContinuationResult(stages), qoi, timings)
+                               ContinuationResult(stages), qoi, timings, Counts(newton_iterations=result.newton_iterations))
     return result

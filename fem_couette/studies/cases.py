@@ -31,18 +31,15 @@ def run_case(scene: Scene, label: str = "", changes: dict | None = None) -> dict
                    diagnosis=f"{type(err).__name__}: {err} | {traceback.format_exc(limit=3)}")
         return row
     stages = sol.continuation.stages
-    q = sol.qoi
+    quantities = sol.quantities
     row.update(
         converged=sol.converged, wall_s=time.perf_counter() - t0, dofs=sol.dofs,
         newton_iterations=sol.continuation.iterations, stages=len(stages),
         failed_stages=sum(not s.converged for s in stages),
         final_residual=stages[-1].residuals[-1] if stages[-1].residuals else math.nan,
-        final_reason=stages[-1].reason, precession=q["precession"], regime=q["regime"],
-        surface_centre=(q["surface_band"] or {}).get("centre/R_s"),
-        surface_width=(q["surface_band"] or {}).get("width/R_s"),
-        axis_centre=(q["axis_band"] or {}).get("centre/R_s"),
-        axis_width=(q["axis_band"] or {}).get("width/R_s"),
-        torque=q["torque"]["reaction"],
+        final_reason=stages[-1].reason,
+        **{name: getattr(quantities, name) for name in ("precession", "regime", "surface_centre", "surface_width",
+                                                         "axis_centre", "axis_width", "torque")},
         max_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     )
     return row

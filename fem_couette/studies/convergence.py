@@ -23,20 +23,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
+from fem_couette.analysis.quantities import Quantities
 from fem_couette.model.scene import Scene, replace, scale_mesh_sizes
 from fem_couette.output import folders
 from fem_couette.output.plots import adapted_meshes, convergence_plot
 from fem_couette.solvers.steady import solve
 from fem_couette.studies.adaptive import adaptive
 
-QUANTITIES = {
-    "precession": lambda q: q["precession"],
-    "surface_centre": lambda q: (q["surface_band"] or {}).get("centre/R_s"),
-    "surface_width": lambda q: (q["surface_band"] or {}).get("width/R_s"),
-    "axis_centre": lambda q: (q["axis_band"] or {}).get("centre/R_s"),
-    "axis_width": lambda q: (q["axis_band"] or {}).get("width/R_s"),
-    "torque": lambda q: q["torque"]["reaction"],
-}
+QUANTITIES = ("precession", "surface_centre", "surface_width", "axis_centre", "axis_width", "torque")  # studied
+
+
+def _values(qoi: dict, scene: Scene) -> dict:
+    """The studied QUANTITIES of a solve, read from the one record (analysis.quantities)."""
+    record = Quantities.from_qoi(qoi, scene)
+    return {name: getattr(record, name) for name in QUANTITIES}
 
 
 def refined(scene: Scene, level: int) -> Scene:
@@ -136,7 +136,7 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
             row = {"method": "h", "degree": degree, "level": level, "mesh_size/d": s.mesh.size, "dofs": sol.dofs,
                    "wall_s": comm.allreduce(time.perf_counter() - t0, op=MPI.MAX),
                    "newton_iterations": sol.continuation.iterations, "regime": sol.qoi["regime"],
-                   **{name: get(sol.qoi) for name, get in QUANTITIES.items()}}
+                   **_values(sol.qoi, scene)}
             study.rows.append(row)
             solutions[(degree, level)] = sol
             if log:
@@ -154,7 +154,7 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
             study.rows.append({"method": "adaptive", "degree": best, "level": step, "dofs": record.dofs,
                                "cells": record.cells, "estimate": record.estimate, "wall_s": record.wall_s,
                                "newton_iterations": record.newton_iterations, "regime": record.qoi["regime"],
-                               **{name: get(record.qoi) for name, get in QUANTITIES.items()}})
+                               **_values(record.qoi, scene)})
         study.adapted_sections = result.sections
         solutions[("adaptive", best)] = result.solution
     for name in QUANTITIES:
@@ -183,7 +183,7 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
                                              "solver.regularisation_start": max(eps, scene.solver.regularisation_start)}),
                     comm)
         study.regularisation.append({"regularisation_size": eps, "newton_iterations": sol.continuation.iterations,
-                                     **{name: get(sol.qoi) for name, get in QUANTITIES.items()}})
+                                     **_values(sol.qoi, scene)})
         if log:
             log(f"regularisation {eps:g} Omega_0: omega_p = {sol.qoi['precession']:.5f}")
     if study.regularisation:

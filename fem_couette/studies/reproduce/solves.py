@@ -43,7 +43,7 @@ def single_solves(base: Scene, plan: Plan, results: dict, log=None) -> dict:
             "max |Omega/Omega_0 difference|": float(np.nanmax(np.abs(fields[0] - fields[1]))),
             "surface centre R_s=180d, 360d": [x["surface_band"]["centre/R_s"] for x in q],
             "surface width R_s=180d, 360d": [x["surface_band"]["width/R_s"] for x in q],
-            "torque ratio R_s=180d, 360d": [x["torque"]["reaction/(2 pi mu_s P_bottom R_s^3)"] for x in q],
+            "torque ratio R_s=180d, 360d": [x["torque"]["normalised"] for x in q],
             "rate": f"{rate:g}"}
     # Causes, at our transition centre (0.16 rad/s)
     centre = results["transition"]["0.16"][f"L{max(plan.levels)}"]["centre"]

@@ -12,9 +12,10 @@ from pathlib import Path
 from fem_couette._backend import MPI
 from fem_couette.errors import ConvergenceError
 from fem_couette.interrupts import checkpoint, interrupt_deferred
+from fem_couette.output.files import load_field
 from fem_couette.solvers import steady
 from fem_couette.studies.sweep.plan import Case, case_key
-from fem_couette.studies.sweep.store import load_field, make_record, make_row, store_case, stored_record
+from fem_couette.studies.sweep.store import make_record, make_row, store_case, stored_record
 
 
 def solve_case(case: Case, key: str, start: str | None, source, comm) -> tuple[dict, object, bool]:

@@ -11,16 +11,22 @@ import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from fem_couette.model.scene import Scene
+from fem_couette.analysis.quantities import UNITS
+from fem_couette.model.scene import Scene, key_unit
 from fem_couette.output import folders
 from fem_couette.studies.sweep.plan import Case
 from fem_couette.studies.sweep.store import ROW_KEYS
 
+ROW_UNITS = {**UNITS, "wall_s": "s"}  # the other columns are counts, flags and names
+
 
 def csv_text(rows: list[dict], swept: list[str]) -> str:
+    """sweep.csv: a header, then the unit of each column ("" for counts, flags and names: read the table
+    with pandas.read_csv(path, skiprows=[1])), then one row per case."""
     buffer = _io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(["index", *swept, *ROW_KEYS])
+    writer.writerow(["unit", *(key_unit(k) for k in swept), *(ROW_UNITS.get(k, "") for k in ROW_KEYS)])
     for row in rows:
         cells = [row["index"], *(row["values"].get(k) for k in swept), *(row.get(k) for k in ROW_KEYS)]
         writer.writerow(["" if c is None else repr(c) if isinstance(c, float) else c for c in cells])
