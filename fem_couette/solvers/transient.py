@@ -159,6 +159,34 @@ class _Norms:
         return math.sqrt(total[0] / max(total[1], 1.0))
 
 
+def _build(scene, comm, log):
+    """The section (a computed band guide: the steady bands), the problem at the target regularisation, and
+    its BDF2 stepper (consistent mass; bounds widened: small steps overshoot)."""
+    m = scene.material
+    section, _ = build_section(scene, comm, log)
+    problem = build_problem(scene, section)
+    problem.eps.value = scene.physics.regularisation_size * abs(scene.drive.disc_angular_velocity)
+    stepper = TimeStepper(problem.omega, problem.w, problem.terms, m.volume_fraction * m.grain_density,
+                          [problem.bc], problem.dx, atol=scene.solver.torque_tolerance * torque_scale(scene),
+                          max_iterations=scene.solver.max_iterations, petsc_options=scene.solver.petsc_options,
+                          bounds=omega_bounds(scene, margin=1.0))
+    return section, problem, stepper
+
+
+def _history_row(problem, stepper, probes, t, dt, stage, error, omega_rate, torque_old) -> dict:
+    """history.csv's row of an accepted step: the torque from the stepper's residual (the inertia of the disc's
+    boundary layer included), the quantities on the probes, and the change rates."""
+    comm = problem.omega.function_space.mesh.comm
+    torque = 2 * math.pi * comm.allreduce(disc_reaction(stepper.newton.problem.F, problem), op=MPI.SUM)
+    q = Quantities.from_qoi(analysis.quantities(problem.omega, problem.scene, contours=False, probes=probes),
+                            problem.scene)
+    torque_rate = abs(torque - torque_old) / max(abs(torque), 1e-300) / dt if torque_old is not None else math.inf
+    return {"t": t, "dt": dt, "newton_iterations": stage.iterations, "error_estimate": error, "torque": torque,
+            "precession": q.precession, "surface_centre": math.nan if q.surface_centre is None else q.surface_centre,
+            "axis_centre": math.nan if q.axis_centre is None else q.axis_centre, "omega_rate": omega_rate,
+            "torque_rate": torque_rate}
+
+
 def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
     """Integrate from rest to the steady state (or to spinup.end_time / max_steps: ``steady`` is then False).
 
@@ -166,16 +194,10 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
     every spinup.output_every steps and the last state, and whose ``close()`` ends it (e.g.
     fem_couette.output.files.FieldSeries); the steady solver's outputs are written by the caller."""
     t_start = time.perf_counter()
-    sp, m = scene.spinup, scene.material
+    sp = scene.spinup
     omega0 = scene.drive.disc_angular_velocity
-    section, _ = build_section(scene, comm, log)  # a computed band guide: the steady bands
-    problem = build_problem(scene, section)
-    problem.eps.value = scene.physics.regularisation_size * abs(omega0)
+    section, problem, stepper = _build(scene, comm, log)
     omega = problem.omega
-    stepper = TimeStepper(omega, problem.w, problem.terms, m.volume_fraction * m.grain_density, [problem.bc],
-                          problem.dx, atol=scene.solver.torque_tolerance * torque_scale(scene),
-                          max_iterations=scene.solver.max_iterations, petsc_options=scene.solver.petsc_options,
-                          bounds=omega_bounds(scene, margin=1.0))  # consistent mass: small steps overshoot
     norms = _Norms(problem, comm)
 
     def disc_velocity(t):
@@ -231,24 +253,16 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
             stepper.set_history(states[-1], states[-2])
             if problem.centripetal is not None:
                 problem.centripetal.update()  # lagged one step: the pressure is explicit in time
-            # the stepper's residual: the inertia of the disc's boundary layer included
-            torque = 2 * math.pi * comm.allreduce(disc_reaction(stepper.newton.problem.F, problem), op=MPI.SUM)
-            q = Quantities.from_qoi(analysis.quantities(omega, scene, contours=False, probes=probes), scene)
-            torque_rate = abs(torque - torque_old) / max(abs(torque), 1e-300) / dt if torque_old is not None else math.inf
-            result.history.append({
-                "t": t_new, "dt": dt, "newton_iterations": stage.iterations, "error_estimate": error,
-                "torque": torque, "precession": q.precession,
-                "surface_centre": math.nan if q.surface_centre is None else q.surface_centre,
-                "axis_centre": math.nan if q.axis_centre is None else q.axis_centre,
-                "omega_rate": omega_rate, "torque_rate": torque_rate})
+            row = _history_row(problem, stepper, probes, t_new, dt, stage, error, omega_rate, torque_old)
+            result.history.append(row)
             if frames is not None and result.accepted % sp.output_every == 0:
                 frames.write(omega, t_new)
             if log and result.accepted % 10 == 0:
-                log(f"t = {t_new:.4g} s, dt = {dt:.3g} s, omega_p = {q.precession:.4f}, torque {torque:.5g} N m, "
-                    f"dOmega/dt / Omega_0 = {omega_rate:.2e} 1/s")
-            t, dt_previous, torque_old = t_new, dt, torque
+                log(f"t = {t_new:.4g} s, dt = {dt:.3g} s, omega_p = {row['precession']:.4f}, torque "
+                    f"{row['torque']:.5g} N m, dOmega/dt / Omega_0 = {omega_rate:.2e} 1/s")
+            t, dt_previous, torque_old = t_new, dt, row["torque"]
             dt *= factor
-            if steady(omega_rate, torque_rate, ramping=t < sp.ramp_time):
+            if steady(omega_rate, row["torque_rate"], ramping=t < sp.ramp_time):
                 result.steady = True
                 break
         if frames is not None and result.accepted % sp.output_every != 0:  # the final state, once
@@ -261,6 +275,6 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
     qoi = analysis.quantities(omega, scene)
     qoi.update(torques(problem))
     timings = Timings(total=result.wall_time, solve=result.wall_time)
-    result.solution = Solution(scene, section, omega, problem.pressure, problem.viscosity,
-                               ContinuationResult(stages), qoi, timings, Counts(newton_iterations=result.newton_iterations))
+    result.solution = Solution(scene, section, omega, problem.pressure, problem.viscosity, ContinuationResult(stages),
+                               qoi, timings, Counts(newton_iterations=result.newton_iterations))
     return result
