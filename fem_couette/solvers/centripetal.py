@@ -62,18 +62,17 @@ class CentripetalPressure:
     def restart(self, relaxation: float = 1.0) -> None:
         """Start a new fixed-point loop (forget the previous residual of Aitken's relaxation).
 
-        The first step is a full one: the contraction factor is of the order of the Froude number, so at the
-        paper's 0.16 rad/s a full step leaves 7e-5 of the change (0.15 -> 1e-5 Pa) and a half step half of it.
-        Cold solves, paper scenes, 0.16 rad/s: 34/34/31 Newton iterations with 0.5 first, 32/32/31 with 1;
-        open at 3.2 rad/s 56 -> 43, at 10 rad/s 96 -> 104 (closed at 10 rad/s 88 -> 67)."""
+        The first step is a full one: the contraction factor is of the order of the Froude number, so a full
+        step leaves a fraction ~Fr of the change where a half step leaves half of it (tests/test_split_bottom.py
+        checks the fraction; the Newton iterations it saves: benchmarks/newton.md, hard_cases.md)."""
         self._relaxation, self._residual = relaxation, None
 
     def update(self) -> float:
         """One relaxed Picard step P_c <- P_c + w (G(Omega) - P_c); returns max |G(Omega) - P_c| (Pa).
 
         w by Aitken's dynamic relaxation (Irons & Tuck): w_k = -w_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2.
-        Plain Picard (w = 1 throughout) diverges once the Froude number Omega_0^2 R_s / g nears 1 (measured at
-        Omega_0 = 10 rad/s, R_s = 0.09 m: the change grew from 97 to 333 Pa in four steps); relaxed, it converges.
+        Plain Picard (w = 1 throughout) diverges once the Froude number Omega_0^2 R_s / g nears 1 (the 10 rad/s
+        cases of benchmarks/hard_cases.md); relaxed, it converges.
         """
         comm = self.omega.function_space.mesh.comm
         residual = self.values() - self.field.x.array

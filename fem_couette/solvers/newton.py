@@ -140,8 +140,8 @@ SMALL_SYSTEM = 2000  # unknowns: below, serial solves factorise with PETSc's own
 
 def lu_package(u) -> str:
     """MUMPS, except for a small serial system, where PETSc's LU (nested dissection) has less overhead per
-    factorisation: Newton took 23 % less time at 447 unknowns, 3 % at 1388, and 17 % more at 4931 (P2,
-    paper_open). PETSc's LU is serial only."""
+    factorisation, measured faster below SMALL_SYSTEM unknowns and slower above (P2, paper_open); PETSc's LU
+    is serial only."""
     V = u.function_space
     size = V.dofmap.index_map.size_global * V.dofmap.index_map_bs
     return "petsc" if V.mesh.comm.size == 1 and size < SMALL_SYSTEM else "mumps"

@@ -22,8 +22,8 @@ The first step of a solve that resumes from a converged field of a slightly chan
 update of the pressure) starts from lambda = g / s: it is then the primal Newton step, which converges in 1-3
 steps from so close. A solve from a field that is further off (a new regularisation, a neighbouring scene, a
 coarser mesh) starts from lambda = 0: the yield block is then mu_s P / s dg, the lagged-viscosity (Kacanov)
-step, which cannot overshoot where the primal step would. paper scenes, warm from H - 1 %: 18-20 -> 9-14
-Newton iterations at the target; cold continuations unchanged (benchmarks/newton.md).
+step, which cannot overshoot where the primal step would (the iteration counts of both starts:
+benchmarks/newton.md).
 """
 
 from __future__ import annotations

@@ -223,7 +223,7 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
             problem.set_disc_velocity(disc_velocity(t_new))
             predicted = extrapolate(times, states, t_new)
             # Newton starts from the last state, not the predictor: in the rigid zones (eta ~ mu_s P / eps)
-            # the extrapolation's noise costs twice the Newton iterations (measured: 2439 against 1330)
+            # the extrapolation's noise costs about twice the Newton iterations (benchmarks/spinup.md's run)
             omega.x.array[:] = states[-1]
             stepper.set_history(states[-1], states[-2] if len(states) > 1 else None)
             stage = stepper.step(dt, dt_previous)
