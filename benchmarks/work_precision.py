@@ -232,7 +232,7 @@ def markdown(all_rows, summary, references):
               "| scene | method | dofs | Newton its | wall s | omega_p | err | surface centre | err | axis centre | err "
               "| torque | err |", "|" + "---|" * 13]
     for r in all_rows:
-        def g(k):
+        def g(k, r=r):
             v = r.get(k)
             return "-" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v)
         lines.append("| " + " | ".join([r["scene"], r["method"], g("dofs"), g("newton_iterations"), g("wall_s"),

@@ -199,6 +199,7 @@ def default_folder(command: str, scene, **settings) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command line (``argv``, default sys.argv); returns its exit code (EXIT_CODES)."""
     console = _Console()
     collective = under_mpiexec()
     handle_termination(collective)
@@ -459,6 +460,7 @@ def _coulomb(args, scene, console: _Console, log) -> int:
 
 
 def run() -> None:
+    """The console script: main(), then exit with its code."""
     code = main()
     # Whatever arrives while the interpreter and PETSc shut down must not print a traceback over the one line.
     for s in (signal.SIGINT, signal.SIGTERM):

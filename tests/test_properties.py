@@ -266,7 +266,7 @@ def _set_args(assignments: list[str]) -> list[str]:
 def _listing(root: Path) -> dict[str, bytes | None]:
     """Every folder (None) and file (its bytes) under root."""
     found = {}
-    for dirpath, dirnames, filenames in os.walk(root):
+    for dirpath, _dirnames, filenames in os.walk(root):
         rel = Path(dirpath).relative_to(root)
         found[f"{rel}/"] = None
         for name in filenames:

@@ -24,6 +24,7 @@ def precession(omega_top: float, omega_disc: float) -> float:
 
 
 def regime(omega_p: float) -> str:
+    """Open below OPEN_BELOW, closed above CLOSED_ABOVE, intermediate between (Jop 2008)."""
     if omega_p < OPEN_BELOW:
         return "open"
     if omega_p > CLOSED_ABOVE:

@@ -51,6 +51,7 @@ class Quantities:
                    torque_normalised=torque.get("normalised"), height_ratio=height)
 
     def row(self) -> dict:
+        """The record as a plain dict, the fields' names as keys."""
         return dataclasses.asdict(self)
 
 

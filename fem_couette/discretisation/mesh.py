@@ -20,11 +20,13 @@ BOUNDARIES = {"bottom_disc": 1, "bottom_ring": 2, "wall": 3, "free_surface": 4, 
 
 @dataclass
 class SectionMesh:
+    """A mesh of the radial section with its boundary facets tagged by name (BOUNDARIES)."""
     mesh: dolfinx.mesh.Mesh
     facet_tags: dolfinx.mesh.MeshTags
     boundaries: dict[str, int]
 
     def facets(self, name: str) -> np.ndarray:
+        """The facets of the boundary group ``name`` (e.g. "bottom_disc")."""
         return self.facet_tags.find(self.boundaries[name])
 
 
@@ -153,4 +155,5 @@ def tag_boundaries(mesh, disc_radius: float, outer_radius: float, fill_height: f
 
 
 def build_mesh(scene, comm=MPI.COMM_WORLD) -> SectionMesh:
+    """The scene's mesh: graded (Gmsh, along the expected band) or uniform."""
     return graded_mesh(scene, comm) if scene.mesh.kind == "graded" else uniform_mesh(scene, comm)

@@ -47,6 +47,7 @@ class PointSampler:
         self.count = self.comm.allreduce(count, op=MPI.SUM) if self.comm.size > 1 else count
 
     def __call__(self, u: dolfinx.fem.Function) -> np.ndarray:
+        """The values of ``u`` at the points, the same on every rank (NaN beyond the mesh)."""
         total = np.zeros(self.n)
         if len(self.found):
             total[self.found] = self._evaluate(u)
@@ -158,6 +159,7 @@ def _deepest(point: np.ndarray, depth: np.ndarray) -> np.ndarray:
 
 
 def tensor_points(r: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The points of the grid r x z, r running fastest, as an (n, 2) array."""
     rr, zz = np.meshgrid(r, z)
     return np.column_stack([rr.ravel(), zz.ravel()])
 

@@ -33,6 +33,7 @@ TRIANGLE = math.sqrt(3) / 4
 
 @dataclass(frozen=True)
 class Estimate:
+    """The size of a run: cells, dofs and the memory its LU needs."""
     cells: int
     dofs: int
     memory_bytes: int
@@ -93,6 +94,7 @@ def estimate(scene) -> Estimate:
 
 
 def machine_memory() -> int | None:
+    """The machine's physical memory in bytes, or None if it cannot be read."""
     try:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):

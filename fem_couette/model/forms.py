@@ -24,6 +24,7 @@ from fem_couette.model.rheology import MuI, effective_viscosity
 
 
 def radius(mesh):
+    """r, the radial coordinate of the section, as a UFL expression."""
     return ufl.SpatialCoordinate(mesh)[0]
 
 
@@ -54,6 +55,7 @@ class Viscosity:
     eps: dolfinx.fem.Constant
 
     def __call__(self, omega, pressure):
+        """eta(|gamma_dot|^2, P) for the field ``omega`` and the pressure ``pressure``."""
         r = radius(omega.function_space.mesh)
         return effective_viscosity(self.law, strain_rate_squared(omega, r), pressure, self.kind, self.eps, exp=ufl.exp)
 

@@ -20,6 +20,7 @@ class MuI:
 
     @classmethod
     def from_material(cls, material) -> MuI:
+        """The law of a scene's [material]."""
         return cls(material.mu_s, material.mu_2, material.I_0, material.grain_diameter, material.grain_density)
 
     def inertial_number(self, strain_rate, pressure):

@@ -38,6 +38,7 @@ AT_LEAST_1 = Check(lambda v: v >= 1, "must be at least 1")
 
 
 def one_of(*choices: str) -> Check:
+    """A check that the value is one of ``choices``."""
     return Check(lambda v: v in choices, f"must be one of {', '.join(choices)}")
 
 
@@ -194,6 +195,7 @@ class Spinup:
 
 @dataclass
 class Scene:
+    """A whole scene: one dataclass per section, and the name of its default output folder."""
     geometry: Geometry = field(default_factory=Geometry)
     material: Material = field(default_factory=Material)
     drive: Drive = field(default_factory=Drive)
@@ -204,10 +206,12 @@ class Scene:
     name: str = "scene"
 
     def to_dict(self) -> dict[str, Any]:
+        """Every key and value as nested dicts (TOML's shape), the name included."""
         return dataclasses.asdict(self)
 
     @property
     def quadrature_degree(self) -> int:
+        """The quadrature degree of the nonlinear forms: solver.quadrature_degree, or 3 x degree."""
         return self.solver.quadrature_degree or 3 * self.solver.degree
 
 
@@ -404,6 +408,7 @@ def set_value(data: dict[str, Any], key: str, value: Any) -> None:
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
+    """A scene file as nested dicts; SceneError naming the file for a missing file or invalid TOML."""
     path = Path(path)
     try:
         text = path.read_text()

@@ -1,0 +1,1 @@
+"""Writing results: the rule for output folders, the files of a solution, plots and figures."""

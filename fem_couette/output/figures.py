@@ -23,6 +23,7 @@ def _plt():
 
 
 def save(fig, stem: Path) -> list[Path]:
+    """The figure as STEM.png (150 dpi) and STEM.pdf; returns both paths."""
     paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
     fig.savefig(paths[0], dpi=150)
     fig.savefig(paths[1])

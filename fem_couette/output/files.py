@@ -246,10 +246,12 @@ class FieldSeries:
         self.file.write_mesh(mesh)
 
     def write(self, omega, t: float) -> None:
+        """A frame: ``omega`` interpolated onto P1, at time ``t``."""
         self.frame.interpolate(omega)
         self.file.write_function(self.frame, t)
 
     def close(self) -> None:
+        """Close the file and declare its float precision (declare_precision)."""
         self.file.close()
         if self.frame.function_space.mesh.comm.rank == 0:
             declare_precision(self.path)

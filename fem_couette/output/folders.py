@@ -120,6 +120,7 @@ def write_atomic(path: Path, data: str | bytes) -> None:
 
 
 def digest(path: Path) -> str:
+    """The SHA-256 of a file, hex."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -267,6 +268,7 @@ def dangerous(path: Path) -> str | None:
 
 
 def read_marker(folder: Path) -> dict | None:
+    """The marker of fem-couette in ``folder`` (its list of files), or None."""
     try:
         marker = json.loads((Path(folder) / MARKER).read_text())
     except (OSError, ValueError):
@@ -339,6 +341,7 @@ class OutputFolder:
 
     # opening and closing
     def open(self) -> OutputFolder:
+        """Check, create and lock the folder (collective); raises OutputFolderError with one line."""
         self._collective(self._open)
         return self
 

@@ -112,19 +112,23 @@ class Solution:
 
     @property
     def quantities(self) -> Quantities:
+        """The one record of the quantities of interest, with units (analysis.quantities)."""
         return Quantities.from_qoi(self.qoi, self.scene)
 
     @property
     def dofs(self) -> int:
+        """The number of unknowns of Omega, over all ranks."""
         V = self.omega.function_space
         return V.dofmap.index_map.size_global * V.dofmap.index_map_bs
 
     @property
     def converged(self) -> bool:
+        """Whether the last Newton stage converged."""
         return bool(self.continuation.stages) and self.continuation.stages[-1].converged
 
     @property
     def fixed_point_iterations(self) -> int:
+        """Newton re-solves of the centripetal pressure's fixed point."""
         return self.counts.centripetal_fixed_point
 
 
@@ -166,6 +170,7 @@ class FlowProblem:
 
     @property
     def residual(self):
+        """F(Omega; w): the sum of the named terms."""
         return weakform.weak_form(self.terms)
 
     def set_disc_velocity(self, value: float) -> None:
@@ -175,6 +180,8 @@ class FlowProblem:
 
 
 def build_problem(scene: Scene, section: SectionMesh) -> FlowProblem:
+    """Space, boundary data, pressure (hydrostatic, and centripetal if asked), regularised
+    viscosity and the named terms of the steady weak form on ``section``."""
     mesh = section.mesh
     m, g, dr, ph, s = scene.material, scene.geometry, scene.drive, scene.physics, scene.solver
     V = dolfinx.fem.functionspace(mesh, ("Lagrange", s.degree))

@@ -88,10 +88,12 @@ class TimeStepper:
                              petsc_options=petsc_options, bounds=bounds)
 
     def set_history(self, current: np.ndarray, before: np.ndarray | None) -> None:
+        """Omega^n and Omega^{n-1} of the BDF2 formula (the same twice for the first step)."""
         self.previous[0].x.array[:] = current
         self.previous[1].x.array[:] = current if before is None else before
 
     def step(self, dt: float, dt_previous: float | None) -> Stage:
+        """One implicit step of size ``dt`` after a step ``dt_previous`` (None: backward Euler)."""
         self.dt.value = dt
         for constant, value in zip(self.weights, bdf2_weights(dt, dt_previous)):
             constant.value = value
@@ -100,6 +102,7 @@ class TimeStepper:
 
 @dataclass
 class SpinupResult:
+    """What a spin-up reached: its last solution, one history row per accepted step, the counts."""
     solution: Solution
     history: list[dict] = field(default_factory=list)
     steady: bool = False
@@ -109,6 +112,7 @@ class SpinupResult:
     wall_time: float = 0.0
 
     def summary(self) -> dict:
+        """results.json's ``spinup`` block."""
         return {"steady": self.steady, "time": self.history[-1]["t"] if self.history else 0.0,
                 "accepted_steps": self.accepted, "rejected_steps": self.rejected,
                 "newton_iterations": self.newton_iterations, "wall_time": self.wall_time}
@@ -126,6 +130,7 @@ class SteadyState:
         self.tolerance, self.calm_steps, self.calm = tolerance, calm_steps, 0
 
     def __call__(self, omega_rate: float, torque_rate: float, ramping: bool) -> bool:
+        """Whether the flow is steady after this step (ramping: never)."""
         calm = omega_rate < self.tolerance and torque_rate < self.tolerance and not ramping
         self.calm = self.calm + 1 if calm else 0
         return self.calm >= self.calm_steps

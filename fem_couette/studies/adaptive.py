@@ -15,6 +15,7 @@ from fem_couette.solvers.steady import solve
 
 @dataclass
 class AdaptiveStep:
+    """One step of the adaptive loop: its size, error estimate, cost and quantities of interest."""
     dofs: int
     cells: int
     estimate: float
@@ -25,6 +26,7 @@ class AdaptiveStep:
 
 @dataclass
 class AdaptiveResult:
+    """Every step of the adaptive loop, its meshes and the last solution."""
     steps: list[AdaptiveStep] = field(default_factory=list)
     sections: list[SectionMesh] = field(default_factory=list)
     solution: object = None  # the last Solution

@@ -46,6 +46,7 @@ def run_case(scene: Scene, label: str = "", changes: dict | None = None) -> dict
 
 
 def markdown_table(rows: list[dict], keys: list[str]) -> str:
+    """The rows as a markdown table of the columns ``keys`` (4 significant digits)."""
     def cell(value):
         if isinstance(value, float):
             return f"{value:.4g}"
@@ -59,4 +60,5 @@ def markdown_table(rows: list[dict], keys: list[str]) -> str:
 
 
 def write_table(rows: list[dict], keys: list[str], path: Path, title: str) -> None:
+    """The markdown table under a title, at ``path`` (a benchmark's own committed file)."""
     path.write_text(f"# {title}\n\n{markdown_table(rows, keys)}\n")

@@ -105,6 +105,8 @@ def field_errors(coarse: dolfinx.fem.Function, fine: dolfinx.fem.Function, quadr
 
 @dataclass
 class Study:
+    """A convergence study: a row per solve, the Richardson estimates, the reference values, the
+    regularisation sweep and the adapted meshes."""
     scene: Scene
     rows: list[dict] = field(default_factory=list)
     richardson: dict = field(default_factory=dict)  # degree -> quantity -> richardson()
@@ -113,6 +115,7 @@ class Study:
     adapted_sections: list = field(default_factory=list)  # the meshes of the adaptive loop
 
     def to_dict(self) -> dict:
+        """convergence.json."""
         return {"scene": self.scene.to_dict(), "rows": self.rows,
                 "richardson": {str(k): v for k, v in self.richardson.items()},
                 "reference": self.reference, "regularisation": self.regularisation}

@@ -31,9 +31,11 @@ class Levels:
         self.finest = max(plan.levels)
 
     def error(self, fine, coarse):
+        """The error bar of ``fine``: |fine - coarse|, or None on a one-level plan."""
         return difference(fine, coarse) if self.finest else None
 
     def with_error(self, fine, coarse) -> dict:
+        """{value, error} of a number of the finest level."""
         return {"value": fine, "error": self.error(fine, coarse)}
 
 

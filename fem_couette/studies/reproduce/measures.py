@@ -59,4 +59,5 @@ def power_law(x, y) -> dict:
 
 
 def difference(fine, coarse):
+    """|fine - coarse|, or None where either is missing."""
     return abs(fine - coarse) if fine is not None and coarse is not None else None

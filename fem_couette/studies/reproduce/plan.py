@@ -26,6 +26,7 @@ HYSTERESIS_FROM = 0.6  # decreasing sweeps start above the open regime (the Coul
 
 
 def height_grid(a: float, b: float, step: float) -> list[float]:
+    """H/R_s from a to b by step, b included, rounded to the decimals they stand for."""
     return [round(v, 6) for v in np.arange(a, b + step / 2, step)]
 
 
@@ -45,6 +46,7 @@ class Plan:
 
     @classmethod
     def full(cls) -> Plan:
+        """The full plan of the committed paper/."""
         return cls(heights=sorted(set(height_grid(0.39, 0.66, 0.03) + height_grid(0.68, 0.76, 0.005) + [0.78, 0.81, 0.84])),
                    refined_heights={0.16: height_grid(0.70, 0.75, 0.005), 3.2: height_grid(0.60, 0.84, 0.02)},
                    width_rates=[0.01, 0.03, 0.1, 0.16, 0.3, 1.0, 3.2], limit_rates=[1e-3])
@@ -64,6 +66,7 @@ def base_scene(plan: Plan) -> Scene:
 
 
 def height_of(scene: Scene, ratio: float) -> float:
+    """The fill height of H/R_s = ``ratio`` in the scene's cell."""
     return ratio * scene.geometry.disc_radius
 
 

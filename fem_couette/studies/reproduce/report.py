@@ -38,6 +38,7 @@ Row = tuple[str, str, str, str, str]  # claim, paper, ours, mesh / regularisatio
 
 
 def transition_height(x: Context) -> list[Row]:
+    """The height of the open -> closed transition (omega_p = 0.5) at 0.16 rad/s."""
     c16, e16 = x.c16, x.e16
     return [("Transition height (omega_p = 0.5), 0.16 rad/s", f"~{PAPER['transition_height']:.2f}",
              f"{_f(c16['centre'])} +- {_f(e16.get('centre'))}", x.resolution,
@@ -45,6 +46,7 @@ def transition_height(x: Context) -> list[Row]:
 
 
 def transition_width(x: Context) -> list[Row]:
+    """Its width (0.03 < omega_p < 0.97), also on the paper's grid."""
     c16, e16 = x.c16, x.e16
     rows = [("Transition width (0.03 < omega_p < 0.97), 0.16 rad/s",
              "narrow; 126.5 d (0.703) intermediate, 130 d (0.722) closed",
@@ -61,6 +63,7 @@ def transition_width(x: Context) -> list[Row]:
 
 
 def continuity(x: Context) -> list[Row]:
+    """Whether omega_p jumps: the steepest interval, sampled 8x finer."""
     rows = []
     for c in x.res["continuity"].values():
         a, b = c["interval"]
@@ -75,11 +78,13 @@ def continuity(x: Context) -> list[Row]:
 
 
 def monotone(x: Context) -> list[Row]:
+    """Whether omega_p rises with H."""
     return [("omega_p monotone in H (largest decrease)", "rising", f"{_f(x.c16['largest_decrease'], '.2g')}",
              x.resolution, "monotone" if x.c16["largest_decrease"] <= 1e-3 else "not monotone")]
 
 
 def no_hysteresis(x: Context) -> list[Row]:
+    """Increasing and decreasing sweeps give the same omega_p."""
     h = x.res["hysteresis"]
     refined_runs = {k: v for k, v in h.items() if " L" in k}
     return [("No hysteresis (max |omega_p up - down|)", "none",
@@ -90,6 +95,7 @@ def no_hysteresis(x: Context) -> list[Row]:
 
 
 def broader_transition(x: Context) -> list[Row]:
+    """The transition is broader at 3.2 rad/s."""
     t32 = x.res["transition"]["3.2"]
     c32, e32, c16 = t32[x.fine], t32.get("error", {}), x.c16
     return [("Broader transition at 3.2 rad/s", "broader",
@@ -100,6 +106,7 @@ def broader_transition(x: Context) -> list[Row]:
 
 
 def fenistein(x: Context) -> list[Row]:
+    """The open band's surface position against (R_s - R_c)/R_s = (H/R_s)^(5/2)."""
     fen = x.res["fenistein"]
     if not fen:
         return []
@@ -112,6 +119,7 @@ def fenistein(x: Context) -> list[Row]:
 
 
 def width_growth(x: Context) -> list[Row]:
+    """The open surface width grows with H."""
     wt = x.res["width_trend"]
     return [("Open surface width grows with H", "grows",
              f"{_f(wt['first']['value'])} +- {_f(wt['first']['error'])} (H/R_s = {wt['heights'][0]:g}) -> "
@@ -121,6 +129,7 @@ def width_growth(x: Context) -> list[Row]:
 
 
 def broadening(x: Context) -> list[Row]:
+    """The bands are broader at the faster rate."""
     b = x.res["broadening"]
     return [(f"Bands broader at {b['rate']:g} rad/s: surface width ratio W({b['rate']:g}) / W(0.16), open heights",
              "broader", f"mean {_f(b['mean']['value'], '.3f')} +- {_f(b['mean']['error'], '.3f')} over H/R_s "
@@ -135,6 +144,7 @@ def _alpha(e: dict) -> str:
 
 
 def width_exponents(x: Context) -> list[Row]:
+    """The width exponent alpha (W ~ Omega_0^alpha), over ranges and depths."""
     res = x.res
     rows = [(f"Width exponent alpha (W ~ Omega_0^alpha), H/R_s = {ratio}", f"{PAPER['exponent']}",
              _alpha(res["exponent"][ratio]), x.resolution, _exponent_verdict(res["exponent"][ratio]))
@@ -154,6 +164,7 @@ def width_exponents(x: Context) -> list[Row]:
 
 
 def rs_scaling(x: Context) -> list[Row]:
+    """The R_s scaling of the widths, with and without the centripetal term."""
     res = x.res
     a = res["exponent"]["0.5"]["exponent"]
     width_error = res["rate_0.5_width_error"]
@@ -174,6 +185,7 @@ def rs_scaling(x: Context) -> list[Row]:
 
 
 def regularisation(x: Context) -> list[Row]:
+    """The regularisation's error of the numbers above."""
     causes, ec0 = x.res.get("causes", {}), x.res["exponent_causes"].get("eps_1e-5")
     base_wp = causes.get("as in the sweeps (eps 1e-4 Omega_0, R_o 1.5 R_s, phi 0.6)")
     fine_wp = causes.get("regularisation eps = 1e-5 Omega_0")
@@ -186,6 +198,7 @@ def regularisation(x: Context) -> list[Row]:
 
 
 def coulomb_limit(x: Context) -> list[Row]:
+    """The rate-independent (Coulomb) limit and how the FEM approaches it."""
     co = x.res["coulomb"]
     rows = [("Coulomb limit (Unger 2004): open/closed switch, coexistence", "-",
              f"switch {co['switch_height']:.4f}; both stable {co['coexistence'][0]:.4f}-{co['coexistence'][1]:.4f}",

@@ -22,7 +22,7 @@ def single_solves(base: Scene, plan: Plan, results: dict, log=None) -> dict:
     out = {"maps": [], "scaling": {}, "causes": {}}
     rate_unit = math.sqrt(base.drive.gravity / base.material.grain_diameter)
     map_scene = refined(base, plan.map_level)
-    for label, ratio in (("open", PAPER["open_case"]), ("transition", PAPER["transition_case"]),
+    for _label, ratio in (("open", PAPER["open_case"]), ("transition", PAPER["transition_case"]),
                          ("closed", PAPER["closed_case"])):
         sol = solve(replace(map_scene, **{"geometry.fill_height": height_of(base, ratio)}))
         r, z, f = picture_grid(sol.omega, sol.scene)
@@ -63,6 +63,7 @@ def single_solves(base: Scene, plan: Plan, results: dict, log=None) -> dict:
 
 
 def coulomb_companion(base: Scene, plan: Plan) -> dict:
+    """The Coulomb model's switch, coexistence, bands and the limits the report compares with."""
     g = base.geometry
     p = base.physics.surface_pressure / (base.material.volume_fraction * base.material.grain_density
                                          * base.drive.gravity * g.disc_radius)

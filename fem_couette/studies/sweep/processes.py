@@ -38,6 +38,8 @@ def worker(number: int, cases: list[Case], out: str, messages) -> None:
 
 
 def run_processes(parts: list[list[Case]], out: Path, report) -> list[dict]:
+    """Each part as a chain in a spawned process; the rows in sweep order. Ctrl-C, SIGTERM or an
+    error stops every worker (SIGTERM, then kill) before it is raised here."""
 
     context = multiprocessing.get_context("spawn")
     messages = context.Queue()

@@ -60,6 +60,7 @@ class Series:
         return self.grids[case_dir]
 
     def text(self, rows: list[dict]) -> str:
+        """sweep.xdmf for ``rows``: one grid per converged case, time = case index."""
         root = ET.Element("Xdmf", Version="3.0")
         series = ET.SubElement(ET.SubElement(root, "Domain"), "Grid", Name="sweep", GridType="Collection",
                                CollectionType="Temporal")
@@ -87,6 +88,7 @@ class Tables:
         self.series = Series(self.out)
 
     def add(self, row: dict) -> None:
+        """A finished case: the tables rewritten with it."""
         self.rows[row["index"]] = row
         self.write()
 
@@ -108,6 +110,7 @@ class Tables:
 
 
 def duration(seconds: float) -> str:
+    """Seconds as '12 s', '3 min 05 s' or '1 h 02 min' ('?' if not finite)."""
     if not math.isfinite(seconds):
         return "?"
     seconds = round(seconds)
@@ -119,6 +122,7 @@ def duration(seconds: float) -> str:
 
 
 def value_text(value) -> str:
+    """A swept value as the progress line shows it."""
     return f"{value:.6g}" if isinstance(value, float) else str(value)
 
 
@@ -132,6 +136,7 @@ class Progress:
         self.solved_rows: list[dict] = []
 
     def __call__(self, row: dict, solved: bool) -> None:
+        """The progress line of a finished case (``solved``: solved now, not found in the store)."""
         self.done += 1
         if solved:
             self.solved += 1
