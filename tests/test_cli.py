@@ -4,7 +4,6 @@ warm start from an earlier result folder (solve --initial DIR)."""
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 from conftest import toml_document
 
