@@ -1,8 +1,9 @@
-// Radial section (r, z) of the split-bottom Couette cell: [0, Ro] x [0, H].
-// The bottom is split at r = Rs: the disc (r < Rs) turns, the ring (r > Rs) rests.
+// Radial section (r, z) of the split-bottom Couette cell: [Ri, Ro] x [0, H], Ri = 0 (the axis) or an inner
+// cylinder. The bottom is split at r = Rs: the disc (Ri < r < Rs) and the ring (r > Rs).
 // Open it in Gmsh (parameters appear in the left panel) or let fem_couette set them
 // through gmsh.parser.setNumber before merging. Lengths in metres.
 DefineConstant[
+  Ri = {0, Name "Parameters/Inner radius Ri (0: the axis)"},
   Rs = {0.09, Name "Parameters/Disc radius Rs"},
   Ro = {0.135, Name "Parameters/Outer radius Ro"},
   H = {0.06325, Name "Parameters/Fill height H"},
@@ -20,16 +21,16 @@ If (!Exists(band_r))
   band_z[] = {0, 0.5 * H, H};
 EndIf
 
-Point(1) = {0, 0, 0};
+Point(1) = {Ri, 0, 0};
 Point(2) = {Rs, 0, 0};
 Point(3) = {Ro, 0, 0};
 Point(4) = {Ro, H, 0};
-Point(5) = {0, H, 0};
+Point(5) = {Ri, H, 0};
 Line(1) = {1, 2};  // bottom disc
 Line(2) = {2, 3};  // bottom ring
 Line(3) = {3, 4};  // wall
 Line(4) = {4, 5};  // free surface
-Line(5) = {5, 1};  // axis
+Line(5) = {5, 1};  // the axis, or the inner cylinder
 Curve Loop(1) = {1, 2, 3, 4, 5};
 Plane Surface(1) = {1};
 
@@ -71,4 +72,8 @@ Physical Curve("bottom_disc", 1) = {1};
 Physical Curve("bottom_ring", 2) = {2};
 Physical Curve("wall", 3) = {3};
 Physical Curve("free_surface", 4) = {4};
-Physical Curve("axis", 5) = {5};
+If (Ri > 0)
+  Physical Curve("inner_wall", 6) = {5};
+Else
+  Physical Curve("axis", 5) = {5};
+EndIf

@@ -82,10 +82,11 @@ def doerfler(estimate: dolfinx.fem.Function, fraction: float) -> np.ndarray:
 
 
 def refine(section: SectionMesh, cells: np.ndarray, disc_radius: float, outer_radius: float,
-           fill_height: float) -> SectionMesh:
+           fill_height: float, inner_radius: float = 0.0) -> SectionMesh:
     """Bisect the edges of ``cells`` (and what conformity needs); boundaries re-tagged by position."""
     mesh = section.mesh
     mesh.topology.create_connectivity(2, 1)
     edges = dolfinx.mesh.compute_incident_entities(mesh.topology, cells, 2, 1)
     fine, _, _ = dolfinx.mesh.refine(mesh, edges)
-    return SectionMesh(fine, tag_boundaries(fine, disc_radius, outer_radius, fill_height), dict(section.boundaries))
+    return SectionMesh(fine, tag_boundaries(fine, disc_radius, outer_radius, fill_height, inner_radius),
+                       dict(section.boundaries))

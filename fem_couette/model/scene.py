@@ -51,15 +51,23 @@ def key(default, unit: str, doc: str, *checks: Check):
     return field(default=default, metadata=metadata)
 
 
+BOTTOMS = ("split", "frictionless")
+
+
 @dataclass
 class Geometry:
-    """Radial section [0, outer_radius] x [0, fill_height]; the bottom is split at disc_radius."""
+    """Radial section [inner_radius, outer_radius] x [0, fill_height]: the axis (inner_radius = 0) or an inner
+    cylinder, the outer cylinder (the wall), a free surface on top, and a bottom that is split at disc_radius
+    (the disc inside, the ring outside; no-slip) or frictionless (stress-free)."""
 
-    disc_radius: float = key(0.09, "m", "R_s, the radius of the turning disc (180 d)", POSITIVE)
+    disc_radius: float = key(0.09, "m", "R_s, the radius of the split of the bottom (180 d)", POSITIVE)
     outer_radius: float = key(0.135, "m", "R_o, the outer wall (1.5 R_s: the paper does not state it; "
                               "benchmarks/outer_radius.md shows its influence)", POSITIVE)
     fill_height: float = key(0.06325, "m", "H, the height of the grains (126.5 d, the paper's transition height)",
                              POSITIVE)
+    inner_radius: float = key(0.0, "m", "R_i, an inner cylinder (a wall); 0 = none, the axis", NON_NEGATIVE)
+    bottom: str = key("split", "", "split (no-slip: the disc r < R_s, the ring r > R_s) or frictionless "
+                      "(stress-free: no torque through the bottom)", one_of(*BOTTOMS))
 
 
 @dataclass
@@ -82,11 +90,12 @@ class Material:
 class Drive:
     """Angular velocities of the bottom disc, the bottom ring and the wall, and gravity."""
 
-    disc_angular_velocity: float = key(0.16, "rad/s", "Omega_0; also sets the strain-rate scale", FINITE,
-                                       Check(lambda v: v != 0, "must be non-zero (it sets the scales)"))
+    disc_angular_velocity: float = key(0.16, "rad/s", "Omega_0, the bottom disc (r < R_s)", FINITE)
     ring_angular_velocity: float = key(0.0, "rad/s", "the bottom ring (r > R_s); Omega_0 for a rigid rotation",
                                        FINITE)
     wall_angular_velocity: float = key(0.0, "rad/s", "the outer wall", FINITE)
+    inner_wall_angular_velocity: float = key(0.0, "rad/s", "the inner cylinder (with geometry.inner_radius > 0)",
+                                             FINITE)
     gravity: float = key(9.81, "m/s^2", "g", FINITE, Check(lambda v: v >= 0, "must not be negative"))
 
 
@@ -142,6 +151,8 @@ class Mesh:
     guide_coarsening: float = key(4.0, "1", "how much coarser (every size) the first solve of a computed guide is",
                                   Check(lambda v: v >= 1 and math.isfinite(v), "must be finite and at least 1"))
     cells: list[int] = key([72, 72], "", "[n_r, n_z] rectangles of a uniform mesh", CELLS)
+    file: str = key("", "", "a mesh of your own: a Gmsh .msh or .geo whose physical groups name the boundaries "
+                    "(docs/scenes.md); relative to the scene file; \"\" = the built-in mesh of mesh.kind")
 
 
 @dataclass
@@ -316,15 +327,51 @@ def _relation(holds: Callable[[Scene], bool], message: Callable[[Scene], str]):
     return holds, message
 
 
+def walls(scene: Scene) -> dict[str, float]:
+    """The boundaries with a velocity (no-slip) and their angular velocities (rad/s), by boundary name: the
+    bottom's disc and ring (a split bottom), the outer wall, and the inner cylinder (inner_radius > 0)."""
+    d, g = scene.drive, scene.geometry
+    found = {}
+    if g.bottom == "split":
+        found |= {"bottom_disc": d.disc_angular_velocity, "bottom_ring": d.ring_angular_velocity}
+    found["wall"] = d.wall_angular_velocity
+    if g.inner_radius > 0:
+        found["inner_wall"] = d.inner_wall_angular_velocity
+    return found
+
+
+def drive_scale(scene: Scene) -> float:
+    """The largest |angular velocity| of the walls (rad/s): the scale of Omega, of the strain rate and of the
+    regularisation (physics.regularisation_size is relative to it)."""
+    return max(abs(v) for v in walls(scene).values())
+
+
 RELATIONS = (  # checks that relate two keys, after every key's own checks
     _relation(lambda s: s.geometry.disc_radius < s.geometry.outer_radius,
               lambda s: f"geometry.disc_radius = {_fmt(s.geometry.disc_radius)}: must be smaller than "
                         f"geometry.outer_radius = {_fmt(s.geometry.outer_radius)}"),
+    _relation(lambda s: s.geometry.inner_radius < s.geometry.disc_radius,
+              lambda s: f"geometry.inner_radius = {_fmt(s.geometry.inner_radius)}: must be smaller than "
+                        f"geometry.disc_radius = {_fmt(s.geometry.disc_radius)} (the split lies between the "
+                        "cylinders)"),
+    _relation(lambda s: s.geometry.inner_radius > 0 or s.drive.inner_wall_angular_velocity == 0,
+              lambda s: f"drive.inner_wall_angular_velocity = {_fmt(s.drive.inner_wall_angular_velocity)}: there "
+                        "is no inner cylinder (geometry.inner_radius = 0)"),
+    _relation(lambda s: s.geometry.bottom == "split" or s.drive.disc_angular_velocity == 0,
+              lambda s: f"drive.disc_angular_velocity = {_fmt(s.drive.disc_angular_velocity)}: a frictionless "
+                        "bottom (geometry.bottom) turns nothing; set it to 0 and drive a cylinder"),
+    _relation(lambda s: s.geometry.bottom == "split" or s.drive.ring_angular_velocity == 0,
+              lambda s: f"drive.ring_angular_velocity = {_fmt(s.drive.ring_angular_velocity)}: a frictionless "
+                        "bottom (geometry.bottom) turns nothing; set it to 0 and drive a cylinder"),
+    _relation(lambda s: drive_scale(s) > 0,
+              lambda s: f"drive.disc_angular_velocity = {_fmt(s.drive.disc_angular_velocity)} with every other "
+                        "wall at rest: nothing drives the flow (and the velocity sets the scales)"),
     _relation(lambda s: s.material.mu_2 > s.material.mu_s,
               lambda s: f"material.mu_2 = {_fmt(s.material.mu_2)}: must be larger than material.mu_s = "
                         f"{_fmt(s.material.mu_s)}"),
     _relation(lambda s: s.drive.gravity != 0 or s.physics.surface_pressure != 0,
-              lambda s: "drive.gravity = 0.0 with physics.surface_pressure = 0.0: the pressure would vanish"),
+              lambda s: "drive.gravity = 0.0 with physics.surface_pressure = 0.0: the pressure would vanish "
+                        "(a confining physics.surface_pressure keeps P > 0)"),
     _relation(lambda s: s.solver.regularisation_start >= s.physics.regularisation_size,
               lambda s: f"solver.regularisation_start = {_fmt(s.solver.regularisation_start)}: must be at least "
                         f"physics.regularisation_size = {_fmt(s.physics.regularisation_size)}"),
@@ -437,6 +484,9 @@ def load_scene(path: str | Path | None = None, overrides: dict[str, Any] | list[
         set_value(data, key, value)
     if "name" in data:
         name = data.pop("name")
+    mesh = data.get("mesh")
+    if path is not None and isinstance(mesh, dict) and isinstance(mesh.get("file"), str) and mesh["file"]:
+        mesh["file"] = str(Path(path).parent / Path(mesh["file"]).expanduser())  # relative to the scene file
     return from_dict(data, name=name)
 
 

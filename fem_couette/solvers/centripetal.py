@@ -18,7 +18,8 @@ from fem_couette.discretisation.sampling import PointSampler, tensor_points
 
 
 class CentripetalPressure:
-    """P_c = phi rho_s int_0^r Omega^2 r' dr' held in a Lagrange Function of the degree of Omega.
+    """P_c = phi rho_s int_{R_i}^r Omega^2 r' dr' held in a Lagrange Function of the degree of Omega (R_i = 0:
+    the axis; with an inner cylinder the flat surface's constant is chosen so that P_c = 0 on it).
 
     The integral is taken on a tensor grid (spacing ``spacing``) by the trapezoidal rule, and from the last
     grid node to each dof by the same rule with Omega^2 r interpolated linearly; between grid rows it is
@@ -26,14 +27,14 @@ class CentripetalPressure:
     """
 
     def __init__(self, omega: dolfinx.fem.Function, volume_fraction: float, grain_density: float,
-                 outer_radius: float, fill_height: float, spacing: float):
+                 outer_radius: float, fill_height: float, spacing: float, inner_radius: float = 0.0):
         V = omega.function_space
         self.omega = omega
         self.field = dolfinx.fem.Function(V, name="centripetal_pressure")
         self.density = volume_fraction * grain_density
-        n_r = max(2, math.ceil(outer_radius / spacing))
+        n_r = max(2, math.ceil((outer_radius - inner_radius) / spacing))
         n_z = max(2, math.ceil(fill_height / spacing))
-        self.r = np.linspace(0.0, outer_radius, n_r + 1)
+        self.r = np.linspace(inner_radius, outer_radius, n_r + 1)
         self.z = np.linspace(0.0, fill_height, n_z + 1)
         self.sampler = PointSampler(V.mesh, tensor_points(self.r, self.z))
         coords = V.tabulate_dof_coordinates()[:, :2]

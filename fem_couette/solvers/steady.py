@@ -15,38 +15,49 @@ from fem_couette.discretisation.mesh import SectionMesh, build_mesh, graded_mesh
 from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
-from fem_couette.model.scene import Scene, replace, scale_mesh_sizes
+from fem_couette.model.scene import Scene, drive_scale, replace, scale_mesh_sizes, walls
 from fem_couette.solvers.centripetal import CentripetalPressure
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 from fem_couette.solvers.primal_dual import DualDirection
 
 
-def boundary_values(V, section: SectionMesh, disc: float, ring: float, wall: float,
-                    disc_radius: float, outer_radius: float) -> tuple[dolfinx.fem.Function, np.ndarray]:
-    """Dirichlet data on the bottom and the wall, and the dofs they hold.
+def wall_values(V, section: SectionMesh, velocities: dict[str, float], geometry) -> tuple[dolfinx.fem.Function,
+                                                                                       np.ndarray]:
+    """Dirichlet data on the walls named in ``velocities`` (model.scene.walls: bottom_disc, bottom_ring, wall,
+    inner_wall) and the dofs they hold.
 
-    Omega = disc for r < R_s and ring for r > R_s on z = 0, wall on r = R_o. Where two walls meet, the
-    velocity jumps: the corner node takes the mean (the split point r = R_s gets (disc + ring) / 2), the
-    choice that makes the discrete torques on the two parts symmetric.
+    Each dof takes the velocity of the wall it lies on, by position (the same on every rank). Where two walls
+    meet, the velocity jumps: the corner node takes the mean of the two (the split point r = R_s gets
+    (disc + ring) / 2), the choice that makes the discrete torques on the two parts symmetric (their reactions
+    sum to the total, tests/test_cells.py). With unit velocity on one wall and 0 elsewhere, the result is that
+    wall's indicator for its reaction torque.
     """
-    tol = 1e-9 * outer_radius
+    g = geometry
+    tol = 1e-9 * g.outer_radius
+    v = {name: velocities.get(name, 0.0) for name in ("bottom_disc", "bottom_ring", "wall", "inner_wall")}
 
     def value(x):
         r, z = x[0], x[1]
-        bottom = np.where(r < disc_radius - tol, disc, np.where(r > disc_radius + tol, ring, 0.5 * (disc + ring)))
-        on_wall = np.isclose(r, outer_radius, atol=tol)
-        corner = on_wall & np.isclose(z, 0.0, atol=tol)
-        return np.where(corner, 0.5 * (ring + wall), np.where(on_wall, wall, bottom))
+        on_bottom = np.isclose(z, 0.0, atol=tol) if "bottom_disc" in velocities else np.zeros_like(r, dtype=bool)
+        on_outer = np.isclose(r, g.outer_radius, atol=tol) if "wall" in velocities else np.zeros_like(r, dtype=bool)
+        on_inner = (np.isclose(r, g.inner_radius, atol=tol) if "inner_wall" in velocities
+                    else np.zeros_like(r, dtype=bool))
+        bottom = np.where(r < g.disc_radius - tol, v["bottom_disc"],
+                          np.where(r > g.disc_radius + tol, v["bottom_ring"],
+                                   0.5 * (v["bottom_disc"] + v["bottom_ring"])))
+        total = on_bottom * bottom + on_outer * v["wall"] + on_inner * v["inner_wall"]
+        count = on_bottom.astype(float) + on_outer + on_inner
+        return np.where(count > 0, total / np.maximum(count, 1), 0.0)
 
     fdim = section.mesh.topology.dim - 1
-    facets = np.concatenate([section.facets(n) for n in ("bottom_disc", "bottom_ring", "wall")])
+    facets = np.concatenate([section.facets(n) for n in velocities])
     dofs = dolfinx.fem.locate_dofs_topological(V, fdim, np.unique(facets))
-    g = dolfinx.fem.Function(V)
-    g.interpolate(value)
-    on_boundary = np.zeros(len(g.x.array), dtype=bool)
+    values = dolfinx.fem.Function(V)
+    values.interpolate(value)
+    on_boundary = np.zeros(len(values.x.array), dtype=bool)
     on_boundary[dofs] = True
-    g.x.array[~on_boundary] = 0.0  # zero inside, so that g is also the indicator used by the reaction torque
-    return g, dofs
+    values.x.array[~on_boundary] = 0.0  # zero inside, so that a unit wall's values are its indicator
+    return values, dofs
 
 
 @dataclass
@@ -133,11 +144,10 @@ class Solution:
 
 
 def omega_bounds(scene: Scene, margin: float = 0.05) -> tuple[float, float]:
-    """The range of the boundary values, widened by ``margin`` of it (P2/P3 may overshoot slightly at a band):
+    """The range of the walls' velocities, widened by ``margin`` of it (P2/P3 may overshoot slightly at a band):
     the maximum principle puts every correct discrete solution inside."""
-    d = scene.drive
-    values = (d.disc_angular_velocity, d.ring_angular_velocity, d.wall_angular_velocity)
-    spread = max(max(values) - min(values), abs(d.disc_angular_velocity))
+    values = list(walls(scene).values())
+    spread = max(max(values) - min(values), drive_scale(scene))
     return min(values) - margin * spread, max(values) + margin * spread
 
 
@@ -159,8 +169,8 @@ class FlowProblem:
     omega: dolfinx.fem.Function
     w: object
     bc: object
-    disc_values: dolfinx.fem.Function  # boundary data of a disc at 1 rad/s, ring and wall at rest
-    rest_values: dolfinx.fem.Function  # boundary data of the ring and wall, disc at rest
+    full_drive: dolfinx.fem.Function  # the walls' velocities (bc.g holds a fraction of it while a spin-up ramps)
+    indicators: dict  # wall name -> its indicator (1 on it, 1/2 at its corners): its reaction torque's test function
     pressure: object
     centripetal: CentripetalPressure | None
     eps: dolfinx.fem.Constant
@@ -173,10 +183,9 @@ class FlowProblem:
         """F(Omega; w): the sum of the named terms."""
         return weakform.weak_form(self.terms)
 
-    def set_disc_velocity(self, value: float) -> None:
-        """Dirichlet data for a disc turning at ``value`` (the ramped start of the transient)."""
-        g = self.bc.g
-        g.x.array[:] = value * self.disc_values.x.array + self.rest_values.x.array
+    def set_drive(self, fraction: float) -> None:
+        """Every wall at ``fraction`` of its velocity (the ramped start of the spin-up)."""
+        self.bc.g.x.array[:] = fraction * self.full_drive.x.array
 
 
 def build_problem(scene: Scene, section: SectionMesh) -> FlowProblem:
@@ -187,29 +196,28 @@ def build_problem(scene: Scene, section: SectionMesh) -> FlowProblem:
     V = dolfinx.fem.functionspace(mesh, ("Lagrange", s.degree))
     omega = dolfinx.fem.Function(V, name="Omega")
     w = ufl.TestFunction(V)
-    g_bc, bc_dofs = boundary_values(V, section, dr.disc_angular_velocity, dr.ring_angular_velocity,
-                                    dr.wall_angular_velocity, g.disc_radius, g.outer_radius)
-    disc, _ = boundary_values(V, section, 1.0, 0.0, 0.0, g.disc_radius, g.outer_radius)
-    rest, _ = boundary_values(V, section, 0.0, dr.ring_angular_velocity, dr.wall_angular_velocity,
-                              g.disc_radius, g.outer_radius)
+    velocities = walls(scene)
+    g_bc, bc_dofs = wall_values(V, section, velocities, g)
+    full = dolfinx.fem.Function(V)
+    full.x.array[:] = g_bc.x.array
+    indicators = {name: wall_values(V, section, {k: float(k == name) for k in velocities}, g)[0]
+                  for name in velocities}
     bc = dolfinx.fem.dirichletbc(g_bc, bc_dofs)
 
     pressure = weakform.hydrostatic_pressure(mesh, m.volume_fraction, m.grain_density, dr.gravity,
                                              g.fill_height, ph.surface_pressure)
     centripetal = None
     if ph.centripetal_pressure:
-        spacing = min(scene.mesh.band_size, scene.mesh.size) * m.grain_diameter / s.degree
-        if scene.mesh.kind == "uniform":
-            spacing = min(g.outer_radius / scene.mesh.cells[0], g.fill_height / scene.mesh.cells[1]) / s.degree
         centripetal = CentripetalPressure(omega, m.volume_fraction, m.grain_density, g.outer_radius,
-                                          g.fill_height, spacing)
+                                          g.fill_height, _pressure_spacing(scene, mesh), g.inner_radius)
         pressure = pressure + centripetal.field
 
-    eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(s.regularisation_start * abs(dr.disc_angular_velocity)))
+    eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(s.regularisation_start * drive_scale(scene)))
     viscosity = weakform.Viscosity(MuI.from_material(m), ph.regularisation, eps)(omega, pressure)
     dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": scene.quadrature_degree})
     terms = {"momentum": weakform.momentum(omega, w, viscosity, dx)}
-    return FlowProblem(scene, section, omega, w, bc, disc, rest, pressure, centripetal, eps, viscosity, dx, terms)
+    return FlowProblem(scene, section, omega, w, bc, full, indicators, pressure, centripetal, eps, viscosity, dx,
+                       terms)
 
 
 def dual_direction(problem: FlowProblem):
@@ -269,6 +277,21 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
                     counts, band_guide)
 
 
+def _pressure_spacing(scene: Scene, mesh) -> float:
+    """The grid spacing of the centripetal pressure's integral: the band's cell size over the degree (the
+    uniform mesh's cell; for mesh.file, where the scene's sizes say nothing, the median cell diameter)."""
+    m, g = scene.mesh, scene.geometry
+    if m.file:
+        tdim = mesh.topology.dim
+        local = mesh.h(tdim, np.arange(mesh.topology.index_map(tdim).size_local, dtype=np.int32))
+        size = float(np.median(np.concatenate(mesh.comm.allgather(local))))
+    elif m.kind == "uniform":
+        size = min((g.outer_radius - g.inner_radius) / m.cells[0], g.fill_height / m.cells[1])
+    else:
+        size = min(m.band_size, m.size) * scene.material.grain_diameter
+    return size / scene.solver.degree
+
+
 def build(scene: Scene, section: SectionMesh) -> tuple[FlowProblem, Newton]:
     """The problem on ``section`` and its Newton solver (exact Jacobian, or primal-dual where it applies)."""
     s = scene.solver
@@ -295,7 +318,7 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
     scene = problem.scene
     s, ph = scene.solver, scene.physics
     centripetal = problem.centripetal
-    omega_scale = abs(scene.drive.disc_angular_velocity)
+    omega_scale = drive_scale(scene)
     target = ph.regularisation_size * omega_scale
     result = ContinuationResult()
 
@@ -375,10 +398,12 @@ def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionM
 def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, final, max_iterations=100) -> int:
     """Relaxed Picard on P_c (Aitken): P_c from Omega, Newton at fixed P_c, until P_c changes by less than
     1e-4 (between continuation stages) or torque_tolerance (at the end) times the pressure scale
-    phi rho_s (g H + Omega_0^2 R_s^2). Returns the Newton re-solves it took (``done``: those before it)."""
+    phi rho_s (g H + U^2), U the fastest wall's rim speed (Omega_0 R_s in Jop's cell). Returns the Newton re-solves it took (``done``: those before it)."""
     m, g = scene.material, scene.geometry
-    p_scale = m.volume_fraction * m.grain_density * (scene.drive.gravity * g.fill_height
-                                                     + scene.drive.disc_angular_velocity**2 * g.disc_radius**2)
+    reach = {"bottom_disc": g.disc_radius, "bottom_ring": g.outer_radius, "wall": g.outer_radius,
+             "inner_wall": g.inner_radius}  # the largest radius of each wall
+    rim_speed = max(abs(v) * reach[name] for name, v in walls(scene).items())
+    p_scale = m.volume_fraction * m.grain_density * (scene.drive.gravity * g.fill_height + rim_speed**2)
     tolerance = (max(scene.solver.torque_tolerance, 1e-13) if final else 1e-4) * p_scale
     centripetal.restart()
     change, solves = math.inf, 0
@@ -398,38 +423,47 @@ def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, f
         f"(last change {change:.3e} Pa > {tolerance:.3e} Pa)")
 
 
-def disc_reaction(residual_form, problem: FlowProblem) -> float:
-    """F(Omega; w_disc) on this rank's owned dofs (sum over ranks for the total), w_disc = 1 on the disc's
-    boundary dofs (1/2 at the split point), 0 elsewhere: the torque per radian that the disc exerts, i.e. the
-    out-of-balance torque its Dirichlet condition absorbs. F is linear in w, so this is F's assembled vector
-    (``residual_form``, compiled) dotted with w_disc: no form of its own to compile."""
+def reaction(residual_form, problem: FlowProblem, wall: str = "bottom_disc") -> float:
+    """F(Omega; w_wall) on this rank's owned dofs (sum over ranks for the total), w_wall the wall's indicator (1
+    on its boundary dofs, 1/2 at its corners, 0 elsewhere): the torque per radian that the wall exerts on the
+    grains, the out-of-balance torque its Dirichlet condition absorbs. F is linear in w, so this is F's
+    assembled vector (``residual_form``, compiled) dotted with w_wall: no form of its own to compile."""
     vector = dolfinx.fem.assemble_vector(residual_form)
     vector.scatter_reverse(dolfinx.la.InsertMode.add)
     V = problem.omega.function_space
     owned = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
-    return float(vector.array[:owned] @ problem.disc_values.x.array[:owned])
+    return float(vector.array[:owned] @ problem.indicators[wall].x.array[:owned])
+
+
+def driving_wall(scene: Scene) -> str:
+    """The wall whose torque is "the" torque: the disc of a split bottom, else the fastest wall."""
+    velocities = walls(scene)
+    if "bottom_disc" in velocities:
+        return "bottom_disc"
+    return max(velocities, key=lambda name: abs(velocities[name]))
 
 
 def torques(problem: FlowProblem, residual_form=None) -> dict:
-    """Torque the disc exerts on the grains (N m), two ways.
-
-    boundary: 2 pi int_disc eta r^3 dOmega/dn dr (the stress on the disc, from the discrete gradient);
-    reaction: 2 pi F(Omega; w_disc) (disc_reaction); ``residual_form``: F compiled already (the Newton
-    solver's), else it is compiled here.
-    """
+    """The torques the walls exert on the grains (N m): every wall's reaction 2 pi F(Omega; w_wall)
+    (``reaction``) in ``torques``, and for the driving wall (the disc of a split bottom, else the fastest wall)
+    also the stress measure 2 pi int eta r^3 dOmega/dn dl (from the discrete gradient) in ``torque``.
+    ``residual_form``: F compiled already (the Newton solver's), else it is compiled here."""
     section, scene = problem.section, problem.scene
-    ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
-                     metadata={"quadrature_degree": scene.quadrature_degree})
-    boundary = weakform.boundary_torque(problem.omega, problem.viscosity, ds(section.boundaries["bottom_disc"]))
     comm = section.mesh.comm
-    values = {"boundary": dolfinx.fem.assemble_scalar(dolfinx.fem.form(boundary, jit_options=JIT_OPTIONS))}
     if residual_form is None:
         residual_form = dolfinx.fem.form(problem.residual, jit_options=JIT_OPTIONS)
-    values["reaction"] = disc_reaction(residual_form, problem)
-    values = {name: 2 * math.pi * comm.allreduce(local, op=MPI.SUM) for name, local in values.items()}
-    scale = 2 * math.pi * torque_scale(scene)
-    difference = abs(values["boundary"] - values["reaction"])
-    return {"torque": {"reaction": values["reaction"], "boundary": values["boundary"],
+    each = {name: 2 * math.pi * comm.allreduce(reaction(residual_form, problem, name), op=MPI.SUM)
+            for name in problem.indicators}
+    driver = driving_wall(scene)
+    ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
+                     metadata={"quadrature_degree": scene.quadrature_degree})
+    stress = weakform.boundary_torque(problem.omega, problem.viscosity, ds(section.boundaries[driver]))
+    boundary = 2 * math.pi * comm.allreduce(
+        dolfinx.fem.assemble_scalar(dolfinx.fem.form(stress, jit_options=JIT_OPTIONS)), op=MPI.SUM)
+    value = each[driver]
+    difference = abs(boundary - value)
+    return {"torque": {"wall": driver, "reaction": value, "boundary": boundary,
                        # a rigid rotation has no torque at all: its reaction is exactly 0
-                       "relative_difference": difference / abs(values["reaction"]) if values["reaction"] else difference,
-                       "normalised": values["reaction"] / scale}}  # T / (2 pi mu_s P_bottom R_s^3)
+                       "relative_difference": difference / abs(value) if value else difference,
+                       "normalised": value / (2 * math.pi * torque_scale(scene))},  # T / (2 pi mu_s P_bottom R_s^3)
+            "torques": each}

@@ -21,8 +21,9 @@ import numpy as np
 
 from fem_couette._backend import MPI, PETSc, dolfinx
 from fem_couette.analysis import qoi as analysis
-from fem_couette.analysis.quantities import Quantities
+from fem_couette.analysis.quantities import Quantities, text
 from fem_couette.model import forms
+from fem_couette.model.scene import drive_scale
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, Stage
 from fem_couette.solvers.steady import (
     Counts,
@@ -30,8 +31,9 @@ from fem_couette.solvers.steady import (
     Timings,
     build_problem,
     build_section,
-    disc_reaction,
+    driving_wall,
     omega_bounds,
+    reaction,
     torque_scale,
     torques,
 )
@@ -170,7 +172,7 @@ def _build(scene, comm, log):
     m = scene.material
     section, _ = build_section(scene, comm, log)
     problem = build_problem(scene, section)
-    problem.eps.value = scene.physics.regularisation_size * abs(scene.drive.disc_angular_velocity)
+    problem.eps.value = scene.physics.regularisation_size * drive_scale(scene)
     stepper = TimeStepper(problem.omega, problem.w, problem.terms, m.volume_fraction * m.grain_density,
                           [problem.bc], problem.dx, atol=scene.solver.torque_tolerance * torque_scale(scene),
                           max_iterations=scene.solver.max_iterations, petsc_options=scene.solver.petsc_options,
@@ -182,7 +184,8 @@ def _history_row(problem, stepper, probes, t, dt, stage, error, omega_rate, torq
     """history.csv's row of an accepted step: the torque from the stepper's residual (the inertia of the disc's
     boundary layer included), the quantities on the probes, and the change rates."""
     comm = problem.omega.function_space.mesh.comm
-    torque = 2 * math.pi * comm.allreduce(disc_reaction(stepper.newton.problem.F, problem), op=MPI.SUM)
+    torque = 2 * math.pi * comm.allreduce(reaction(stepper.newton.problem.F, problem, driving_wall(problem.scene)),
+                                          op=MPI.SUM)
     q = Quantities.from_qoi(analysis.quantities(problem.omega, problem.scene, contours=False, probes=probes),
                             problem.scene)
     torque_rate = abs(torque - torque_old) / max(abs(torque), 1e-300) / dt if torque_old is not None else math.inf
@@ -200,15 +203,15 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
     fem_couette.output.files.FieldSeries); the steady solver's outputs are written by the caller."""
     t_start = time.perf_counter()
     sp = scene.spinup
-    omega0 = scene.drive.disc_angular_velocity
+    omega0 = drive_scale(scene)
     section, problem, stepper = _build(scene, comm, log)
     omega = problem.omega
     norms = _Norms(problem, comm)
 
-    def disc_velocity(t):
-        return omega0 if sp.ramp_time == 0 else omega0 * min(1.0, t / sp.ramp_time)
+    def ramp(t):  # the fraction of their velocities the walls have at time t
+        return 1.0 if sp.ramp_time == 0 else min(1.0, t / sp.ramp_time)
 
-    problem.set_disc_velocity(0.0)
+    problem.set_drive(0.0)
     omega.x.array[:] = problem.bc.g.x.array  # rest: the ring and the wall as given, grains still
     times, states = [0.0], [omega.x.array.copy()]
     probes = analysis.Probes(section.mesh, scene)
@@ -225,7 +228,7 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
                 break
             dt = min(dt, sp.max_step, sp.end_time - t)
             t_new = t + dt
-            problem.set_disc_velocity(disc_velocity(t_new))
+            problem.set_drive(ramp(t_new))
             predicted = extrapolate(times, states, t_new)
             # Newton starts from the last state, not the predictor: in the rigid zones (eta ~ mu_s P / eps)
             # the extrapolation's noise costs about twice the Newton iterations (benchmarks/spinup.md's run)
@@ -263,7 +266,7 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
             if frames is not None and result.accepted % sp.output_every == 0:
                 frames.write(omega, t_new)
             if log and result.accepted % 10 == 0:
-                log(f"t = {t_new:.4g} s, dt = {dt:.3g} s, omega_p = {row['precession']:.4f}, torque "
+                log(f"t = {t_new:.4g} s, dt = {dt:.3g} s, omega_p = {text(row['precession'])}, torque "
                     f"{row['torque']:.5g} N m, dOmega/dt / Omega_0 = {omega_rate:.2e} 1/s")
             t, dt_previous, torque_old = t_new, dt, row["torque"]
             dt *= factor
