@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from fem_couette._version import __version__
+from fem_couette.analysis.quantities import text
 from fem_couette.errors import ConvergenceError, SolverOptionError
 from fem_couette.interrupts import checkpoint, handle_termination, signal_number, under_mpiexec
 from fem_couette.model.scene import SceneError, derived_numbers, load_scene
@@ -286,7 +287,7 @@ def _main(argv, console: _Console) -> int:
         q = result.solution.qoi
         log(f"{scene.name}: {'steady' if result.steady else 'NOT steady'} at t = {result.history[-1]['t']:.4g} s "
             f"after {result.accepted} steps ({result.rejected} rejected), {result.newton_iterations} Newton "
-            f"iterations, {result.wall_time:.1f} s; omega_p = {q['precession']:.4f} -> {folder.path}")
+            f"iterations, {result.wall_time:.1f} s; omega_p = {text(q['precession'])} -> {folder.path}")
         if not result.steady:
             raise ConvergenceError(
                 f"spin-up not steady at t = {result.history[-1]['t']:.4g} s (spinup.end_time "
@@ -303,7 +304,7 @@ def _main(argv, console: _Console) -> int:
         write_solution(sol, folder)
     q = sol.qoi
     band = q["surface_band"] or q["axis_band"]
-    console.say(f"{scene.name}: {q['regime']}, omega_p = {q['precession']:.4f}"
+    console.say(f"{scene.name}: {q['regime']}, omega_p = {text(q['precession'])}"
                 + (f", band centre {band['centre/R_s']:.4f} R_s, width {band['width/R_s']:.4f} R_s" if band else "")
                 + f", torque {q['torque']['reaction']:.5g} N m; {sol.dofs} dofs, "
                 f"{sol.continuation.iterations} Newton iterations, {sol.timings.total:.1f} s -> {folder.path}")

@@ -21,19 +21,26 @@ def _q(unit: str, definition: str):
 class Quantities:
     """The quantities of interest of one solution (None where a flow has none: no surface band when closed)."""
 
-    precession: float | None = _q("1", "omega_p = 1 - Omega(0, H) / Omega_0, the precession of the top")
-    regime: str | None = _q("", "open (omega_p < 0.03), closed (omega_p > 0.97) or intermediate")
-    omega_top: float | None = _q("rad/s", "Omega(0, H), the rotation of the top of the axis")
+    precession: float | None = _q("1", "omega_p = 1 - Omega(0, H) / Omega_0, the precession of the top (Jop's cell; "
+                                  "(Omega_disc - Omega(0, H)) / (Omega_disc - Omega_ring) in general; none without "
+                                  "an axis)")
+    regime: str | None = _q("", "open (omega_p < 0.03), closed (omega_p > 0.97) or intermediate; with an inner "
+                            "cylinder, by the surface at the cylinder (analysis.qoi)")
+    omega_top: float | None = _q("rad/s", "Omega(0, H), the rotation of the top of the axis (none without one)")
     surface_centre: float | None = _q("R_s", "r_c of the fit Omega/Omega_0 = 1/2 + 1/2 erf((r_c - r)/W) on the "
                                       "free surface (not for closed flows)")
     surface_width: float | None = _q("R_s", "W of the same fit")
     axis_centre: float | None = _q("R_s", "z_c of the same fit along the axis in z (not for open flows)")
     axis_width: float | None = _q("R_s", "W of the fit along the axis")
-    torque: float | None = _q("N m", "the torque the disc exerts on the grains, 2 pi F(Omega; w_disc) (the "
-                              "reaction of its Dirichlet condition)")
-    torque_boundary: float | None = _q("N m", "the same from the stress on the disc, 2 pi int eta r^3 dOmega/dn dr")
+    torque: float | None = _q("N m", "the torque the driving wall (the disc of a split bottom, else the fastest "
+                              "wall) exerts on the grains, 2 pi F(Omega; w_wall), the reaction of its Dirichlet "
+                              "condition")
+    torque_boundary: float | None = _q("N m", "the same from the stress on that wall, 2 pi int eta r^3 dOmega/dn dl")
     torque_normalised: float | None = _q("1", "torque / (2 pi mu_s P_bottom R_s^3), P_bottom = phi rho_s g H + "
                                          "p_surface")
+    torque_ring: float | None = _q("N m", "the reaction torque of the bottom ring (a split bottom)")
+    torque_wall: float | None = _q("N m", "the reaction torque of the outer wall")
+    torque_inner_wall: float | None = _q("N m", "the reaction torque of the inner cylinder (inner_radius > 0)")
     height_ratio: float | None = _q("1", "H / R_s")
 
     @classmethod
@@ -43,12 +50,13 @@ class Quantities:
         if not qoi:
             return cls(height_ratio=height)
         surface, axis = qoi.get("surface_band") or {}, qoi.get("axis_band") or {}
-        torque = qoi.get("torque") or {}
+        torque, each = qoi.get("torque") or {}, qoi.get("torques") or {}
         return cls(precession=qoi.get("precession"), regime=qoi.get("regime"), omega_top=qoi.get("omega_top"),
                    surface_centre=surface.get("centre/R_s"), surface_width=surface.get("width/R_s"),
                    axis_centre=axis.get("centre/R_s"), axis_width=axis.get("width/R_s"),
                    torque=torque.get("reaction"), torque_boundary=torque.get("boundary"),
-                   torque_normalised=torque.get("normalised"), height_ratio=height)
+                   torque_normalised=torque.get("normalised"), torque_ring=each.get("bottom_ring"),
+                   torque_wall=each.get("wall"), torque_inner_wall=each.get("inner_wall"), height_ratio=height)
 
     def row(self) -> dict:
         """The record as a plain dict, the fields' names as keys."""
@@ -65,3 +73,8 @@ def units_table() -> str:
     lines += [f"| `{f.name}` | {f.metadata['unit'] or '-'} | {f.metadata['definition']} |"
               for f in dataclasses.fields(Quantities)]
     return "\n".join(lines)
+
+
+def text(value, spec: str = ".4f") -> str:
+    """A quantity for a progress line: formatted, or "n/a" where the flow has none (no axis, no band)."""
+    return "n/a" if value is None else format(value, spec)

@@ -9,6 +9,7 @@ import numpy as np
 
 from fem_couette._backend import dolfinx
 from fem_couette.interrupts import interrupt_deferred
+from fem_couette.model.scene import drive_scale, walls
 
 MAX_ASPECT = 3.0  # picture height / width of the section, beyond which a tall section is drawn narrower
 WIDTH_INCHES, DPI = 7.0, 160  # 1120 pixels wide
@@ -27,39 +28,49 @@ def _pyplot():
 
 
 def omega_map(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, path: Path, contours=None) -> Path:
-    """PNG of Omega / Omega_0 on the (r/R_s, z/R_s) section, with the band contour(s) in white: the lines where
-    Omega is the mean of the neighbouring rigid rotations (analysis.band_contours). The disc (0 <= r <= R_s)
-    is marked under the section. At most 1120 x 3400 pixels, whatever the scene."""
+    """PNG of Omega / Omega_max (the fastest wall's rate) on the (r/R_s, z/R_s) section, with the band
+    contour(s) in white (the lines where Omega is the mean of the neighbouring rigid rotations,
+    analysis.qoi.quantities) and every moving wall drawn in red. At most 1120 x 3400 pixels, whatever the
+    scene."""
     plt = _pyplot()
     from matplotlib.ticker import MaxNLocator
 
-    Rs = scene.geometry.disc_radius
-    omega0 = scene.drive.disc_angular_velocity
+    g = scene.geometry
+    Rs = g.disc_radius
+    scale = drive_scale(scene)
+    velocities = walls(scene)
     x, y = r / Rs, z / Rs
-    aspect = min(max(y[-1] / x[-1], 0.2), MAX_ASPECT)
+    width, height = x[-1] - x[0], y[-1] - y[0]
+    aspect = min(max(height / width, 0.2), MAX_ASPECT)
     fig, ax = plt.subplots(figsize=(WIDTH_INCHES, 0.9 * WIDTH_INCHES * aspect + 1.4), layout="constrained")
     dx, dy = (x[1] - x[0]) / 2, (y[1] - y[0]) / 2  # the samples are cell centres of the image: a uniform grid
-    image = ax.imshow(field / omega0, origin="lower", extent=(x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy),
-                      interpolation="bilinear", cmap="viridis", vmin=0.0, vmax=1.0)
+    low = min(0.0, min(velocities.values()) / scale)
+    image = ax.imshow(field / scale, origin="lower", extent=(x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy),
+                      interpolation="bilinear", cmap="viridis", vmin=low, vmax=1.0)
     for k, line in enumerate(contours or []):
         if len(line["r/R_s"]) > 1:
             ax.plot(line["r/R_s"], line["z/R_s"], color="white", lw=2.0,
                     label="band: Omega at the mean of the rigid zones" if k == 0 else None)
-    ax.plot([0, 1], [0, 0], color="tab:red", lw=6, solid_capstyle="butt", clip_on=False,
-            label=f"disc, Omega_0 = {omega0:g} rad/s")
+    ri, ro, top = g.inner_radius / Rs, g.outer_radius / Rs, g.fill_height / Rs
+    where = {"bottom_disc": ([ri, 1], [0, 0]), "bottom_ring": ([1, ro], [0, 0]), "wall": ([ro, ro], [0, top]),
+             "inner_wall": ([ri, ri], [0, top])}
+    labels = {"bottom_disc": "disc", "bottom_ring": "ring", "wall": "outer wall", "inner_wall": "inner cylinder"}
+    for name, velocity in velocities.items():
+        if velocity != 0:
+            ax.plot(*where[name], color="tab:red", lw=6, solid_capstyle="butt", clip_on=False,
+                    label=f"{labels[name]}, {velocity:g} rad/s")
     ax.set_xlim(x[0], x[-1])
     ax.set_ylim(y[0], y[-1])
-    ax.set_aspect("equal" if y[-1] / x[-1] <= MAX_ASPECT else "auto")
+    ax.set_aspect("equal" if height / width <= MAX_ASPECT else "auto")
     for axis in (ax.xaxis, ax.yaxis):
         axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
     ax.set_xlabel("r / R_s", fontsize=12)
     ax.set_ylabel("z / R_s", fontsize=12)
     ax.tick_params(labelsize=11)
-    ax.set_title(f"{scene.name}: H/R_s = {scene.geometry.fill_height / Rs:.3f}", fontsize=12)
+    ax.set_title(f"{scene.name}: H/R_s = {g.fill_height / Rs:.3f}", fontsize=12)
     ax.legend(loc="upper right", fontsize=9, framealpha=0.85)
     bar = fig.colorbar(image, ax=ax, orientation="horizontal", fraction=0.08, pad=0.02, aspect=40)
-    bar.set_label("Omega / Omega_0", fontsize=12)
-    bar.set_ticks([0, 0.25, 0.5, 0.75, 1.0])
+    bar.set_label("Omega / Omega_max (the fastest wall)", fontsize=12)
     bar.ax.tick_params(labelsize=11)
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})  # zlib level 6 took 0.23 s, 1 takes 0.03 s
     plt.close(fig)
@@ -128,3 +139,60 @@ def adapted_meshes(sections, path, scene=None, comm=None):
     fig.savefig(path, dpi=160)
     plt.close(fig)
     return path
+
+
+BOUNDARY_COLOURS = {"bottom_disc": "C3", "bottom_ring": "C0", "wall": "C2", "inner_wall": "C1",
+                    "free_surface": "C9", "axis": "0.4"}
+
+
+def boundary_roles(scene) -> dict[str, str]:
+    """What each boundary group of the scene's section is: a wall's angular velocity (no-slip), stress-free
+    (a frictionless bottom, the free surface) or the axis (symmetry)."""
+    moving = walls(scene)
+    roles = {}
+    for name in ("bottom_disc", "bottom_ring", "wall", "inner_wall", "axis", "free_surface"):
+        if name in moving:
+            roles[name] = f"Omega = {moving[name]:g} rad/s"
+        elif name.startswith("bottom_"):
+            roles[name] = "frictionless (stress-free)"
+        elif name == "free_surface":
+            roles[name] = f"stress-free, P = {scene.physics.surface_pressure:g} Pa"
+        elif name == "axis" and scene.geometry.inner_radius == 0:
+            roles[name] = "symmetry, Omega r = 0"
+    return roles
+
+
+def cell_section(section, scene, path: Path, title: str | None = None) -> Path:
+    """PNG of the radial section (r, z in mm) with its mesh and each named boundary group (mesh.BOUNDARIES)
+    in its own colour, labelled with its name and role (``boundary_roles``). Collective; rank 0 draws."""
+    plt = _pyplot()
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    mesh = section.mesh
+    n = mesh.topology.index_map(2).size_local
+    nodes = dolfinx.mesh.entities_to_geometry(mesh, 2, np.arange(n, dtype=np.int32))[:, :3]
+    triangles = mesh.comm.gather(mesh.geometry.x[nodes][:, :, :2] * 1e3, root=0)
+    groups = {}
+    for name in section.boundaries:
+        facets = section.facets(name)
+        ends = dolfinx.mesh.entities_to_geometry(mesh, 1, facets.astype(np.int32))[:, :2]
+        groups[name] = mesh.comm.gather(mesh.geometry.x[ends][:, :, :2] * 1e3, root=0)
+    if mesh.comm.rank != 0:
+        return path
+    g = scene.geometry
+    width, height = (g.outer_radius - g.inner_radius) * 1e3, g.fill_height * 1e3
+    fig, ax = plt.subplots(figsize=(5.0, 0.9 + 4.0 * min(max(height / width, 0.25), 1.6)))
+    ax.add_collection(PolyCollection(np.concatenate(triangles), facecolor="0.96", edgecolor="0.6",
+                                     linewidth=0.2))
+    roles = boundary_roles(scene)
+    for name, segments in sorted(groups.items(), key=lambda item: list(BOUNDARY_COLOURS).index(item[0])):
+        ax.add_collection(LineCollection(np.concatenate(segments), colors=BOUNDARY_COLOURS[name], linewidths=3,
+                                         label=f"{name}: {roles.get(name, '')}"))
+    ax.autoscale()
+    ax.margins(0.04)
+    ax.set_aspect("equal")
+    ax.set(xlabel="r (mm)", ylabel="z (mm)", title=title or scene.name)
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+    return Path(path)

@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass, field
 
 from fem_couette._backend import MPI
+from fem_couette.analysis.quantities import text
 from fem_couette.discretisation.indicators import doerfler, indicator, refine, total
 from fem_couette.discretisation.mesh import SectionMesh
 from fem_couette.solvers.steady import solve
@@ -52,9 +53,10 @@ def adaptive(scene, steps: int = 4, fraction: float = 0.8, comm=MPI.COMM_WORLD, 
         result.solution = sol
         if log:
             log(f"adaptive step {step}: {record.dofs} dofs, estimate {record.estimate:.3e}, "
-                f"{record.newton_iterations} Newton iterations, {wall:.1f} s, omega_p = {sol.qoi['precession']:.5f}")
+                f"{record.newton_iterations} Newton iterations, {wall:.1f} s, omega_p = {text(sol.qoi['precession'], '.5f')}")
         if step == steps:
             break
-        section = refine(sol.section, doerfler(estimate, fraction), g.disc_radius, g.outer_radius, g.fill_height)
+        section = refine(sol.section, doerfler(estimate, fraction), g.disc_radius, g.outer_radius, g.fill_height,
+                         g.inner_radius)
         previous = sol.omega
     return result

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
-from fem_couette.analysis.quantities import Quantities
+from fem_couette.analysis.quantities import Quantities, text
 from fem_couette.model.scene import Scene, replace, scale_mesh_sizes
 from fem_couette.output import folders
 from fem_couette.output.plots import adapted_meshes, convergence_plot
@@ -143,7 +143,7 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
             study.rows.append(row)
             solutions[(degree, level)] = sol
             if log:
-                log(f"P{degree} level {level}: {sol.dofs} dofs, {row['wall_s']:.1f} s, omega_p = {row['precession']:.5f}")
+                log(f"P{degree} level {level}: {sol.dofs} dofs, {row['wall_s']:.1f} s, omega_p = {text(row['precession'], '.5f')}")
         study.richardson[degree] = {name: richardson([r[name] for r in study.rows
                                                       if r["degree"] == degree and r["method"] == "h"])
                                     for name in QUANTITIES}
@@ -188,7 +188,7 @@ def run(scene: Scene, degrees=(1, 2), levels: int = 3, regularisations=(), comm=
         study.regularisation.append({"regularisation_size": eps, "newton_iterations": sol.continuation.iterations,
                                      **_values(sol.qoi, scene)})
         if log:
-            log(f"regularisation {eps:g} Omega_0: omega_p = {sol.qoi['precession']:.5f}")
+            log(f"regularisation {eps:g} Omega_0: omega_p = {text(sol.qoi['precession'], '.5f')}")
     if study.regularisation:
         smallest = study.regularisation[-1]
         for row in study.regularisation:

@@ -41,6 +41,11 @@ def coulomb_study(scene: Scene, heights: list[float], out, comm=MPI.COMM_WORLD, 
     folders.OutputFolder; committed with coulomb.json last, fem_couette.folders); computed on rank 0."""
 
     m, g = scene.material, scene.geometry
+    if g.inner_radius > 0 or g.bottom != "split":
+        key, value = (("geometry.inner_radius", _fmt(g.inner_radius)) if g.inner_radius > 0
+                      else ("geometry.bottom", repr(g.bottom)))
+        raise SceneError(f"{key} = {value}: the Coulomb companion models Jop's cell (a split bottom, no inner "
+                         "cylinder; its curves end on the axis), not this one")
     weight = m.volume_fraction * m.grain_density * scene.drive.gravity * g.disc_radius
     if not weight > 0:
         raise SceneError(f"drive.gravity = {_fmt(scene.drive.gravity)}: the Coulomb model measures pressures in "

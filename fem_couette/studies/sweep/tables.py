@@ -11,7 +11,7 @@ import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from fem_couette.analysis.quantities import UNITS
+from fem_couette.analysis.quantities import UNITS, text
 from fem_couette.model.scene import Scene, key_unit
 from fem_couette.output import folders
 from fem_couette.studies.sweep.plan import Case
@@ -151,7 +151,7 @@ class Progress:
         filled = round(width * self.done / self.total)
         values = ", ".join(f"{k}={value_text(v)}" for k, v in row["values"].items())
         if row["converged"]:
-            status = (f"{row['regime']} omega_p={row['precession']:.4f}, {row['newton_iterations']} Newton its, "
+            status = (f"{row['regime']} omega_p={text(row['precession'])}, {row['newton_iterations']} Newton its, "
                       f"{row['wall_s']:.1f} s, {'warm' if row['warm'] else 'cold'}")
             if not solved:
                 status = f"stored ({status})"
