@@ -117,6 +117,8 @@ VALID = {
     "geometry.disc_radius": num(0, DEFAULTS["geometry.outer_radius"], lo_open=True, hi_open=True),
     "geometry.outer_radius": num(DEFAULTS["geometry.disc_radius"], None, lo_open=True),
     "geometry.fill_height": positive,
+    "geometry.inner_radius": num(0, DEFAULTS["geometry.disc_radius"], hi_open=True),
+    "geometry.bottom": st.just("split"),  # alone, a frictionless bottom leaves nothing turning: refused
     "material.grain_diameter": positive,
     "material.grain_density": positive,
     "material.volume_fraction": num(0, 1, lo_open=True),
@@ -126,6 +128,7 @@ VALID = {
     "drive.disc_angular_velocity": num(nonzero=True),
     "drive.ring_angular_velocity": num(),
     "drive.wall_angular_velocity": num(),
+    "drive.inner_wall_angular_velocity": st.just(0.0),  # alone, no inner cylinder to turn: refused
     "drive.gravity": positive,
     "physics.centripetal_pressure": st.booleans(),
     "physics.regularisation": st.sampled_from(scene.REGULARISATIONS),
@@ -137,6 +140,7 @@ VALID = {
     "mesh.band_guide": st.sampled_from(scene.BAND_GUIDES),
     "mesh.guide_coarsening": num(1, None),
     "mesh.cells": st.lists(st.integers(1, MAX_INT), min_size=2, max_size=2),
+    "mesh.file": st.just(""),  # a file must exist: tests/test_cells.py
     "solver.degree": st.sampled_from([1, 2, 3]),
     "solver.quadrature_degree": st.integers(0, MAX_INT),
     "solver.regularisation_start": num(REG_SIZE, None),
