@@ -12,6 +12,7 @@ nav:
   - The model: model.md
   - Command line: cli.md
   - Scenes: scenes.md
+  - Cells: cells.md
   - Output: output.md
   - Studies: studies.md
   - Python API: api.md
