@@ -9,6 +9,14 @@ weak form, for every w vanishing on the Dirichlet boundaries, the sum of the ter
     "inertia"   int phi rho_s r^2 dOmega/dt w r dr dz          (the spin-up; dOmega/dt from the time stepper)
     "source"    - int f w r dr dz                               (manufactured solutions)
 
+The non-local fluidity model (model.rheology.Fluidity) solves for (Omega, g) together, with test functions
+(w, q): "momentum" with eta = P / g+ (``fluidity_viscosity``), and
+
+    "fluidity"  c int [ (A d)^2 grad(g) . grad(q) + |mu - mu_s| (g - g_loc(mu, P)) q ] r dr dz
+
+(zero flux of g on every boundary: natural), mu = |gamma_dot| / g+ (``fluidity_friction``), c = P_ref / g_ref
+a weight (Pa s) that makes its entries torques, like those of "momentum".
+
 F(Omega; w) = sum of the terms = 0 (``weak_form``). The free surface (tau . n = 0) and the axis (weight
 r^3 -> 0) are natural. F is per radian: a residual entry is an out-of-balance torque / (2 pi). The Jacobian of
 primal-dual Newton adds the term "primal_dual_direction" (``primal_dual_direction``; solvers.primal_dual says
@@ -58,6 +66,38 @@ class Viscosity:
         """eta(|gamma_dot|^2, P) for the field ``omega`` and the pressure ``pressure``."""
         r = radius(omega.function_space.mesh)
         return effective_viscosity(self.law, strain_rate_squared(omega, r), pressure, self.kind, self.eps, exp=ufl.exp)
+
+
+def fluidity_floor_rate(g, floor):
+    """g+ = sqrt(g^2 + g_min^2): the fluidity kept positive and above g_min (a rigid zone's creep, like the
+    local law's regularisation eps: g_min = eps / mu_s gives its rigid viscosity mu_s P / eps)."""
+    return ufl.sqrt(g**2 + floor**2)
+
+
+def fluidity_friction(omega, g, r, floor, rate_floor):
+    """mu = |gamma_dot| / g+, |gamma_dot| = sqrt(r^2 |grad Omega|^2 + rate_floor^2) (the floor, far below the
+    rigid zones' creep, keeps the Jacobian finite where grad Omega = 0)."""
+    rate = ufl.sqrt(r**2 * ufl.inner(ufl.grad(omega), ufl.grad(omega)) + rate_floor**2)
+    return rate / fluidity_floor_rate(g, floor)
+
+
+def excess(model, mu):
+    """(mu - mu_s)^+ of a rheology.Fluidity, smoothed (its ``excess``), in UFL."""
+    return model.excess(mu, ufl.ln, ufl.exp, abs, ufl.max_value)
+
+
+def fluidity(omega, g, q, model, pressure, floor, rate_floor, weight, dx, r):
+    """Term "fluidity" (the module's docstring), for the mixed unknown's parts ``omega``, ``g`` and the test
+    function ``q``; ``model`` a rheology.Fluidity, ``r`` the radius."""
+    mu = fluidity_friction(omega, g, r, floor, rate_floor)
+    g_loc = model.local_fluidity(mu, pressure, excess(model, mu))
+    return weight * (model.length_squared() * ufl.inner(ufl.grad(g), ufl.grad(q))
+                     + model.distance(mu) * (g - g_loc) * q) * r * dx
+
+
+def fluidity_momentum(omega, g, w, pressure, floor, dx, r):
+    """Term "momentum" of the fluidity model: int (P / g+) r^2 grad(Omega) . grad(w) r dr dz."""
+    return pressure / fluidity_floor_rate(g, floor) * r**2 * ufl.inner(ufl.grad(omega), ufl.grad(w)) * r * dx
 
 
 def momentum(omega, w, eta, dx):

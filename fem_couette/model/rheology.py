@@ -1,4 +1,5 @@
-"""Local mu(I) rheology (GDR MiDi 2004; Jop, Forterre & Pouliquen 2006) and its regularisations.
+"""Local mu(I) rheology (GDR MiDi 2004; Jop, Forterre & Pouliquen 2006) and its regularisations, and the
+non-local granular fluidity (Kamrin & Koval 2012; Henann & Kamrin 2013).
 
 Every function is written with arithmetic only, so it takes UFL expressions and NumPy arrays alike.
 """
@@ -57,3 +58,60 @@ def effective_viscosity(law: MuI, strain_rate_squared, pressure, kind: str, eps,
             law.I_0 * (pressure / law.grain_density) ** 0.5 + gd)
         return yield_part + rate_part
     raise ValueError(f"unknown regularisation {kind!r}")
+
+
+@dataclass(frozen=True)
+class Fluidity:
+    """The non-local granular fluidity model (Kamrin & Koval, PRL 108, 178301, 2012; Henann & Kamrin, PNAS 110,
+    6730, 2013), steady: flow rule |gamma_dot| = g mu, mu = |tau| / P (an effective viscosity eta = P / g), and
+
+        xi(mu)^2 lap(g) = g - g_loc(mu, P),   xi = A d / sqrt(|mu - mu_s|),
+        g_loc = sqrt(P / rho_s) / d (mu - mu_s)^+ / (b mu)
+
+    (g_loc is the local law mu = mu_s + b I written as a fluidity). Multiplied by |mu - mu_s| the equation is
+    finite at mu = mu_s: (A d)^2 lap(g) = |mu - mu_s| (g - g_loc). |x| and x^+ are only continuous at 0 (Newton
+    then crawls where mu crosses mu_s); both are smoothed over ``smoothing`` (delta): |x| ~ sqrt(x^2 + delta^2)
+    and x^+ ~ delta ln(1 + exp(x / delta)) (softplus: exponentially small below mu_s, where the algebraic
+    (x + |x|) / 2 would give the plugs a fluidity ~ delta^2 / |mu - mu_s| of their own, larger than the
+    cooperative one a few xi from the band). analysis.annular measures what delta changes.
+    """
+
+    mu_s: float
+    b: float
+    amplitude: float
+    grain_diameter: float
+    grain_density: float
+    smoothing: float
+
+    @classmethod
+    def from_scene(cls, scene) -> Fluidity:
+        """The model of a scene's [material] (b = (mu_2 - mu_s) / I_0 where material.b = 0) and its smoothing."""
+        m = scene.material
+        return cls(m.mu_s, local_slope(m), m.nonlocal_amplitude, m.grain_diameter, m.grain_density,
+                   scene.physics.fluidity_smoothing)
+
+    def distance(self, mu):
+        """|mu - mu_s|, smoothed: sqrt((mu - mu_s)^2 + delta^2)."""
+        return ((mu - self.mu_s) ** 2 + self.smoothing**2) ** 0.5
+
+    def excess(self, mu, log, exp, absolute, maximum):
+        """(mu - mu_s)^+ smoothed: delta ln(1 + exp(x / delta)), written max(x, 0) + delta ln(1 + exp(-|x| /
+        delta)) so that it never overflows; ``log``, ``exp``, ``absolute``, ``maximum``: the caller's algebra
+        (UFL's or NumPy's)."""
+        x, delta = mu - self.mu_s, self.smoothing
+        return maximum(x, 0.0) + delta * log(1 + exp(-absolute(x) / delta))
+
+    def local_fluidity(self, mu, pressure, excess):
+        """g_loc = sqrt(P / rho_s) / d (mu - mu_s)^+ / (b mu), with ``excess`` the value of (mu - mu_s)^+."""
+        return (pressure / self.grain_density) ** 0.5 / self.grain_diameter * excess / (self.b * mu)
+
+    def length_squared(self):
+        """(A d)^2: xi^2 |mu - mu_s|."""
+        return (self.amplitude * self.grain_diameter) ** 2
+
+
+def local_slope(material) -> float:
+    """b of the non-local model's local law mu = mu_s + b I: material.b, or (mu_2 - mu_s) / I_0 where it is 0
+    (the small-I slope of mu(I), so that both models share their slow-flow law)."""
+    return material.b if material.b > 0 else (material.mu_2 - material.mu_s) / material.I_0
+

@@ -70,6 +70,9 @@ class Geometry:
                       "(stress-free: no torque through the bottom)", one_of(*BOTTOMS))
 
 
+RHEOLOGIES = ("local", "nonlocal")
+
+
 @dataclass
 class Material:
     """Grains and their local mu(I) law, mu(I) = mu_s + (mu_2 - mu_s) / (I_0 / I + 1).
@@ -84,6 +87,12 @@ class Material:
     mu_2: float = key(math.tan(math.radians(32.76)), "1", "limiting friction coefficient at large I "
                       "(tan 32.76 deg)", POSITIVE)
     I_0: float = key(0.279, "1", "inertial number at which mu is half-way from mu_s to mu_2", POSITIVE)
+    rheology: str = key("local", "", "local (mu(I)) or nonlocal (the granular fluidity of Kamrin & Koval 2012, "
+                        "Henann & Kamrin 2013: docs/model.md)", one_of(*RHEOLOGIES))
+    nonlocal_amplitude: float = key(0.48, "1", "A, the non-local amplitude: cooperativity length "
+                                    "xi = A d / sqrt(|mu - mu_s|) (glass beads, Henann & Kamrin)", POSITIVE)
+    b: float = key(0.0, "1", "the non-local model's local law mu = mu_s + b I; 0 = (mu_2 - mu_s) / I_0, the "
+                   "small-I slope of mu(I)", NON_NEGATIVE)
 
 
 @dataclass
@@ -121,6 +130,8 @@ class Physics:
     regularisation_size: float = key(1e-4, "Omega_0", "eps at the end of the continuation", POSITIVE)
     surface_pressure: float = key(0.0, "Pa", "a surcharge on the free surface; 0 is the paper's stress-free surface",
                                   NON_NEGATIVE)
+    fluidity_smoothing: float = key(1e-3, "1", "delta: the non-local model's |mu - mu_s| and (mu - mu_s)^+ are "
+                                    "smoothed over mu - mu_s ~ delta (they are only continuous at mu_s)", POSITIVE)
 
 
 MESH_KINDS = ("graded", "uniform")
@@ -366,6 +377,9 @@ RELATIONS = (  # checks that relate two keys, after every key's own checks
     _relation(lambda s: drive_scale(s) > 0,
               lambda s: f"drive.disc_angular_velocity = {_fmt(s.drive.disc_angular_velocity)} with every other "
                         "wall at rest: nothing drives the flow (and the velocity sets the scales)"),
+    _relation(lambda s: s.material.rheology == "local" or not s.physics.centripetal_pressure,
+              lambda s: "physics.centripetal_pressure = true: not available with material.rheology = 'nonlocal' "
+                        "yet (set it to false)"),
     _relation(lambda s: s.material.mu_2 > s.material.mu_s,
               lambda s: f"material.mu_2 = {_fmt(s.material.mu_2)}: must be larger than material.mu_s = "
                         f"{_fmt(s.material.mu_s)}"),

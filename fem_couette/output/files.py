@@ -35,7 +35,8 @@ INERTIAL_NUMBER_CAP = 100.0
 
 
 def output_fields(sol) -> list[dolfinx.fem.Function]:
-    """Omega, u_theta, |gamma_dot|, I, mu, eta and P as P1 Functions (XDMF wants the mesh's degree).
+    """Omega, u_theta, |gamma_dot|, I, mu, eta and P as P1 Functions (XDMF wants the mesh's degree); with the
+    non-local model also the fluidity g and g_loc, mu being that model's |gamma_dot| / g.
 
     I -> infinity at the free surface (P = 0): it is written capped at INERTIAL_NUMBER_CAP, beyond which
     mu(I) is within 0.3 % of mu_2, so that a colour map stays readable.
@@ -56,6 +57,9 @@ def output_fields(sol) -> list[dolfinx.fem.Function]:
         "eta": sol.viscosity,
         "pressure": pressure,
     }
+    if sol.fields:  # the non-local model: its own stress ratio mu = |gamma_dot| / g, the fluidity g and g_loc
+        expressions["mu"] = sol.fields["friction"]
+        expressions |= {name: sol.fields[name] for name in ("fluidity", "local_fluidity")}
     fields = []
     for name, expr in expressions.items():
         f = dolfinx.fem.Function(V1, name=name)

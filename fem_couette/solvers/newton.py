@@ -330,7 +330,8 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
                  easy_iterations: int = 4, max_cuts: int = 6,
                  after_stage: Callable[[Stage], None] | None = None,
                  log: Callable[[str], None] | None = None,
-                 result: ContinuationResult | None = None, resume: bool = False) -> ContinuationResult:
+                 result: ContinuationResult | None = None, resume: bool = False,
+                 label: str = "regularisation {:.3e} 1/s") -> ContinuationResult:
     """Solve for eps = start, ..., target with automatic step control.
 
     Each stage divides eps by 1/factor. Easy stage (<= easy_iterations): factor <- factor^2, fairly easy
@@ -338,7 +339,8 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
     Failed stage: the field goes back to the last converged one and the step is shortened, factor <-
     sqrt(factor); after ``max_cuts`` cuts in a row, ConvergenceError. ``after_stage`` runs after each
     converged stage (e.g. a fixed-point update of the pressure). ``resume``: the first stage's Newton solve
-    starts as Newton.solve(resume=True) does.
+    starts as Newton.solve(resume=True) does. ``label``: how a stage's parameter is named in the log and the
+    error (any decreasing parameter: the regularisation, or the non-local model's kappa).
     """
     result = ContinuationResult() if result is None else result
     first = len(result.stages)  # stages of earlier tries (a start at the target) are not this continuation's
@@ -350,7 +352,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
         stage = newton.solve(current, resume=resume and previous is None and cuts == 0)
         result.stages.append(stage)
         if log:
-            log(f"regularisation {current:.3e} 1/s: {stage.reason} in {stage.iterations} Newton iterations")
+            log(f"{label.format(current)}: {stage.reason} in {stage.iterations} Newton iterations")
         if stage.converged:
             cuts = 0
             if after_stage:
@@ -370,9 +372,12 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
         if previous is None or cuts > max_cuts:
             history = ", ".join(f"{r:.3e}" for r in stage.residuals)
             raise ConvergenceError(
-                f"Newton failed at continuation stage {len(result.stages) - first} (regularisation {current:.3e} 1/s): "
+                f"Newton failed at continuation stage {len(result.stages) - first} ({label.format(current)}): "
                 f"{stage.reason} after {stage.iterations} iterations, {cuts - 1} step cuts; residuals [{history}]. "
                 f"Try gentler continuation steps (a larger solver.continuation_factor, e.g. 0.1), "
                 f"solver.newton = 'primal', a larger physics.regularisation_size, or a finer mesh.")
         factor = math.sqrt(current / previous)
+        if factor > 1 - 1e-6:  # the step has shrunk to nothing: cutting it again would loop for ever
+            raise ConvergenceError(f"Newton failed at continuation stage {len(result.stages) - first} "
+                                   f"({label.format(current)}): {stage.reason}, and the step cannot be cut further")
         current = previous * factor

@@ -16,48 +16,11 @@ from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
 from fem_couette.model.scene import Scene, drive_scale, replace, scale_mesh_sizes, walls
+from fem_couette.solvers import fluidity
+from fem_couette.solvers.boundary import driving_wall, torque_scale, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 from fem_couette.solvers.primal_dual import DualDirection
-
-
-def wall_values(V, section: SectionMesh, velocities: dict[str, float], geometry) -> tuple[dolfinx.fem.Function,
-                                                                                       np.ndarray]:
-    """Dirichlet data on the walls named in ``velocities`` (model.scene.walls: bottom_disc, bottom_ring, wall,
-    inner_wall) and the dofs they hold.
-
-    Each dof takes the velocity of the wall it lies on, by position (the same on every rank). Where two walls
-    meet, the velocity jumps: the corner node takes the mean of the two (the split point r = R_s gets
-    (disc + ring) / 2), the choice that makes the discrete torques on the two parts symmetric (their reactions
-    sum to the total, tests/test_cells.py). With unit velocity on one wall and 0 elsewhere, the result is that
-    wall's indicator for its reaction torque.
-    """
-    g = geometry
-    tol = 1e-9 * g.outer_radius
-    v = {name: velocities.get(name, 0.0) for name in ("bottom_disc", "bottom_ring", "wall", "inner_wall")}
-
-    def value(x):
-        r, z = x[0], x[1]
-        on_bottom = np.isclose(z, 0.0, atol=tol) if "bottom_disc" in velocities else np.zeros_like(r, dtype=bool)
-        on_outer = np.isclose(r, g.outer_radius, atol=tol) if "wall" in velocities else np.zeros_like(r, dtype=bool)
-        on_inner = (np.isclose(r, g.inner_radius, atol=tol) if "inner_wall" in velocities
-                    else np.zeros_like(r, dtype=bool))
-        bottom = np.where(r < g.disc_radius - tol, v["bottom_disc"],
-                          np.where(r > g.disc_radius + tol, v["bottom_ring"],
-                                   0.5 * (v["bottom_disc"] + v["bottom_ring"])))
-        total = on_bottom * bottom + on_outer * v["wall"] + on_inner * v["inner_wall"]
-        count = on_bottom.astype(float) + on_outer + on_inner
-        return np.where(count > 0, total / np.maximum(count, 1), 0.0)
-
-    fdim = section.mesh.topology.dim - 1
-    facets = np.concatenate([section.facets(n) for n in velocities])
-    dofs = dolfinx.fem.locate_dofs_topological(V, fdim, np.unique(facets))
-    values = dolfinx.fem.Function(V)
-    values.interpolate(value)
-    on_boundary = np.zeros(len(values.x.array), dtype=bool)
-    on_boundary[dofs] = True
-    values.x.array[~on_boundary] = 0.0  # zero inside, so that a unit wall's values are its indicator
-    return values, dofs
 
 
 @dataclass
@@ -120,6 +83,7 @@ class Solution:
     timings: Timings
     counts: Counts = field(default_factory=Counts)
     band_guide: dict | None = None
+    fields: dict = field(default_factory=dict)  # more fields for solution.xdmf (the non-local model's g, mu, g_loc)
 
     @property
     def quantities(self) -> Quantities:
@@ -149,13 +113,6 @@ def omega_bounds(scene: Scene, margin: float = 0.05) -> tuple[float, float]:
     values = list(walls(scene).values())
     spread = max(max(values) - min(values), drive_scale(scene))
     return min(values) - margin * spread, max(values) + margin * spread
-
-
-def torque_scale(scene: Scene) -> float:
-    """mu_s P_bottom R_s^3: the frictional torque scale of the disc, per radian (N m)."""
-    m, g = scene.material, scene.geometry
-    p_bottom = m.volume_fraction * m.grain_density * scene.drive.gravity * g.fill_height + scene.physics.surface_pressure
-    return m.mu_s * p_bottom * g.disc_radius**3
 
 
 @dataclass
@@ -238,6 +195,8 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     that fails runs the continuation (from the same start). ``section``: a prebuilt mesh (adaptivity).
     Build (mesh, forms, Newton), converge (the starts, the continuation, the centripetal pressure), measure.
     """
+    if scene.material.rheology == "nonlocal":
+        return solve_nonlocal(scene, comm, log, initial, section)
     PETSc.Log.begin()
     timings, counts = Timings(), Counts()
     t_start = time.perf_counter()
@@ -275,6 +234,43 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         "dofs": guide.dofs, "newton_iterations": guide.continuation.iterations, "wall_s": guide.timings.total}
     return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity, result, qoi, timings,
                     counts, band_guide)
+
+
+def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, section=None) -> Solution:
+    """The non-local fluidity model's steady state (solvers.fluidity): the local mu(I) solve on the same mesh
+    (its time is the setup's), then the mixed (Omega, g) Newton from it, down the kappa continuation."""
+    t_start = time.perf_counter()
+    if section is None:
+        section, _ = build_section(replace(scene, **{"material.rheology": "local"}), comm, log)
+    timings, counts = Timings(), Counts()
+    timings.mesh = time.perf_counter() - t_start
+    t0 = time.perf_counter()
+    local = solve(replace(scene, **{"material.rheology": "local"}), comm, log, initial, section)
+    problem, newton = fluidity.build(scene, section, local.pressure)
+    fluidity.start_from_local(problem, local.omega, local.viscosity)
+    timings.setup = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    PETSc.Log.begin()
+    events0 = _event_times()
+    result = fluidity.converge(problem, newton, log)
+    timings.solve = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    qoi = analysis.quantities(problem.omega, scene)
+    qoi.update(fluidity.torques(problem, newton.problem.F))
+    qoi["fluidity"] = fluidity.fluidity_range(problem)
+    qoi["local"] = {"newton_iterations": local.continuation.iterations, "wall_s": local.timings.total}
+    timings.analysis = time.perf_counter() - t0
+    events = {key: value - events0[key] for key, value in _event_times().items()}
+    events.pop("_numeric_time")
+    counts.numeric_factorisations = comm.allreduce(events.pop("_numeric_factorisations"), op=MPI.MAX)
+    counts.newton_iterations = result.iterations
+    for key, value in events.items():
+        setattr(timings, key, value)
+    timings.total = time.perf_counter() - t_start
+    for key in vars(timings):
+        setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
+    return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity(), result, qoi, timings,
+                    counts, None, fluidity.fields(problem))
 
 
 def _pressure_spacing(scene: Scene, mesh) -> float:
@@ -433,14 +429,6 @@ def reaction(residual_form, problem: FlowProblem, wall: str = "bottom_disc") -> 
     V = problem.omega.function_space
     owned = V.dofmap.index_map.size_local * V.dofmap.index_map_bs
     return float(vector.array[:owned] @ problem.indicators[wall].x.array[:owned])
-
-
-def driving_wall(scene: Scene) -> str:
-    """The wall whose torque is "the" torque: the disc of a split bottom, else the fastest wall."""
-    velocities = walls(scene)
-    if "bottom_disc" in velocities:
-        return "bottom_disc"
-    return max(velocities, key=lambda name: abs(velocities[name]))
 
 
 def torques(problem: FlowProblem, residual_form=None) -> dict:

@@ -23,7 +23,7 @@ from fem_couette._backend import MPI, PETSc, dolfinx
 from fem_couette.analysis import qoi as analysis
 from fem_couette.analysis.quantities import Quantities, text
 from fem_couette.model import forms
-from fem_couette.model.scene import drive_scale
+from fem_couette.model.scene import SceneError, drive_scale
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, Stage
 from fem_couette.solvers.steady import (
     Counts,
@@ -201,6 +201,9 @@ def spinup(scene, comm=MPI.COMM_WORLD, log=None, series=None) -> SpinupResult:
     ``series``: called with the section's mesh, it returns an object whose ``write(omega, t)`` takes a frame
     every spinup.output_every steps and the last state, and whose ``close()`` ends it (e.g.
     fem_couette.output.files.FieldSeries); the steady solver's outputs are written by the caller."""
+    if scene.material.rheology != "local":
+        raise SceneError("material.rheology = 'nonlocal': the spin-up integrates the local mu(I) law only (the "
+                         "fluidity's own dynamics are not built yet); solve gives the non-local steady state")
     t_start = time.perf_counter()
     sp = scene.spinup
     omega0 = drive_scale(scene)

@@ -1,0 +1,64 @@
+"""The walls' Dirichlet data, their indicators and the torque scale, shared by the local and the non-local
+steady solvers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fem_couette._backend import dolfinx
+from fem_couette.discretisation.mesh import SectionMesh
+from fem_couette.model.scene import Scene, walls
+
+
+def wall_values(V, section: SectionMesh, velocities: dict[str, float], geometry) -> tuple[dolfinx.fem.Function,
+                                                                                       np.ndarray]:
+    """Dirichlet data on the walls named in ``velocities`` (model.scene.walls: bottom_disc, bottom_ring, wall,
+    inner_wall) and the dofs they hold.
+
+    Each dof takes the velocity of the wall it lies on, by position (the same on every rank). Where two walls
+    meet, the velocity jumps: the corner node takes the mean of the two (the split point r = R_s gets
+    (disc + ring) / 2), the choice that makes the discrete torques on the two parts symmetric (their reactions
+    sum to the total, tests/test_cells.py). With unit velocity on one wall and 0 elsewhere, the result is that
+    wall's indicator for its reaction torque.
+    """
+    g = geometry
+    tol = 1e-9 * g.outer_radius
+    v = {name: velocities.get(name, 0.0) for name in ("bottom_disc", "bottom_ring", "wall", "inner_wall")}
+
+    def value(x):
+        r, z = x[0], x[1]
+        on_bottom = np.isclose(z, 0.0, atol=tol) if "bottom_disc" in velocities else np.zeros_like(r, dtype=bool)
+        on_outer = np.isclose(r, g.outer_radius, atol=tol) if "wall" in velocities else np.zeros_like(r, dtype=bool)
+        on_inner = (np.isclose(r, g.inner_radius, atol=tol) if "inner_wall" in velocities
+                    else np.zeros_like(r, dtype=bool))
+        bottom = np.where(r < g.disc_radius - tol, v["bottom_disc"],
+                          np.where(r > g.disc_radius + tol, v["bottom_ring"],
+                                   0.5 * (v["bottom_disc"] + v["bottom_ring"])))
+        total = on_bottom * bottom + on_outer * v["wall"] + on_inner * v["inner_wall"]
+        count = on_bottom.astype(float) + on_outer + on_inner
+        return np.where(count > 0, total / np.maximum(count, 1), 0.0)
+
+    fdim = section.mesh.topology.dim - 1
+    facets = np.concatenate([section.facets(n) for n in velocities])
+    dofs = dolfinx.fem.locate_dofs_topological(V, fdim, np.unique(facets))
+    values = dolfinx.fem.Function(V)
+    values.interpolate(value)
+    on_boundary = np.zeros(len(values.x.array), dtype=bool)
+    on_boundary[dofs] = True
+    values.x.array[~on_boundary] = 0.0  # zero inside, so that a unit wall's values are its indicator
+    return values, dofs
+
+
+def torque_scale(scene: Scene) -> float:
+    """mu_s P_bottom R_s^3: the frictional torque scale of the disc, per radian (N m)."""
+    m, g = scene.material, scene.geometry
+    p_bottom = m.volume_fraction * m.grain_density * scene.drive.gravity * g.fill_height + scene.physics.surface_pressure
+    return m.mu_s * p_bottom * g.disc_radius**3
+
+
+def driving_wall(scene: Scene) -> str:
+    """The wall whose torque is "the" torque: the disc of a split bottom, else the fastest wall."""
+    velocities = walls(scene)
+    if "bottom_disc" in velocities:
+        return "bottom_disc"
+    return max(velocities, key=lambda name: abs(velocities[name]))

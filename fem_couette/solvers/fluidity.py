@@ -1,0 +1,261 @@
+"""The steady non-local granular fluidity model (model.rheology.Fluidity) as one Newton solve for (Omega, g).
+
+The unknown is the pair (Omega, g) in a mixed Lagrange space of the scene's degree, with the walls' Dirichlet
+data on Omega and zero flux of g on every boundary (natural; what Henann & Kamrin's code uses). The residual
+is the sum of the named terms "momentum" (eta = P / g+) and "fluidity" (model.forms), with the exact Jacobian
+(UFL's derivative).
+
+The start (``start_from_local``): the converged local mu(I) solution on the same mesh, turned into a pair
+(Omega, g) by two linear solves and a scaling. Then the continuation in the regularisation eps
+(``converge``): the plugs' fluidity floor g_min = eps / mu_s is the local law's regularisation in the same
+units, so that both models' plugs creep alike, and a large floor makes the first stage easy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import basix.ufl
+import numpy as np
+
+from fem_couette._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
+from fem_couette.discretisation.mesh import SectionMesh
+from fem_couette.model import forms as weakform
+from fem_couette.model.rheology import Fluidity
+from fem_couette.model.scene import Scene, drive_scale, walls
+from fem_couette.solvers.boundary import driving_wall, torque_scale, wall_values
+from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
+
+
+@dataclass
+class FluidityProblem:
+    """The mixed problem: ``state`` holds (Omega, g) in ``space``; ``omega`` and ``fluidity`` are its parts
+    collapsed onto their own spaces (refreshed by ``split``); ``terms`` the named terms."""
+
+    scene: Scene
+    section: SectionMesh
+    space: object
+    state: dolfinx.fem.Function
+    omega: dolfinx.fem.Function
+    fluidity: dolfinx.fem.Function
+    maps: tuple[np.ndarray, np.ndarray]
+    bc: object
+    indicators: dict
+    pressure: object
+    model: Fluidity
+    eps: dolfinx.fem.Constant
+    floor: object
+    rate_floor: object
+    dx: object
+    terms: dict
+
+    @property
+    def residual(self):
+        """F((Omega, g); (w, q)): the sum of the named terms."""
+        return weakform.weak_form(self.terms)
+
+    def split(self) -> None:
+        """Copy the state's parts into ``omega`` and ``fluidity``."""
+        for part, dofs in zip((self.omega, self.fluidity), self.maps):
+            part.x.array[:] = self.state.x.array[dofs]
+            part.x.scatter_forward()
+
+    def friction_of(self, g):
+        """mu = |gamma_dot| / g+ of the collapsed Omega and a fluidity ``g`` (a UFL expression)."""
+        r = weakform.radius(self.section.mesh)
+        return weakform.fluidity_friction(self.omega, g, r, self.floor, self.rate_floor)
+
+    def friction(self):
+        """mu = |gamma_dot| / g+ of the collapsed parts (a UFL expression)."""
+        r = weakform.radius(self.section.mesh)
+        return weakform.fluidity_friction(self.omega, self.fluidity, r, self.floor, self.rate_floor)
+
+    def viscosity(self):
+        """eta = P / g+ of the collapsed fluidity (a UFL expression)."""
+        return self.pressure / weakform.fluidity_floor_rate(self.fluidity, self.floor)
+
+
+def pressure_reference(scene: Scene) -> float:
+    """phi rho_s g H + p_surface: the bottom's pressure (Pa)."""
+    m = scene.material
+    return m.volume_fraction * m.grain_density * scene.drive.gravity * scene.geometry.fill_height \
+        + scene.physics.surface_pressure
+
+
+def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem, Newton]:
+    """The mixed problem on ``section`` under ``pressure`` (a UFL expression, e.g. the local solve's) and its
+    Newton solver."""
+    mesh = section.mesh
+    s, m = scene.solver, scene.material
+    element = basix.ufl.element("Lagrange", mesh.basix_cell(), s.degree)
+    W = dolfinx.fem.functionspace(mesh, basix.ufl.mixed_element([element, element]))
+    V, to_omega = W.sub(0).collapse()
+    Q, to_fluidity = W.sub(1).collapse()
+    state = dolfinx.fem.Function(W, name="state")
+    omega_part, g_part = ufl.split(state)
+    w, q = ufl.TestFunctions(W)
+
+    velocities = walls(scene)
+    values, _ = wall_values(V, section, velocities, scene.geometry)
+    fdim = mesh.topology.dim - 1
+    facets = np.unique(np.concatenate([section.facets(name) for name in velocities]))
+    dofs = dolfinx.fem.locate_dofs_topological((W.sub(0), V), fdim, facets)
+    bc = dolfinx.fem.dirichletbc(values, dofs, W.sub(0))
+    indicators = {}
+    for name in velocities:
+        unit, _ = wall_values(V, section, {k: float(k == name) for k in velocities}, scene.geometry)
+        indicator = dolfinx.fem.Function(W)
+        indicator.x.array[to_omega] = unit.x.array
+        indicators[name] = indicator
+
+    eps = scene.physics.regularisation_size * drive_scale(scene)
+    eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(eps))
+    floor, rate_floor = eps / m.mu_s, 1e-3 * eps
+    model = Fluidity.from_scene(scene)
+    # Pa s: the rows of "fluidity" are then torques, like those of "momentum"
+    weight = dolfinx.fem.Constant(mesh, PETSc.ScalarType(pressure_reference(scene) * m.mu_s / drive_scale(scene)))
+    dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": scene.quadrature_degree})
+    r = weakform.radius(mesh)
+    terms = {"momentum": weakform.fluidity_momentum(omega_part, g_part, w, pressure, floor, dx, r),
+             "fluidity": weakform.fluidity(omega_part, g_part, q, model, pressure, floor, rate_floor,
+                                           weight, dx, r)}
+    problem = FluidityProblem(scene, section, W, state, dolfinx.fem.Function(V, name="Omega"),
+                              dolfinx.fem.Function(Q, name="fluidity"), (np.asarray(to_omega), np.asarray(to_fluidity)),
+                              bc, indicators, pressure, model, eps, floor, rate_floor, dx, terms)
+    newton = Newton(problem.residual, state, [bc], atol=s.torque_tolerance * torque_scale(scene),
+                    max_iterations=s.max_iterations, petsc_options=s.petsc_options)
+    return problem, newton
+
+
+def start_from_local(problem: FluidityProblem, omega_local, viscosity_local) -> None:
+    """A start near the model's solution, from the local one, by linear solves.
+
+    With a stress ratio mu_0 held fixed (first the local flow's, eta_local |gamma_dot_local| / P), the fluidity
+    equation is linear in g: (A d)^2 lap(g) = |mu_0 - mu_s| (g - g_loc(mu_0)), zero flux. With that g held
+    fixed, the momentum equation is linear in Omega (eta = P / g+), with the walls' data. Omega does not change
+    when g is scaled by a constant, the stress does (as 1 / scale): g is scaled so that the mean stress ratio
+    is the local one's. Measured alternatives that failed: P / eta_local itself (zero in the plugs: Newton
+    crawled by damped steps), and repeating the two solves with mu_0 = |gamma_dot| / g+ (a staggered fixed
+    point: it diverged).
+    """
+    scene, model = problem.scene, problem.model
+    V, Q = problem.omega.function_space, problem.fluidity.function_space
+    mesh = problem.section.mesh
+    r = weakform.radius(mesh)
+    mu0 = dolfinx.fem.Function(Q, name="mu0")
+    rate = ufl.sqrt(r**2 * ufl.inner(ufl.grad(omega_local), ufl.grad(omega_local)) + problem.rate_floor**2)
+    # eta_local ~ P: the ratio is finite where P = 0 (the free surface), once 0 / 0 is kept away
+    tiny = dolfinx.fem.Constant(mesh, PETSc.ScalarType(1e-12 * pressure_reference(scene)))
+    mu0.interpolate(dolfinx.fem.Expression(viscosity_local * rate / (problem.pressure + tiny),
+                                           Q.element.interpolation_points))
+    # a P2 node on the free surface can see P = -1e-20 (H - z in round-off): sqrt(P) of the local law is NaN
+    mu0.x.array[~np.isfinite(mu0.x.array)] = 0.0
+    options = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
+
+    g, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
+    distance = model.distance(mu0)
+    g_loc = model.local_fluidity(mu0, problem.pressure, weakform.excess(model, mu0))
+    fluidity_solve = dolfinx.fem.petsc.LinearProblem(
+        (model.length_squared() * ufl.inner(ufl.grad(g), ufl.grad(q)) + distance * g * q) * r * problem.dx,
+        distance * g_loc * q * r * problem.dx, u=problem.fluidity, bcs=[], petsc_options=options,
+        petsc_options_prefix=f"fem_couette_fluidity_{id(problem)}_", jit_options=JIT_OPTIONS)
+    omega, w = ufl.TrialFunction(V), ufl.TestFunction(V)
+    eta = problem.pressure / weakform.fluidity_floor_rate(problem.fluidity, problem.floor)
+    values, dofs = wall_values(V, problem.section, walls(scene), scene.geometry)
+    momentum_solve = dolfinx.fem.petsc.LinearProblem(
+        eta * r**2 * ufl.inner(ufl.grad(omega), ufl.grad(w)) * r * problem.dx,
+        dolfinx.fem.Constant(mesh, PETSc.ScalarType(0.0)) * w * problem.dx, u=problem.omega,
+        bcs=[dolfinx.fem.dirichletbc(values, dofs)], petsc_options=options,
+        petsc_options_prefix=f"fem_couette_omega_{id(problem)}_", jit_options=JIT_OPTIONS)
+    def mean(expression):
+        value = dolfinx.fem.assemble_scalar(dolfinx.fem.form(expression * r * problem.dx, jit_options=JIT_OPTIONS))
+        return mesh.comm.allreduce(value, op=MPI.SUM)
+
+    fluidity_solve.solve()
+    momentum_solve.solve()
+    # a stress ratio off by a factor (the local law's g_loc is not the non-local one's) puts mu above mu_s in
+    # the plugs, where g_loc / g is then huge
+    problem.fluidity.x.array[:] *= mean(problem.friction_of(problem.fluidity)) / mean(mu0)
+    problem.state.x.array[problem.maps[0]] = problem.omega.x.array
+    problem.state.x.array[problem.maps[1]] = problem.fluidity.x.array
+    problem.state.x.scatter_forward()
+    problem.bc.set(problem.state.x.array)
+
+
+NONLOCAL_FACTOR = 0.5  # eps ratio per stage, never accelerated: squared steps failed after nearly every easy stage
+STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut (a failure cost 30 before)
+
+
+def converge(problem: FluidityProblem, newton: Newton, log=None) -> ContinuationResult:
+    """The continuation in the regularisation eps (the plugs' fluidity floor eps / mu_s), from
+    solver.regularisation_start to physics.regularisation_size (times the drive), as for the local law: with a
+    large floor the plugs are a viscous fluid and mu = |gamma_dot| / g+ is well conditioned everywhere."""
+    scene = problem.scene
+    s, scale = scene.solver, drive_scale(scene)
+    result = ContinuationResult()
+    start, target = s.regularisation_start * scale, scene.physics.regularisation_size * scale
+    problem.eps.value = start
+    with newton.iteration_budget(2 * s.max_iterations):  # from the linear start: the longest stage
+        stage = newton.solve(start)
+    result.stages.append(stage)
+    if log:
+        log(f"non-local, regularisation {start:.3e} 1/s: {stage.reason} in {stage.iterations} Newton iterations")
+    if not stage.converged:
+        raise ConvergenceError(f"the non-local model did not converge from its start (regularisation {start:.3e} "
+                               f"1/s): {stage.reason} after {stage.iterations} Newton iterations")
+    if start > target:
+        with newton.iteration_budget(STAGE_BUDGET):
+            # from the converged start (a stage of 0 iterations), so that the first step can be cut too
+            continuation(newton, problem.eps, start, target, factor=NONLOCAL_FACTOR,
+                         easy_iterations=0, max_cuts=s.max_cuts, log=log, result=result,
+                         label="non-local, regularisation {:.3e} 1/s")
+    problem.split()
+    return result
+
+
+def torques(problem: FluidityProblem, residual_form) -> dict:
+    """As solvers.steady.torques: every wall's reaction 2 pi F((Omega, g); (w_wall, 0)) and, for the driving
+    wall, the stress measure 2 pi int (P / g+) r^3 dOmega/dn dl."""
+    section, scene = problem.section, problem.scene
+    comm = section.mesh.comm
+    vector = dolfinx.fem.assemble_vector(residual_form)
+    vector.scatter_reverse(dolfinx.la.InsertMode.add)
+    W = problem.space
+    owned = W.dofmap.index_map.size_local * W.dofmap.index_map_bs
+    each = {name: 2 * math.pi * comm.allreduce(float(vector.array[:owned] @ indicator.x.array[:owned]),
+                                               op=MPI.SUM)
+            for name, indicator in problem.indicators.items()}
+    driver = driving_wall(scene)
+    ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
+                     metadata={"quadrature_degree": scene.quadrature_degree})
+    stress = weakform.boundary_torque(problem.omega, problem.viscosity(), ds(section.boundaries[driver]))
+    boundary = 2 * math.pi * comm.allreduce(
+        dolfinx.fem.assemble_scalar(dolfinx.fem.form(stress, jit_options=JIT_OPTIONS)), op=MPI.SUM)
+    value = each[driver]
+    difference = abs(boundary - value)
+    return {"torque": {"wall": driver, "reaction": value, "boundary": boundary,
+                       "relative_difference": difference / abs(value) if value else difference,
+                       "normalised": value / (2 * math.pi * torque_scale(scene))},
+            "torques": each}
+
+
+def fields(problem: FluidityProblem) -> dict[str, dolfinx.fem.Function]:
+    """g, mu = |gamma_dot| / g+ and g_loc(mu, P) as Functions of the fluidity's space (for solution.xdmf)."""
+    Q = problem.fluidity.function_space
+    out = {"fluidity": problem.fluidity}
+    mu = problem.friction()
+    for name, expression in (("friction", mu), ("local_fluidity", problem.model.local_fluidity(
+        mu, problem.pressure, weakform.excess(problem.model, mu)))):
+        f = dolfinx.fem.Function(Q, name=name)
+        f.interpolate(dolfinx.fem.Expression(expression, Q.element.interpolation_points))
+        out[name] = f
+    return out
+
+
+def fluidity_range(problem: FluidityProblem) -> dict[str, float]:
+    """min and max of g over the dofs (1/s), over all ranks."""
+    values = problem.fluidity.x.array
+    comm = problem.section.mesh.comm
+    return {"min": comm.allreduce(float(values.min(initial=np.inf)), op=MPI.MIN),
+            "max": comm.allreduce(float(values.max(initial=-np.inf)), op=MPI.MAX)}

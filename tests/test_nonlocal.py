@@ -1,0 +1,188 @@
+"""The non-local granular fluidity model (material.rheology = "nonlocal") against independent references.
+
+The reference is analysis.annular's one-dimensional solution of annular shear (finite volumes in r on 20001
+nodes, its own code): the torque balance gives mu(r) = mu_i (R_i / r)^2 exactly, so the fluidity equation is a
+linear boundary-value problem in r and Omega follows by quadrature. That 1D solver is itself checked against
+the closed form of the local linear law mu = mu_s + b I, which the model reduces to as A -> 0.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+import fem_couette
+from fem_couette.analysis.annular import nonlocal_annulus
+from fem_couette.discretisation.sampling import evaluate
+from fem_couette.model.rheology import local_slope
+from fem_couette.model.scene import SceneError, replace
+
+ROOT = Path(__file__).resolve().parents[1]
+ANNULAR = ROOT / "demos" / "scenes" / "annular_shear.toml"
+MPIEXEC = Path(sys.executable).parent / "mpiexec"
+SCENE = fem_couette.load_scene(ANNULAR, {"material.rheology": "nonlocal"})
+
+
+def reference(scene=SCENE, **changes):
+    m, g = scene.material, scene.geometry
+    args = dict(inner_radius=g.inner_radius, outer_radius=g.outer_radius, height=g.fill_height,
+                pressure=scene.physics.surface_pressure, grain_diameter=m.grain_diameter,
+                grain_density=m.grain_density, mu_s=m.mu_s, b=local_slope(m), amplitude=m.nonlocal_amplitude,
+                wall_rate=scene.drive.inner_wall_angular_velocity, smoothing=scene.physics.fluidity_smoothing)
+    return nonlocal_annulus(**(args | changes))
+
+
+REFERENCE = reference()
+
+
+def linear_law_annulus(scene, r):
+    """The local linear law mu = mu_s + b I between cylinders: r |dOmega/dr| = (mu - mu_s) sqrt(P/rho_s) / (b d)
+    with mu = mu_i (R_i/r)^2, so Omega = sqrt(P/rho_s)/(b d) [mu_i R_i^2 / 2 (1/r^2 - 1/r_c^2) - mu_s ln(r_c/r)]
+    for r < r_c = R_i sqrt(mu_i / mu_s), 0 beyond; mu_i from the wall's rate."""
+    m, g = scene.material, scene.geometry
+    scale = math.sqrt(scene.physics.surface_pressure / m.grain_density) / (local_slope(m) * m.grain_diameter)
+
+    def omega(x, mu_i):
+        edge = g.inner_radius * math.sqrt(mu_i / m.mu_s)
+        x = np.minimum(x, edge)
+        return scale * (mu_i * g.inner_radius**2 / 2 * (1 / x**2 - 1 / edge**2) - m.mu_s * np.log(edge / x))
+
+    mu_i = brentq(lambda mu: omega(np.array([g.inner_radius]), mu)[0] - scene.drive.inner_wall_angular_velocity,
+                  m.mu_s * (1 + 1e-12), 2 * m.mu_s, xtol=1e-15)
+    return omega(r, mu_i), mu_i
+
+
+def test_the_1d_reference_tends_to_the_local_linear_law_as_A_vanishes():
+    """A -> 0 (cooperativity length xi -> 0), delta = 0: the fluidity tends to g_loc and the flow to the linear
+    law's closed form. The difference is a layer of width ~ xi ~ A at the band's edge: it falls like A."""
+    exact, mu_i = linear_law_annulus(SCENE, REFERENCE.r)
+    amplitudes = (0.01, 0.005, 0.0025)
+    flows = [reference(amplitude=a, smoothing=0.0) for a in amplitudes]
+    errors = [np.max(np.abs(f.omega - exact)) / f.omega[0] for f in flows]
+    order = np.polyfit(np.log(amplitudes), np.log(errors), 1)[0]
+    assert 0.7 < order < 1.5 and errors[-1] < 0.1, (order, errors)
+    mu_s = SCENE.material.mu_s
+    assert abs(flows[-1].mu_inner - mu_i) < 0.1 * (mu_i - mu_s), (flows[-1].mu_inner, mu_i)
+
+
+def test_the_1d_reference_converges_at_second_order():
+    values = [reference(points=n) for n in (2001, 4001, 8001)]
+    mu = [v.mu_inner for v in values]
+    order = math.log2(abs(mu[1] - mu[0]) / abs(mu[2] - mu[1]))
+    assert 1.7 < order < 2.3, (mu, order)
+    assert abs(REFERENCE.mu_inner - mu[2]) < 2 * abs(mu[2] - mu[1])  # 20001 nodes: finer still
+
+
+@pytest.fixture(scope="module")
+def solves():
+    """P1 and P2 on the annular scene's uniform mesh, 50 to 200 cells across (0.4 to 0.1 mm, d = 1 mm)."""
+    return {(degree, n): fem_couette.solve(replace(SCENE, **{"solver.degree": degree, "mesh.cells": [n, 2]}))
+            for degree in (1, 2) for n in (50, 100, 200)}
+
+
+def _errors(sol):
+    g = sol.scene.geometry
+    r = np.linspace(g.inner_radius, g.outer_radius, 2001)
+    points = np.column_stack([r, np.full_like(r, 0.5 * g.fill_height)])
+    omega = np.max(np.abs(evaluate(sol.omega, points) - np.interp(r, REFERENCE.r, REFERENCE.omega)))
+    fluidity = np.max(np.abs(evaluate(sol.fields["fluidity"], points) - np.interp(r, REFERENCE.r, REFERENCE.fluidity)))
+    return omega / REFERENCE.omega[0], fluidity / REFERENCE.fluidity.max()
+
+
+@pytest.mark.parametrize("degree, min_order, bar", [(1, 1.2, 3e-3), (2, 1.8, 1e-4)])
+def test_annular_shear_converges_to_the_1d_reference(solves, degree, min_order, bar):
+    """max |Omega - Omega_1D| / Omega_i and max |g - g_1D| / max g fall under refinement with a fitted order,
+    and the torque on the inner cylinder tends to 2 pi R_i^2 mu_i P H of the 1D solution."""
+    errors = np.array([_errors(solves[(degree, n)]) for n in (50, 100, 200)])
+    torques = [abs(solves[(degree, n)].quantities.torque / REFERENCE.torque - 1) for n in (50, 100, 200)]
+    print(f"P{degree}: Omega errors {errors[:, 0]}, g errors {errors[:, 1]}, torque errors {torques}")
+    order = np.polyfit(np.log([50, 100, 200]), np.log(errors[:, 0]), 1)[0]
+    assert -order > min_order, (order, errors)
+    assert np.all(np.diff(errors[:, 1]) < 0)
+    assert errors[-1, 0] < bar
+    assert torques[2] < torques[1] < torques[0] and torques[2] < {1: 3e-3, 2: 1e-5}[degree]
+
+
+def test_the_fluidity_spreads_the_band_beyond_the_local_one(solves):
+    """The local law's band ends at r_c = R_i sqrt(mu_i / mu_s) (a fraction of a grain here); the non-local flow
+    creeps beyond it, several grains wide, and g stays positive everywhere (its exponential tail)."""
+    sol = solves[(2, 200)]
+    g = sol.scene.geometry
+    r = np.linspace(g.inner_radius, g.outer_radius, 2001)
+    profile = evaluate(sol.omega, np.column_stack([r, np.full_like(r, 0.5 * g.fill_height)])) / REFERENCE.omega[0]
+    tenth = r[np.argmax(profile < 0.1)] - g.inner_radius
+    local = fem_couette.solve(replace(SCENE, **{"material.rheology": "local", "mesh.cells": [200, 2]}))
+    local_profile = evaluate(local.omega, np.column_stack([r, np.full_like(r, 0.5 * g.fill_height)]))
+    local_tenth = r[np.argmax(local_profile / REFERENCE.omega[0] < 0.1)] - g.inner_radius
+    d = sol.scene.material.grain_diameter
+    assert tenth > 3 * d and local_tenth < d, (tenth, local_tenth)
+    assert sol.qoi["fluidity"]["min"] > 0
+
+
+def test_normalised_flow_is_rate_independent_unlike_the_local_law():
+    """The experiments' hallmark (Fenistein & van Hecke): profiles proportional to the driving rate. Over a
+    factor 100 in the wall's rate the normalised non-local profile moves by a few %, the local one by ~30 %."""
+    g = SCENE.geometry
+    r = np.linspace(g.inner_radius, g.outer_radius, 401)
+    points = np.column_stack([r, np.full_like(r, 0.5 * g.fill_height)])
+    change = {}
+    for rheology in ("local", "nonlocal"):
+        profiles = []
+        for factor in (0.01, 1.0):
+            s = replace(SCENE, **{"material.rheology": rheology, "mesh.cells": [100, 2],
+                                  "drive.inner_wall_angular_velocity": factor * SCENE.drive.inner_wall_angular_velocity})
+            profiles.append(evaluate(fem_couette.solve(s).omega, points) / s.drive.inner_wall_angular_velocity)
+        change[rheology] = float(np.max(np.abs(profiles[0] - profiles[1])))
+    assert change["nonlocal"] < 0.05 and change["local"] > 0.2, change
+
+
+@pytest.mark.skipif(not MPIEXEC.exists(), reason="the venv has no mpiexec (the mpich wheel provides it)")
+def test_command_line_serial_and_parallel(tmp_path):
+    """fem-couette solve with --set material.rheology=nonlocal, serial and mpiexec -n 2: exit 0, the same
+    quantities to 1e-8, the fluidity and g_loc in solution.xdmf."""
+    records = []
+    for processes in (1, 2):
+        command = [sys.executable, "-m", "fem_couette", "solve", str(ANNULAR), "--set",
+                   'material.rheology="nonlocal"', "--set", "mesh.cells=[100, 2]", "--out",
+                   str(tmp_path / f"n{processes}"), "--quiet"]
+        if processes > 1:
+            command = [str(MPIEXEC), "-n", str(processes), *command]
+        done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr
+        records.append(json.loads((tmp_path / f"n{processes}" / "results.json").read_text()))
+    serial, parallel = (r["quantities"] for r in records)
+    for key, value in serial.items():
+        if isinstance(value, float):
+            assert math.isclose(value, parallel[key], rel_tol=1e-8, abs_tol=1e-14), key
+    xdmf = (tmp_path / "n1" / "solution.xdmf").read_text()
+    assert 'Name="fluidity"' in xdmf and 'Name="local_fluidity"' in xdmf
+
+
+@pytest.mark.parametrize("key, value, needle", [
+    ("material.rheology", "granular", "material.rheology"),
+    ("material.nonlocal_amplitude", 0.0, "material.nonlocal_amplitude"),
+    ("physics.fluidity_smoothing", -1e-3, "physics.fluidity_smoothing"),
+])
+def test_bad_nonlocal_keys_are_refused(key, value, needle):
+    with pytest.raises(SceneError, match=needle):
+        replace(SCENE, **{key: value})
+
+
+def test_centripetal_pressure_is_refused_with_the_nonlocal_model():
+    with pytest.raises(SceneError, match="centripetal"):
+        replace(SCENE, **{"physics.centripetal_pressure": True})
+
+
+def test_the_spin_up_refuses_the_nonlocal_model():
+    """Its time stepper integrates the local law: a non-local scene gets one line, not a local answer."""
+    from fem_couette.solvers.transient import spinup
+
+    with pytest.raises(SceneError, match="spin-up"):
+        spinup(replace(SCENE, **{"mesh.cells": [10, 2]}))
