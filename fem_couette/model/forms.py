@@ -114,7 +114,7 @@ def inertia(rate, w, mass_density, dx):
 
 def source(f, w, dx):
     """Term "source": - int f w r dr dz (manufactured solutions only)."""
-    r = radius(w.ufl_function_space().mesh)
+    r = ufl.SpatialCoordinate(dx.ufl_domain())[0]  # from the measure: w may be a part of a mixed test function
     return -f * w * r * dx
 
 
