@@ -187,6 +187,13 @@ NONLOCAL_FACTOR = 0.5  # eps ratio per stage, never accelerated: squared steps f
 STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut (a failure cost 30 before)
 
 
+# Measured on paper_open (P1): the default graded mesh (3 d along the band) fails from the start; with
+# mesh.band_size = 1 (and the other sizes at 4, 1.5, 0.5 d) the same solve converges.
+RESOLUTION_HINT = ("The non-local model needs cells of about a grain where the fluidity varies (Henann & Kamrin: "
+                   "d/3 to d): refine the mesh, e.g. mesh.band_size = 1, mesh.size = 4, mesh.surface_size = 1.5, "
+                   "mesh.disc_edge_size = 0.5 (in grain diameters)")
+
+
 def converge(problem: FluidityProblem, newton: Newton, log=None) -> ContinuationResult:
     """The continuation in the regularisation eps (the plugs' fluidity floor eps / mu_s), from
     solver.regularisation_start to physics.regularisation_size (times the drive), as for the local law: with a
@@ -203,13 +210,16 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
         log(f"non-local, regularisation {start:.3e} 1/s: {stage.reason} in {stage.iterations} Newton iterations")
     if not stage.converged:
         raise ConvergenceError(f"the non-local model did not converge from its start (regularisation {start:.3e} "
-                               f"1/s): {stage.reason} after {stage.iterations} Newton iterations")
+                               f"1/s): {stage.reason} after {stage.iterations} Newton iterations. {RESOLUTION_HINT}")
     if start > target:
-        with newton.iteration_budget(STAGE_BUDGET):
-            # from the converged start (a stage of 0 iterations), so that the first step can be cut too
-            continuation(newton, problem.eps, start, target, factor=NONLOCAL_FACTOR,
-                         easy_iterations=0, max_cuts=s.max_cuts, log=log, result=result,
-                         label="non-local, regularisation {:.3e} 1/s")
+        try:
+            with newton.iteration_budget(STAGE_BUDGET):
+                # from the converged start (a stage of 0 iterations), so that the first step can be cut too
+                continuation(newton, problem.eps, start, target, factor=NONLOCAL_FACTOR,
+                             easy_iterations=0, max_cuts=s.max_cuts, log=log, result=result,
+                             label="non-local, regularisation {:.3e} 1/s")
+        except ConvergenceError as err:
+            raise ConvergenceError(f"{str(err).split('. Try')[0]}. {RESOLUTION_HINT}") from None
     problem.split()
     return result
 
