@@ -3,10 +3,13 @@ steady solvers."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from fem_couette._backend import dolfinx
+from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
 from fem_couette.discretisation.mesh import SectionMesh
+from fem_couette.model import forms as weakform
 from fem_couette.model.scene import Scene, walls
 
 
@@ -62,3 +65,23 @@ def driving_wall(scene: Scene) -> str:
     if "bottom_disc" in velocities:
         return "bottom_disc"
     return max(velocities, key=lambda name: abs(velocities[name]))
+
+
+def torque_record(section: SectionMesh, scene: Scene, reactions: dict[str, float], omega, viscosity) -> dict:
+    """The torques' record: every wall's reaction (N m, ``reactions``) in ``torques``, and for the driving wall
+    (``driving_wall``) its reaction, the stress measure 2 pi int eta r^3 dOmega/dn dl (from the discrete
+    gradient of ``omega``, ``viscosity`` a UFL expression) and their difference in ``torque``."""
+    comm = section.mesh.comm
+    driver = driving_wall(scene)
+    ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
+                     metadata={"quadrature_degree": scene.quadrature_degree})
+    stress = weakform.boundary_torque(omega, viscosity, ds(section.boundaries[driver]))
+    boundary = 2 * math.pi * comm.allreduce(
+        dolfinx.fem.assemble_scalar(dolfinx.fem.form(stress, jit_options=JIT_OPTIONS)), op=MPI.SUM)
+    value = reactions[driver]
+    difference = abs(boundary - value)
+    return {"torque": {"wall": driver, "reaction": value, "boundary": boundary,
+                       # a rigid rotation has no torque at all: its reaction is exactly 0
+                       "relative_difference": difference / abs(value) if value else difference,
+                       "normalised": value / (2 * math.pi * torque_scale(scene))},  # T / (2 pi mu_s P_bottom R_s^3)
+            "torques": reactions}

@@ -24,7 +24,7 @@ from fem_couette.discretisation.mesh import SectionMesh
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import Fluidity
 from fem_couette.model.scene import Scene, drive_scale, walls
-from fem_couette.solvers.boundary import driving_wall, torque_scale, wall_values
+from fem_couette.solvers.boundary import torque_record, torque_scale, wall_values
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 
 
@@ -236,18 +236,7 @@ def torques(problem: FluidityProblem, residual_form) -> dict:
     each = {name: 2 * math.pi * comm.allreduce(float(vector.array[:owned] @ indicator.x.array[:owned]),
                                                op=MPI.SUM)
             for name, indicator in problem.indicators.items()}
-    driver = driving_wall(scene)
-    ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
-                     metadata={"quadrature_degree": scene.quadrature_degree})
-    stress = weakform.boundary_torque(problem.omega, problem.viscosity(), ds(section.boundaries[driver]))
-    boundary = 2 * math.pi * comm.allreduce(
-        dolfinx.fem.assemble_scalar(dolfinx.fem.form(stress, jit_options=JIT_OPTIONS)), op=MPI.SUM)
-    value = each[driver]
-    difference = abs(boundary - value)
-    return {"torque": {"wall": driver, "reaction": value, "boundary": boundary,
-                       "relative_difference": difference / abs(value) if value else difference,
-                       "normalised": value / (2 * math.pi * torque_scale(scene))},
-            "torques": each}
+    return torque_record(section, scene, each, problem.omega, problem.viscosity())
 
 
 def fields(problem: FluidityProblem) -> dict[str, dolfinx.fem.Function]:

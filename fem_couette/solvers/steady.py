@@ -17,7 +17,7 @@ from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
 from fem_couette.model.scene import Scene, drive_scale, replace, scale_mesh_sizes, walls
 from fem_couette.solvers import fluidity
-from fem_couette.solvers.boundary import driving_wall, torque_scale, wall_values
+from fem_couette.solvers.boundary import torque_record, torque_scale, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 from fem_couette.solvers.primal_dual import DualDirection
@@ -442,16 +442,4 @@ def torques(problem: FlowProblem, residual_form=None) -> dict:
         residual_form = dolfinx.fem.form(problem.residual, jit_options=JIT_OPTIONS)
     each = {name: 2 * math.pi * comm.allreduce(reaction(residual_form, problem, name), op=MPI.SUM)
             for name in problem.indicators}
-    driver = driving_wall(scene)
-    ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
-                     metadata={"quadrature_degree": scene.quadrature_degree})
-    stress = weakform.boundary_torque(problem.omega, problem.viscosity, ds(section.boundaries[driver]))
-    boundary = 2 * math.pi * comm.allreduce(
-        dolfinx.fem.assemble_scalar(dolfinx.fem.form(stress, jit_options=JIT_OPTIONS)), op=MPI.SUM)
-    value = each[driver]
-    difference = abs(boundary - value)
-    return {"torque": {"wall": driver, "reaction": value, "boundary": boundary,
-                       # a rigid rotation has no torque at all: its reaction is exactly 0
-                       "relative_difference": difference / abs(value) if value else difference,
-                       "normalised": value / (2 * math.pi * torque_scale(scene))},  # T / (2 pi mu_s P_bottom R_s^3)
-            "torques": each}
+    return torque_record(section, scene, each, problem.omega, problem.viscosity)

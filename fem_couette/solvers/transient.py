@@ -24,6 +24,7 @@ from fem_couette.analysis import qoi as analysis
 from fem_couette.analysis.quantities import Quantities, text
 from fem_couette.model import forms
 from fem_couette.model.scene import SceneError, drive_scale
+from fem_couette.solvers.boundary import driving_wall, torque_scale
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, Stage
 from fem_couette.solvers.steady import (
     Counts,
@@ -31,10 +32,8 @@ from fem_couette.solvers.steady import (
     Timings,
     build_problem,
     build_section,
-    driving_wall,
     omega_bounds,
     reaction,
-    torque_scale,
     torques,
 )
 
