@@ -69,9 +69,11 @@ class Viscosity:
 
 
 def fluidity_floor_rate(g, floor):
-    """g+ = sqrt(g^2 + g_min^2): the fluidity kept positive and above g_min (a rigid zone's creep, like the
-    local law's regularisation eps: g_min = eps / mu_s gives its rigid viscosity mu_s P / eps)."""
-    return ufl.sqrt(g**2 + floor**2)
+    """g+ = (g + sqrt(g^2 + 4 g_min^2)) / 2: the fluidity kept positive, g_min where g = 0 (a rigid zone's
+    creep, like the local law's regularisation eps: g_min = eps / mu_s gives its rigid viscosity mu_s P / eps),
+    and increasing in g (sqrt(g^2 + g_min^2), even in g, has a zero slope at g = 0, where a P1 undershoot of
+    an exponential tail puts some nodes: Newton stalled there)."""
+    return 0.5 * (g + ufl.sqrt(g**2 + 4 * floor**2))
 
 
 def fluidity_friction(omega, g, r, floor, rate_floor):
