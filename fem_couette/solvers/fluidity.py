@@ -190,8 +190,8 @@ STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut
 # Measured on paper_open (P1): the default graded mesh (3 d along the band) fails from the start; with
 # mesh.band_size = 1 (and the other sizes at 4, 1.5, 0.5 d) the same solve converges.
 RESOLUTION_HINT = ("The non-local model needs cells of about a grain where the fluidity varies (Henann & Kamrin: "
-                   "d/3 to d): refine the mesh, e.g. mesh.band_size = 1, mesh.size = 4, mesh.surface_size = 1.5, "
-                   "mesh.disc_edge_size = 0.5 (in grain diameters)")
+                   "d/3 to d); with larger cells, refine the mesh, e.g. mesh.band_size = 1, mesh.size = 4, "
+                   "mesh.surface_size = 1.5, mesh.disc_edge_size = 0.5 (in grain diameters)")
 
 
 def converge(problem: FluidityProblem, newton: Newton, log=None) -> ContinuationResult:
