@@ -52,6 +52,14 @@ def wall_values(V, section: SectionMesh, velocities: dict[str, float], geometry)
     return values, dofs
 
 
+def wall_indicators(V, section: SectionMesh, scene: Scene) -> dict:
+    """Wall name -> its indicator on V (1 on its dofs, 1/2 at its corners, 0 elsewhere): the test function of
+    its reaction torque (``wall_values`` with that wall at unit velocity and the others at rest)."""
+    velocities = walls(scene)
+    return {name: wall_values(V, section, {k: float(k == name) for k in velocities}, scene.geometry)[0]
+            for name in velocities}
+
+
 def torque_scale(scene: Scene) -> float:
     """mu_s P_bottom R_s^3: the frictional torque scale of the disc, per radian (N m)."""
     m, g = scene.material, scene.geometry

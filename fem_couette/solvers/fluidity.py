@@ -24,7 +24,7 @@ from fem_couette.discretisation.mesh import SectionMesh
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import Fluidity
 from fem_couette.model.scene import Scene, drive_scale, walls
-from fem_couette.solvers.boundary import torque_record, torque_scale, wall_values
+from fem_couette.solvers.boundary import torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 
 
@@ -41,6 +41,7 @@ class FluidityProblem:
     fluidity: dolfinx.fem.Function
     maps: tuple[np.ndarray, np.ndarray]
     bc: object
+    omega_bc: object  # the walls' data on Omega's own space
     indicators: dict
     pressure: object
     model: Fluidity
@@ -97,17 +98,16 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
     w, q = ufl.TestFunctions(W)
 
     velocities = walls(scene)
-    values, _ = wall_values(V, section, velocities, scene.geometry)
+    values, omega_dofs = wall_values(V, section, velocities, scene.geometry)
+    omega_bc = dolfinx.fem.dirichletbc(values, omega_dofs)  # the same data on V alone, for the start's solve
     fdim = mesh.topology.dim - 1
     facets = np.unique(np.concatenate([section.facets(name) for name in velocities]))
     dofs = dolfinx.fem.locate_dofs_topological((W.sub(0), V), fdim, facets)
     bc = dolfinx.fem.dirichletbc(values, dofs, W.sub(0))
     indicators = {}
-    for name in velocities:
-        unit, _ = wall_values(V, section, {k: float(k == name) for k in velocities}, scene.geometry)
-        indicator = dolfinx.fem.Function(W)
-        indicator.x.array[to_omega] = unit.x.array
-        indicators[name] = indicator
+    for name, unit in wall_indicators(V, section, scene).items():
+        indicators[name] = dolfinx.fem.Function(W)
+        indicators[name].x.array[to_omega] = unit.x.array
 
     eps = scene.physics.regularisation_size * drive_scale(scene)
     eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(eps))
@@ -122,7 +122,7 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
                                            weight, dx, r)}
     problem = FluidityProblem(scene, section, W, state, dolfinx.fem.Function(V, name="Omega"),
                               dolfinx.fem.Function(Q, name="fluidity"), (np.asarray(to_omega), np.asarray(to_fluidity)),
-                              bc, indicators, pressure, model, eps, floor, rate_floor, dx, terms)
+                              bc, omega_bc, indicators, pressure, model, eps, floor, rate_floor, dx, terms)
     newton = Newton(problem.residual, state, [bc], atol=s.torque_tolerance * torque_scale(scene),
                     max_iterations=s.max_iterations, petsc_options=s.petsc_options)
     return problem, newton
@@ -162,11 +162,10 @@ def start_from_local(problem: FluidityProblem, omega_local, viscosity_local) -> 
         petsc_options_prefix=f"fem_couette_fluidity_{id(problem)}_", jit_options=JIT_OPTIONS)
     omega, w = ufl.TrialFunction(V), ufl.TestFunction(V)
     eta = problem.pressure / weakform.fluidity_floor_rate(problem.fluidity, problem.floor)
-    values, dofs = wall_values(V, problem.section, walls(scene), scene.geometry)
     momentum_solve = dolfinx.fem.petsc.LinearProblem(
         eta * r**2 * ufl.inner(ufl.grad(omega), ufl.grad(w)) * r * problem.dx,
         dolfinx.fem.Constant(mesh, PETSc.ScalarType(0.0)) * w * problem.dx, u=problem.omega,
-        bcs=[dolfinx.fem.dirichletbc(values, dofs)], petsc_options=options,
+        bcs=[problem.omega_bc], petsc_options=options,
         petsc_options_prefix=f"fem_couette_omega_{id(problem)}_", jit_options=JIT_OPTIONS)
     def mean(expression):
         value = dolfinx.fem.assemble_scalar(dolfinx.fem.form(expression * r * problem.dx, jit_options=JIT_OPTIONS))

@@ -340,7 +340,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
     sqrt(factor); after ``max_cuts`` cuts in a row, ConvergenceError. ``after_stage`` runs after each
     converged stage (e.g. a fixed-point update of the pressure). ``resume``: the first stage's Newton solve
     starts as Newton.solve(resume=True) does. ``label``: how a stage's parameter is named in the log and the
-    error (any decreasing parameter: the regularisation, or the non-local model's kappa).
+    error (any decreasing parameter: here the local and the non-local model's regularisations).
     """
     result = ContinuationResult() if result is None else result
     first = len(result.stages)  # stages of earlier tries (a start at the target) are not this continuation's

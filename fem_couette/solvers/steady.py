@@ -17,7 +17,7 @@ from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
 from fem_couette.model.scene import Scene, drive_scale, replace, scale_mesh_sizes, walls
 from fem_couette.solvers import fluidity
-from fem_couette.solvers.boundary import torque_record, torque_scale, wall_values
+from fem_couette.solvers.boundary import torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 from fem_couette.solvers.primal_dual import DualDirection
@@ -157,8 +157,7 @@ def build_problem(scene: Scene, section: SectionMesh) -> FlowProblem:
     g_bc, bc_dofs = wall_values(V, section, velocities, g)
     full = dolfinx.fem.Function(V)
     full.x.array[:] = g_bc.x.array
-    indicators = {name: wall_values(V, section, {k: float(k == name) for k in velocities}, g)[0]
-                  for name in velocities}
+    indicators = wall_indicators(V, section, scene)
     bc = dolfinx.fem.dirichletbc(g_bc, bc_dofs)
 
     pressure = weakform.hydrostatic_pressure(mesh, m.volume_fraction, m.grain_density, dr.gravity,
@@ -184,6 +183,22 @@ def dual_direction(problem: FlowProblem):
     if kind == "primal" or (kind == "auto" and scene.physics.regularisation != "sqrt"):
         return None
     return DualDirection(problem.omega, scene.material.mu_s, problem.pressure, problem.eps, scene.quadrature_degree)
+
+
+def _account(timings: Timings, counts: Counts, events0: dict, result: ContinuationResult, t_start: float,
+             comm) -> None:
+    """Fill in what a solve took: PETSc's event times since ``events0`` (assembly, LU, substitutions), the
+    factorisations and Newton iterations, the total since ``t_start``; every time the max over ranks."""
+    events = {key: value - events0[key] for key, value in _event_times().items()}
+    numeric_time = events.pop("_numeric_time")
+    counts.numeric_factorisations = comm.allreduce(events.pop("_numeric_factorisations"), op=MPI.MAX)
+    counts.newton_iterations = result.iterations
+    for key, value in events.items():
+        setattr(timings, key, value)
+    timings.one_factorisation = numeric_time / max(counts.numeric_factorisations, 1)
+    timings.total = time.perf_counter() - t_start
+    for key in vars(timings):
+        setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
 
 
 def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Function | None = None,
@@ -220,16 +235,7 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     qoi = measure(problem, newton)
     timings.analysis = time.perf_counter() - t0
 
-    events = {key: value - events0[key] for key, value in _event_times().items()}
-    numeric_time = events.pop("_numeric_time")
-    counts.numeric_factorisations = comm.allreduce(events.pop("_numeric_factorisations"), op=MPI.MAX)
-    counts.newton_iterations = result.iterations
-    for key, value in events.items():
-        setattr(timings, key, value)
-    timings.one_factorisation = numeric_time / max(counts.numeric_factorisations, 1)
-    timings.total = time.perf_counter() - t_start
-    for key in vars(timings):
-        setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
+    _account(timings, counts, events0, result, t_start, comm)
     band_guide = None if guide is None else {
         "dofs": guide.dofs, "newton_iterations": guide.continuation.iterations, "wall_s": guide.timings.total}
     return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity, result, qoi, timings,
@@ -238,14 +244,15 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
 
 def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, section=None) -> Solution:
     """The non-local fluidity model's steady state (solvers.fluidity): the local mu(I) solve on the same mesh
-    (its time is the setup's), then the mixed (Omega, g) Newton from it, down the kappa continuation."""
+    (its time is the setup's), then the mixed (Omega, g) Newton from it, down the continuation in eps."""
     t_start = time.perf_counter()
+    local_scene = replace(scene, **{"material.rheology": "local"})
     if section is None:
-        section, _ = build_section(replace(scene, **{"material.rheology": "local"}), comm, log)
+        section, _ = build_section(local_scene, comm, log)
     timings, counts = Timings(), Counts()
     timings.mesh = time.perf_counter() - t_start
     t0 = time.perf_counter()
-    local = solve(replace(scene, **{"material.rheology": "local"}), comm, log, initial, section)
+    local = solve(local_scene, comm, log, initial, section)
     problem, newton = fluidity.build(scene, section, local.pressure)
     fluidity.start_from_local(problem, local.omega, local.viscosity)
     timings.setup = time.perf_counter() - t0
@@ -260,15 +267,7 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     qoi["fluidity"] = fluidity.fluidity_range(problem)
     qoi["local"] = {"newton_iterations": local.continuation.iterations, "wall_s": local.timings.total}
     timings.analysis = time.perf_counter() - t0
-    events = {key: value - events0[key] for key, value in _event_times().items()}
-    events.pop("_numeric_time")
-    counts.numeric_factorisations = comm.allreduce(events.pop("_numeric_factorisations"), op=MPI.MAX)
-    counts.newton_iterations = result.iterations
-    for key, value in events.items():
-        setattr(timings, key, value)
-    timings.total = time.perf_counter() - t_start
-    for key in vars(timings):
-        setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
+    _account(timings, counts, events0, result, t_start, comm)
     return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity(), result, qoi, timings,
                     counts, None, fluidity.fields(problem))
 
