@@ -331,7 +331,8 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
                  after_stage: Callable[[Stage], None] | None = None,
                  log: Callable[[str], None] | None = None,
                  result: ContinuationResult | None = None, resume: bool = False,
-                 label: str = "regularisation {:.3e} 1/s") -> ContinuationResult:
+                 label: str = "regularisation {:.3e} 1/s", recover_iterations: int = 0,
+                 predictor: bool = False) -> ContinuationResult:
     """Solve for eps = start, ..., target with automatic step control.
 
     Each stage divides eps by 1/factor. Easy stage (<= easy_iterations): factor <- factor^2, fairly easy
@@ -341,14 +342,25 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
     converged stage (e.g. a fixed-point update of the pressure). ``resume``: the first stage's Newton solve
     starts as Newton.solve(resume=True) does. ``label``: how a stage's parameter is named in the log and the
     error (any decreasing parameter: here the local and the non-local model's regularisations).
+    ``recover_iterations``: a stage that needed at most this many iterations lets a cut step grow back,
+    factor <- factor^1.5, never beyond the first ``factor`` (0: a cut step stays cut). ``predictor``: each
+    stage starts from the secant extrapolation in log(eps) of the last two converged fields,
+    u_1 + (u_1 - u_0) log(eps / eps_1) / log(eps_1 / eps_0), instead of u_1 (the step's first residual is then
+    second order in the step, not first).
     """
     result = ContinuationResult() if result is None else result
     first = len(result.stages)  # stages of earlier tries (a start at the target) are not this continuation's
     u = newton.u
     last_good = u.x.array.copy()
+    before = None  # the converged field before last_good, and its eps (for the predictor)
+    nominal = factor
     current, previous, cuts = start, None, 0
     while True:
         eps.value = current
+        if predictor and before is not None:
+            slope = math.log(current / previous) / math.log(previous / before[1])
+            u.x.array[:] = last_good + slope * (last_good - before[0])
+            u.x.scatter_forward()  # both fields carry the same wall data: so does the extrapolation
         stage = newton.solve(current, resume=resume and previous is None and cuts == 0)
         result.stages.append(stage)
         if log:
@@ -357,13 +369,19 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
             cuts = 0
             if after_stage:
                 after_stage(stage)
+            if predictor and previous is not None:
+                before = (last_good.copy(), previous)
             last_good[:] = u.x.array
             if current <= target:
                 return result
-            if stage.iterations <= easy_iterations:
+            if previous is None and stage.iterations == 0:
+                pass  # the start was already converged: nothing measured about the step yet
+            elif stage.iterations <= easy_iterations:
                 factor = max(factor**2, 1e-4)
             elif stage.iterations <= 2 * easy_iterations:
                 factor = max(factor**1.5, 1e-4)
+            elif stage.iterations <= recover_iterations:
+                factor = max(factor**1.5, min(factor, nominal))
             previous, current = current, max(target, current * factor)
             continue
         u.x.array[:] = last_good
