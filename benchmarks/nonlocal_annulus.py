@@ -23,7 +23,7 @@ import fem_couette
 from fem_couette.analysis.annular import nonlocal_annulus
 from fem_couette.analysis.fits import power_law
 from fem_couette.discretisation.sampling import evaluate
-from fem_couette.model.rheology import local_slope
+from fem_couette.model.rheology import Fluidity, local_slope
 from fem_couette.model.scene import replace
 from fem_couette.output.files import write_json
 
@@ -37,7 +37,7 @@ def reference(scene):
     m, g = scene.material, scene.geometry
     return nonlocal_annulus(g.inner_radius, g.outer_radius, g.fill_height, scene.physics.surface_pressure,
                             m.grain_diameter, m.grain_density, m.mu_s, local_slope(m), m.nonlocal_amplitude,
-                            scene.drive.inner_wall_angular_velocity, smoothing=scene.physics.fluidity_smoothing)
+                            scene.drive.inner_wall_angular_velocity, smoothing=Fluidity.from_scene(scene).smoothing)
 
 
 def timed(scene):

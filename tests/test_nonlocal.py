@@ -21,7 +21,7 @@ from scipy.optimize import brentq
 import fem_couette
 from fem_couette.analysis.annular import nonlocal_annulus
 from fem_couette.discretisation.sampling import evaluate
-from fem_couette.model.rheology import local_slope
+from fem_couette.model.rheology import Fluidity, local_slope
 from fem_couette.model.scene import SceneError, replace
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,7 +35,7 @@ def reference(scene=SCENE, **changes):
     args = dict(inner_radius=g.inner_radius, outer_radius=g.outer_radius, height=g.fill_height,
                 pressure=scene.physics.surface_pressure, grain_diameter=m.grain_diameter,
                 grain_density=m.grain_density, mu_s=m.mu_s, b=local_slope(m), amplitude=m.nonlocal_amplitude,
-                wall_rate=scene.drive.inner_wall_angular_velocity, smoothing=scene.physics.fluidity_smoothing)
+                wall_rate=scene.drive.inner_wall_angular_velocity, smoothing=Fluidity.from_scene(scene).smoothing)
     return nonlocal_annulus(**(args | changes))
 
 
@@ -186,3 +186,28 @@ def test_the_spin_up_refuses_the_nonlocal_model():
 
     with pytest.raises(SceneError, match="spin-up"):
         spinup(replace(SCENE, **{"mesh.cells": [10, 2]}))
+
+
+def test_sweep_and_converge_take_the_nonlocal_model(tmp_path):
+    """sweep and converge with --set material.rheology=nonlocal: exit 0, every case converged, and the
+    torque of the converge study's levels approaching the 1D reference's."""
+    common = ["--set", 'material.rheology="nonlocal"', "--quiet"]
+    wall = SCENE.drive.inner_wall_angular_velocity
+    done = subprocess.run([sys.executable, "-m", "fem_couette", "sweep", str(ANNULAR), *common, "--set",
+                           "mesh.cells=[50, 2]", "--vary", f"drive.inner_wall_angular_velocity={wall},{2 * wall}",
+                           "--out", str(tmp_path / "sweep")], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr
+    rows = json.loads((tmp_path / "sweep" / "sweep.json").read_text())["rows"]
+    assert len(rows) == 2 and all(r["converged"] for r in rows)
+    # rate independent: twice the drive, nearly the same torque (the local law's would grow with the rate)
+    assert math.isclose(rows[0]["torque"], rows[1]["torque"], rel_tol=0.02)
+    done = subprocess.run([sys.executable, "-m", "fem_couette", "converge", str(ANNULAR), *common, "--set",
+                           "mesh.cells=[25, 2]", "--degrees", "2", "--levels", "3", "--out", str(tmp_path / "conv")],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    study = json.loads((tmp_path / "conv" / "convergence.json").read_text())
+    torques = [r["torque"] for r in study["rows"] if r["method"] != "adaptive"]
+    flow = reference(amplitude=SCENE.material.nonlocal_amplitude, smoothing=Fluidity.from_scene(SCENE).smoothing)
+    errors = [abs(t / flow.torque - 1) for t in torques]
+    assert errors[-1] < errors[0] and errors[-1] < 1e-3, errors

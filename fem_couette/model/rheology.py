@@ -6,6 +6,7 @@ Every function is written with arithmetic only, so it takes UFL expressions and 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -85,10 +86,17 @@ class Fluidity:
 
     @classmethod
     def from_scene(cls, scene) -> Fluidity:
-        """The model of a scene's [material] (b = (mu_2 - mu_s) / I_0 where material.b = 0) and its smoothing."""
+        """The model of a scene's [material] (b = (mu_2 - mu_s) / I_0 where material.b = 0) and its smoothing
+        delta = physics.fluidity_smoothing x b I_drive, I_drive = Omega_0 d / sqrt(P_bottom / rho_s).
+
+        Why relative: in a slow flow mu - mu_s ~ b I is tiny where grains flow (1.5e-5 at 0.0016 rad/s in Jop's
+        cell), so a fixed delta would smooth away the very excess that drives the flow, the more so the slower
+        the drive, and fake a rate dependence. Measured (paper/NONLOCAL.md, section 1): the band converges
+        once delta is below about 2 b I_drive."""
         m = scene.material
-        return cls(m.mu_s, local_slope(m), m.nonlocal_amplitude, m.grain_diameter, m.grain_density,
-                   scene.physics.fluidity_smoothing)
+        b = local_slope(m)
+        return cls(m.mu_s, b, m.nonlocal_amplitude, m.grain_diameter, m.grain_density,
+                   scene.physics.fluidity_smoothing * b * drive_inertial_number(scene))
 
     def distance(self, mu):
         """|mu - mu_s|, smoothed: sqrt((mu - mu_s)^2 + delta^2)."""
@@ -108,6 +116,17 @@ class Fluidity:
     def length_squared(self):
         """(A d)^2: xi^2 |mu - mu_s|."""
         return (self.amplitude * self.grain_diameter) ** 2
+
+
+def drive_inertial_number(scene) -> float:
+    """I_drive = Omega_0 d / sqrt(P_bottom / rho_s): the inertial number of a shear rate Omega_0 (the fastest
+    wall's) under the bottom's pressure P_bottom = phi rho_s g H + p_surface."""
+    from fem_couette.model.scene import drive_scale  # scene.py imports this module
+
+    m = scene.material
+    pressure = m.volume_fraction * m.grain_density * scene.drive.gravity * scene.geometry.fill_height \
+        + scene.physics.surface_pressure
+    return drive_scale(scene) * m.grain_diameter / math.sqrt(pressure / m.grain_density)
 
 
 def local_slope(material) -> float:

@@ -130,8 +130,10 @@ class Physics:
     regularisation_size: float = key(1e-4, "Omega_0", "eps at the end of the continuation", POSITIVE)
     surface_pressure: float = key(0.0, "Pa", "a surcharge on the free surface; 0 is the paper's stress-free surface",
                                   NON_NEGATIVE)
-    fluidity_smoothing: float = key(1e-3, "1", "delta: the non-local model's |mu - mu_s| and (mu - mu_s)^+ are "
-                                    "smoothed over mu - mu_s ~ delta (they are only continuous at mu_s)", POSITIVE)
+    fluidity_smoothing: float = key(0.5, "b I_drive", "delta: the non-local model's |mu - mu_s| and (mu - mu_s)^+ "
+                                    "are smoothed over mu - mu_s ~ delta (they are only continuous at mu_s); relative "
+                                    "to b I_drive, the excess over mu_s of the drive's inertial number I_drive = "
+                                    "Omega_0 d / sqrt(P_bottom / rho_s)", POSITIVE)
 
 
 MESH_KINDS = ("graded", "uniform")

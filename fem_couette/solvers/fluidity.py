@@ -13,6 +13,7 @@ units, so that both models' plugs creep alike, and a large floor makes the first
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -22,8 +23,8 @@ import numpy as np
 from fem_couette._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
 from fem_couette.discretisation.mesh import SectionMesh
 from fem_couette.model import forms as weakform
-from fem_couette.model.rheology import Fluidity
-from fem_couette.model.scene import Scene, drive_scale, walls
+from fem_couette.model.rheology import Fluidity, drive_inertial_number
+from fem_couette.model.scene import Scene, drive_scale, replace, walls
 from fem_couette.solvers.boundary import torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 
@@ -46,6 +47,7 @@ class FluidityProblem:
     pressure: object
     model: Fluidity
     eps: dolfinx.fem.Constant
+    smoothing_target: float  # delta (model.smoothing is the Constant the continuation moves)
     floor: object
     rate_floor: object
     dx: object
@@ -113,6 +115,9 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
     eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(eps))
     floor, rate_floor = eps / m.mu_s, 1e-3 * eps
     model = Fluidity.from_scene(scene)
+    smoothing_target = model.smoothing
+    # a Constant, so that the continuation can start from a wider smoothing (converge)
+    model = dataclasses.replace(model, smoothing=dolfinx.fem.Constant(mesh, PETSc.ScalarType(smoothing_target)))
     # Pa s: the rows of "fluidity" are then torques, like those of "momentum"
     weight = dolfinx.fem.Constant(mesh, PETSc.ScalarType(pressure_reference(scene) * m.mu_s / drive_scale(scene)))
     dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": scene.quadrature_degree})
@@ -122,7 +127,7 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
                                            weight, dx, r)}
     problem = FluidityProblem(scene, section, W, state, dolfinx.fem.Function(V, name="Omega"),
                               dolfinx.fem.Function(Q, name="fluidity"), (np.asarray(to_omega), np.asarray(to_fluidity)),
-                              bc, omega_bc, indicators, pressure, model, eps, floor, rate_floor, dx, terms)
+                              bc, omega_bc, indicators, pressure, model, eps, smoothing_target, floor, rate_floor, dx, terms)
     newton = Newton(problem.residual, state, [bc], atol=s.torque_tolerance * torque_scale(scene),
                     max_iterations=s.max_iterations, petsc_options=s.petsc_options)
     return problem, newton
@@ -183,6 +188,9 @@ def start_from_local(problem: FluidityProblem, omega_local, viscosity_local) -> 
 
 
 NONLOCAL_FACTOR = 0.5  # eps ratio per stage, never accelerated: squared steps failed after nearly every easy stage
+PREDICTOR = True  # secant predictor in every continuation (benchmarks/nonlocal_study.py measures without)
+SMOOTHING_START = 100.0  # delta of the eps continuation, in b I_drive (physics.fluidity_smoothing's unit)
+RECOVER_ITERATIONS = 6  # a stage this easy lets a cut step grow back (at 10: more failed stages, 376 against 301)
 STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut (a failure cost 30 before)
 
 
@@ -194,13 +202,19 @@ RESOLUTION_HINT = ("The non-local model needs cells of about a grain where the f
 
 
 def converge(problem: FluidityProblem, newton: Newton, log=None) -> ContinuationResult:
-    """The continuation in the regularisation eps (the plugs' fluidity floor eps / mu_s), from
-    solver.regularisation_start to physics.regularisation_size (times the drive), as for the local law: with a
-    large floor the plugs are a viscous fluid and mu = |gamma_dot| / g+ is well conditioned everywhere."""
+    """Two continuations from the start: in the regularisation eps (the plugs' fluidity floor eps / mu_s),
+    from solver.regularisation_start to physics.regularisation_size (times the drive), as for the local law,
+    with the smoothing delta held at SMOOTHING_START b I_drive; then in delta, down to its target, at the
+    target eps. With a large floor the plugs are a viscous fluid and mu = |gamma_dot| / g+ is well
+    conditioned everywhere; with a wide smoothing Newton does not meet the kinks of |mu - mu_s| and
+    (mu - mu_s)^+ (measured: paper/NONLOCAL.md, section 6)."""
     scene = problem.scene
     s, scale = scene.solver, drive_scale(scene)
     result = ContinuationResult()
     start, target = s.regularisation_start * scale, scene.physics.regularisation_size * scale
+    smoothing = problem.model.smoothing
+    wide = SMOOTHING_START * problem.smoothing_target / scene.physics.fluidity_smoothing
+    smoothing.value = max(wide, problem.smoothing_target)
     problem.eps.value = start
     with newton.iteration_budget(2 * s.max_iterations):  # from the linear start: the longest stage
         stage = newton.solve(start)
@@ -210,17 +224,78 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
     if not stage.converged:
         raise ConvergenceError(f"the non-local model did not converge from its start (regularisation {start:.3e} "
                                f"1/s): {stage.reason} after {stage.iterations} Newton iterations. {RESOLUTION_HINT}")
-    if start > target:
-        try:
-            with newton.iteration_budget(STAGE_BUDGET):
-                # from the converged start (a stage of 0 iterations), so that the first step can be cut too
-                continuation(newton, problem.eps, start, target, factor=NONLOCAL_FACTOR,
-                             easy_iterations=0, max_cuts=s.max_cuts, log=log, result=result,
-                             label="non-local, regularisation {:.3e} 1/s")
-        except ConvergenceError as err:
-            raise ConvergenceError(f"{str(err).split('. Try')[0]}. {RESOLUTION_HINT}") from None
+    schedule = dict(factor=NONLOCAL_FACTOR, easy_iterations=0, max_cuts=s.max_cuts, log=log, result=result,
+                    recover_iterations=RECOVER_ITERATIONS, predictor=PREDICTOR)
+    try:
+        with newton.iteration_budget(STAGE_BUDGET):
+            # each from a converged field (a stage of 0 iterations), so that its first step can be cut too
+            if start > target:
+                continuation(newton, problem.eps, start, target, label="non-local, regularisation {:.3e} 1/s",
+                             **schedule)
+            if float(smoothing.value) > problem.smoothing_target:
+                continuation(newton, smoothing, float(smoothing.value), problem.smoothing_target,
+                             label="non-local, smoothing {:.3e}", **schedule)
+    except ConvergenceError as err:
+        raise ConvergenceError(f"{str(err).split('. Try')[0]}. {RESOLUTION_HINT}") from None
     problem.split()
     return result
+
+
+DRIVE_KEYS = ("disc_angular_velocity", "ring_angular_velocity", "wall_angular_velocity",
+              "inner_wall_angular_velocity")
+START_INERTIAL_NUMBER = 1e-4  # I_drive below which the continuation starts from a faster drive (see faster_drive)
+RATE_STEP = 10.0  # the largest drive ratio between two stages of the rate continuation
+
+
+def faster_drive(scene: Scene) -> Scene | None:
+    """The scene with every wall's angular velocity scaled up so that I_drive = START_INERTIAL_NUMBER, or None
+    where I_drive is already at least that.
+
+    Why: the start (``start_from_local``) is the local law's flow, whose band narrows as the drive slows
+    (W ~ Omega_0^0.31) while the non-local band does not; below I_drive ~ 1e-4 (Jop's cell at 0.016 rad/s
+    and slower) Newton does not converge from it. The non-local flow is nearly rate independent, so the
+    faster drive's solution, scaled, is a good start for the slow one (``slow_down``)."""
+    current = drive_inertial_number(scene)
+    if current >= START_INERTIAL_NUMBER:
+        return None
+    factor = START_INERTIAL_NUMBER / current
+    return replace(scene, **{f"drive.{k}": getattr(scene.drive, k) * factor for k in DRIVE_KEYS})
+
+
+def slow_down(source: FluidityProblem, scene: Scene, section: SectionMesh, pressure, result: ContinuationResult,
+              log=None) -> tuple[FluidityProblem, Newton]:
+    """Continuation in the drive: from ``source``'s converged flow to ``scene`` (the same cell, every wall
+    slower by one factor), in stages of at most RATE_STEP. Each stage starts from the last converged state
+    times the drive ratio (Omega and g both scale with the drive in a rate-independent flow) and solves at
+    the target regularisation and smoothing; a stage that fails is retried with the ratio's square root, at
+    most solver.max_cuts times in a row."""
+    target_rate, rate = drive_scale(scene), drive_scale(source.scene)
+    state, problem, newton = source.state.x.array.copy(), source, None
+    cuts, step = 0, 1.0
+    while rate > target_rate * (1 + 1e-12):
+        step = max(target_rate / rate, 1 / RATE_STEP) if cuts == 0 else step ** 0.5
+        stage_scene = scene if step * rate <= target_rate * (1 + 1e-12) else replace(
+            scene, **{f"drive.{k}": getattr(scene.drive, k) * (step * rate / target_rate) for k in DRIVE_KEYS})
+        problem, newton = build(stage_scene, section, pressure)
+        problem.eps.value = stage_scene.physics.regularisation_size * drive_scale(stage_scene)
+        problem.state.x.array[:] = state * step
+        problem.state.x.scatter_forward()
+        with newton.iteration_budget(2 * scene.solver.max_iterations):
+            stage = newton.solve(float(problem.eps.value))
+        result.stages.append(stage)
+        if log:
+            log(f"non-local, drive {drive_scale(stage_scene):.3e} rad/s: {stage.reason} in {stage.iterations} "
+                f"Newton iterations")
+        if stage.converged:
+            state, rate, cuts = problem.state.x.array.copy(), drive_scale(stage_scene), 0
+            continue
+        cuts += 1
+        if cuts > scene.solver.max_cuts:
+            raise ConvergenceError(f"the non-local model's continuation in the drive failed at "
+                                   f"{drive_scale(stage_scene):.3e} rad/s: {stage.reason} after {stage.iterations} "
+                                   f"Newton iterations, {cuts - 1} step cuts. {RESOLUTION_HINT}")
+    problem.split()
+    return problem, newton
 
 
 def torques(problem: FluidityProblem, residual_form) -> dict:

@@ -253,13 +253,19 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     timings.mesh = time.perf_counter() - t_start
     t0 = time.perf_counter()
     local = solve(local_scene, comm, log, initial, section)
-    problem, newton = fluidity.build(scene, section, local.pressure)
-    fluidity.start_from_local(problem, local.omega, local.viscosity)
+    faster = fluidity.faster_drive(scene)  # a slow drive starts from a faster one's flow
+    start_scene = scene if faster is None else faster
+    start_local = local if faster is None else solve(replace(faster, **{"material.rheology": "local"}), comm, log,
+                                                      None, section)
+    problem, newton = fluidity.build(start_scene, section, local.pressure)
+    fluidity.start_from_local(problem, start_local.omega, start_local.viscosity)
     timings.setup = time.perf_counter() - t0
     t0 = time.perf_counter()
     PETSc.Log.begin()
     events0 = _event_times()
     result = fluidity.converge(problem, newton, log)
+    if faster is not None:
+        problem, newton = fluidity.slow_down(problem, scene, section, local.pressure, result, log)
     timings.solve = time.perf_counter() - t0
     t0 = time.perf_counter()
     qoi = analysis.quantities(problem.omega, scene)
