@@ -211,3 +211,50 @@ def test_sweep_and_converge_take_the_nonlocal_model(tmp_path):
     flow = reference(amplitude=SCENE.material.nonlocal_amplitude, smoothing=Fluidity.from_scene(SCENE).smoothing)
     errors = [abs(t / flow.torque - 1) for t in torques]
     assert errors[-1] < errors[0] and errors[-1] < 1e-3, errors
+
+
+def test_a_slow_or_fast_drive_starts_from_the_reference_drive():
+    """reference_drive: every wall scaled by one factor to I_drive = START_INERTIAL_NUMBER, for a drive below it
+    or above FAST_FACTOR times it; none between."""
+    from fem_couette.model.rheology import drive_inertial_number
+    from fem_couette.solvers import fluidity
+
+    slow = replace(SCENE, **{"drive.inner_wall_angular_velocity": 1e-3 * SCENE.drive.inner_wall_angular_velocity})
+    reference = fluidity.reference_drive(slow)
+    assert math.isclose(drive_inertial_number(reference), fluidity.START_INERTIAL_NUMBER, rel_tol=1e-12)
+    assert reference.drive.wall_angular_velocity == 0.0 and reference.geometry == slow.geometry
+    assert fluidity.reference_drive(reference) is None
+    fast = replace(reference, **{"drive.inner_wall_angular_velocity": 20 * reference.drive.inner_wall_angular_velocity})
+    assert math.isclose(drive_inertial_number(fluidity.reference_drive(fast)), fluidity.START_INERTIAL_NUMBER,
+                        rel_tol=1e-12)
+
+
+def test_warm_start_from_a_nonlocal_solution():
+    """solve(scene, initial=a non-local Solution) of a finer mesh and a faster drive: one Newton stage at the
+    target regularisation, and the same flow as the solve from rest on that mesh (to the solves' algebraic
+    accuracy: measured, the cold solve's walls balance to 3e-6 of the torque, the warm one's to 2e-7)."""
+    coarse = fem_couette.solve(replace(SCENE, **{"mesh.cells": [50, 2]}))
+    target = replace(SCENE, **{"mesh.cells": [100, 2],
+                               "drive.inner_wall_angular_velocity": 2 * SCENE.drive.inner_wall_angular_velocity})
+    warm = fem_couette.solve(target, initial=coarse)
+    cold = fem_couette.solve(target)
+    assert len(warm.continuation.stages) == 1 and warm.continuation.iterations < cold.continuation.iterations / 3
+    # to the algebraic accuracy of the two solves: each one's imbalance between the inner and the outer wall
+    imbalance = max(abs(s.quantities.torque_inner_wall + s.quantities.torque_wall) for s in (warm, cold))
+    assert abs(warm.quantities.torque - cold.quantities.torque) <= 2 * imbalance
+    points = np.column_stack([np.linspace(SCENE.geometry.inner_radius, SCENE.geometry.outer_radius, 50),
+                              np.full(50, SCENE.geometry.fill_height / 2)])
+    relative = imbalance / abs(cold.quantities.torque)
+    assert np.allclose(evaluate(warm.omega, points), evaluate(cold.omega, points), rtol=0,
+                       atol=10 * relative * target.drive.inner_wall_angular_velocity)
+
+
+def test_a_failed_solve_names_what_to_try():
+    """fluidity.hint: a finer mesh where the cells along the band are coarser than about a grain (the default
+    graded mesh, 3 d), else a warm start (the continuation's path turned back on a fine mesh)."""
+    from fem_couette.solvers import fluidity
+
+    jop = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {"physics.centripetal_pressure": False,
+                                                                         "material.rheology": "nonlocal"})
+    assert "mesh.band_size = 1" in fluidity.hint(jop)
+    assert "warm start" in fluidity.hint(replace(jop, **{"mesh.band_size": 1.0}))

@@ -199,6 +199,19 @@ STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut
 RESOLUTION_HINT = ("The non-local model needs cells of about a grain where the fluidity varies (Henann & Kamrin: "
                    "d/3 to d); with larger cells, refine the mesh, e.g. mesh.band_size = 1, mesh.size = 4, "
                    "mesh.surface_size = 1.5, mesh.disc_edge_size = 0.5 (in grain diameters)")
+# Measured in paper/NONLOCAL.md on cells of a grain: the continuation's path can turn back (a stage that
+# converges only for ever smaller steps), in the closed regime of Jop's cell (H/R_s >= 0.84) and at A = 0.1
+FOLD_HINT = ("The continuation's path turned back or stalled on cells of a grain or finer: known in the closed "
+             "regime (Jop's cell, H/R_s >= 0.84), at A = 0.1 and on cells of d/2 from rest (paper/NONLOCAL.md); "
+             "try a warm start from a neighbouring solution (fem_couette.solve(scene, initial=solution), which a "
+             "sweep does for you)")
+
+
+def hint(scene: Scene) -> str:
+    """What to try after a failed non-local solve: a finer mesh where the cells along the band are coarser
+    than about a grain, else a warm start."""
+    coarse = scene.mesh.kind == "graded" and not scene.mesh.file and scene.mesh.band_size > 1.5
+    return RESOLUTION_HINT if coarse else FOLD_HINT
 
 
 def converge(problem: FluidityProblem, newton: Newton, log=None) -> ContinuationResult:
@@ -223,58 +236,87 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
         log(f"non-local, regularisation {start:.3e} 1/s: {stage.reason} in {stage.iterations} Newton iterations")
     if not stage.converged:
         raise ConvergenceError(f"the non-local model did not converge from its start (regularisation {start:.3e} "
-                               f"1/s): {stage.reason} after {stage.iterations} Newton iterations. {RESOLUTION_HINT}")
+                               f"1/s): {stage.reason} after {stage.iterations} Newton iterations. {hint(scene)}")
     schedule = dict(factor=NONLOCAL_FACTOR, easy_iterations=0, max_cuts=s.max_cuts, log=log, result=result,
                     recover_iterations=RECOVER_ITERATIONS, predictor=PREDICTOR)
     try:
         with newton.iteration_budget(STAGE_BUDGET):
             # each from a converged field (a stage of 0 iterations), so that its first step can be cut too
-            if start > target:
-                continuation(newton, problem.eps, start, target, label="non-local, regularisation {:.3e} 1/s",
-                             **schedule)
-            if float(smoothing.value) > problem.smoothing_target:
-                continuation(newton, smoothing, float(smoothing.value), problem.smoothing_target,
-                             label="non-local, smoothing {:.3e}", **schedule)
+            # eps first: measured on Jop's cell (H/R_s = 0.5, 0.16 rad/s), delta first took 1016 Newton
+            # iterations against 302, to the same flow
+            for parameter, first, last, label in (
+                    (problem.eps, start, target, "non-local, regularisation {:.3e} 1/s"),
+                    (smoothing, float(smoothing.value), problem.smoothing_target, "non-local, smoothing {:.3e}")):
+                if first > last:
+                    continuation(newton, parameter, first, last, label=label, **schedule)
     except ConvergenceError as err:
-        raise ConvergenceError(f"{str(err).split('. Try')[0]}. {RESOLUTION_HINT}") from None
+        raise ConvergenceError(f"{str(err).split('. Try')[0]}. {hint(scene)}") from None
     problem.split()
     return result
 
 
+def warm_start(problem: FluidityProblem, newton: Newton, source, result: ContinuationResult, log=None) -> bool:
+    """Newton at the target eps and delta from ``source`` (a converged non-local Solution of a neighbouring
+    scene or of a coarser mesh: any section that stretches onto this one, discretisation.transfer), Omega and g
+    both scaled by the ratio of the drives. Whether it converged; if not, the state is left for a fresh start."""
+    from fem_couette.discretisation.transfer import transfer
+
+    scene = problem.scene
+    ratio = drive_scale(scene) / drive_scale(source.scene)
+    transfer(source.omega, problem.omega)
+    transfer(source.fields["fluidity"], problem.fluidity)
+    problem.state.x.array[problem.maps[0]] = ratio * problem.omega.x.array
+    problem.state.x.array[problem.maps[1]] = ratio * problem.fluidity.x.array
+    problem.state.x.scatter_forward()
+    problem.bc.set(problem.state.x.array)
+    problem.eps.value = scene.physics.regularisation_size * drive_scale(scene)
+    with newton.iteration_budget(2 * scene.solver.max_iterations):
+        stage = newton.solve(float(problem.eps.value))
+    result.stages.append(stage)
+    if log:
+        log(f"non-local warm start: {stage.reason} in {stage.iterations} Newton iterations")
+    if stage.converged:
+        problem.split()
+    return stage.converged
+
+
 DRIVE_KEYS = ("disc_angular_velocity", "ring_angular_velocity", "wall_angular_velocity",
               "inner_wall_angular_velocity")
-START_INERTIAL_NUMBER = 1e-4  # I_drive below which the continuation starts from a faster drive (see faster_drive)
-RATE_STEP = 10.0  # the largest drive ratio between two stages of the rate continuation
+START_INERTIAL_NUMBER = 1e-4  # I_drive of the reference drive that a slow or fast one starts from
+FAST_FACTOR = 10.0  # a drive above FAST_FACTOR x the reference's starts from the reference too
+RATE_STEP = 10.0  # the largest drive ratio between two stages of the continuation in the drive
 
 
-def faster_drive(scene: Scene) -> Scene | None:
-    """The scene with every wall's angular velocity scaled up so that I_drive = START_INERTIAL_NUMBER, or None
-    where I_drive is already at least that.
+def reference_drive(scene: Scene) -> Scene | None:
+    """The scene with every wall's angular velocity scaled by one factor to I_drive = START_INERTIAL_NUMBER,
+    or None where I_drive is between that and FAST_FACTOR times it (the solve then starts at its own drive).
 
-    Why: the start (``start_from_local``) is the local law's flow, whose band narrows as the drive slows
-    (W ~ Omega_0^0.31) while the non-local band does not; below I_drive ~ 1e-4 (Jop's cell at 0.016 rad/s
-    and slower) Newton does not converge from it. The non-local flow is nearly rate independent, so the
-    faster drive's solution, scaled, is a good start for the slow one (``slow_down``)."""
+    Why: the start (``start_from_local``) is the local law's flow. Its band narrows as the drive slows
+    (W ~ Omega_0^0.31) while the non-local band does not: below I_drive ~ 1e-4 (Jop's cell at 0.016 rad/s and
+    slower) Newton did not converge from it. In a fast drive the local law's regime can differ from the
+    non-local one's (Jop's cell at 3.2 rad/s and H/R_s = 0.9 failed from it). The non-local flow changes
+    little with the drive, so the reference drive's solution, scaled, is a good start (``change_drive``)."""
     current = drive_inertial_number(scene)
-    if current >= START_INERTIAL_NUMBER:
+    if START_INERTIAL_NUMBER <= current <= FAST_FACTOR * START_INERTIAL_NUMBER:
         return None
     factor = START_INERTIAL_NUMBER / current
     return replace(scene, **{f"drive.{k}": getattr(scene.drive, k) * factor for k in DRIVE_KEYS})
 
 
-def slow_down(source: FluidityProblem, scene: Scene, section: SectionMesh, pressure, result: ContinuationResult,
-              log=None) -> tuple[FluidityProblem, Newton]:
+def change_drive(source: FluidityProblem, scene: Scene, section: SectionMesh, pressure, result: ContinuationResult,
+                 log=None) -> tuple[FluidityProblem, Newton]:
     """Continuation in the drive: from ``source``'s converged flow to ``scene`` (the same cell, every wall
-    slower by one factor), in stages of at most RATE_STEP. Each stage starts from the last converged state
-    times the drive ratio (Omega and g both scale with the drive in a rate-independent flow) and solves at
-    the target regularisation and smoothing; a stage that fails is retried with the ratio's square root, at
+    scaled by one factor), in stages of at most RATE_STEP either way. Each stage starts from the last converged
+    state times the drive ratio (Omega and g both scale with the drive in a rate-independent flow) and solves
+    at the target regularisation and smoothing; a stage that fails is retried with the ratio's square root, at
     most solver.max_cuts times in a row."""
     target_rate, rate = drive_scale(scene), drive_scale(source.scene)
     state, problem, newton = source.state.x.array.copy(), source, None
     cuts, step = 0, 1.0
-    while rate > target_rate * (1 + 1e-12):
-        step = max(target_rate / rate, 1 / RATE_STEP) if cuts == 0 else step ** 0.5
-        stage_scene = scene if step * rate <= target_rate * (1 + 1e-12) else replace(
+    while not math.isclose(rate, target_rate, rel_tol=1e-12):
+        step = min(max(target_rate / rate, 1 / RATE_STEP), RATE_STEP) if cuts == 0 else step**0.5
+        reached = math.isclose(step * rate, target_rate, rel_tol=1e-12)
+        stage_scene = scene if reached else replace(
             scene, **{f"drive.{k}": getattr(scene.drive, k) * (step * rate / target_rate) for k in DRIVE_KEYS})
         problem, newton = build(stage_scene, section, pressure)
         problem.eps.value = stage_scene.physics.regularisation_size * drive_scale(stage_scene)
@@ -293,7 +335,7 @@ def slow_down(source: FluidityProblem, scene: Scene, section: SectionMesh, press
         if cuts > scene.solver.max_cuts:
             raise ConvergenceError(f"the non-local model's continuation in the drive failed at "
                                    f"{drive_scale(stage_scene):.3e} rad/s: {stage.reason} after {stage.iterations} "
-                                   f"Newton iterations, {cuts - 1} step cuts. {RESOLUTION_HINT}")
+                                   f"Newton iterations, {cuts - 1} step cuts. {hint(scene)}")
     problem.split()
     return problem, newton
 

@@ -201,13 +201,14 @@ def _account(timings: Timings, counts: Counts, events0: dict, result: Continuati
         setattr(timings, key, comm.allreduce(getattr(timings, key), op=MPI.MAX))
 
 
-def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Function | None = None,
+def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Function | Solution | None = None,
           section: SectionMesh | None = None) -> Solution:
     """Steady state of ``scene``; raises ConvergenceError (never returns an unconverged field).
 
     ``initial``: a converged Omega of a neighbouring problem (a coarser mesh, a nearby scene; any mesh of a
-    section that stretches onto this one): Newton starts from it at the target regularisation, and only if
-    that fails runs the continuation (from the same start). ``section``: a prebuilt mesh (adaptivity).
+    section that stretches onto this one), or its Solution: Newton starts from it at the target regularisation,
+    and only if that fails runs the continuation (from the same start). For the non-local model a non-local
+    Solution also gives the fluidity (solvers.fluidity.warm_start). ``section``: a prebuilt mesh (adaptivity).
     Build (mesh, forms, Newton), converge (the starts, the continuation, the centripetal pressure), measure.
     """
     if scene.material.rheology == "nonlocal":
@@ -244,7 +245,9 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
 
 def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, section=None) -> Solution:
     """The non-local fluidity model's steady state (solvers.fluidity): the local mu(I) solve on the same mesh
-    (its time is the setup's), then the mixed (Omega, g) Newton from it, down the continuation in eps."""
+    (its time is the setup's), then the mixed (Omega, g) Newton: from ``initial`` where it is a non-local
+    Solution (warm_start), else from the local flow down the continuations in eps and delta (converge), for a
+    slow or fast drive at the reference drive first (reference_drive, change_drive)."""
     t_start = time.perf_counter()
     local_scene = replace(scene, **{"material.rheology": "local"})
     if section is None:
@@ -252,8 +255,23 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     timings, counts = Timings(), Counts()
     timings.mesh = time.perf_counter() - t_start
     t0 = time.perf_counter()
+    warm = initial if isinstance(initial, Solution) and "fluidity" in initial.fields else None
+    if isinstance(initial, Solution):
+        initial = initial.omega
     local = solve(local_scene, comm, log, initial, section)
-    faster = fluidity.faster_drive(scene)  # a slow drive starts from a faster one's flow
+    if warm is not None:  # a converged non-local flow of a neighbouring scene or mesh: straight to the target
+        problem, newton = fluidity.build(scene, section, local.pressure)
+        timings.setup = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        PETSc.Log.begin()
+        events0 = _event_times()
+        result = ContinuationResult()
+        if fluidity.warm_start(problem, newton, warm, result, log):
+            return _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start,
+                                      events0, comm)
+        if log:
+            log("non-local warm start failed: the continuation from the local start")
+    faster = fluidity.reference_drive(scene)  # a slow or fast drive starts from the reference drive's flow
     start_scene = scene if faster is None else faster
     start_local = local if faster is None else solve(replace(faster, **{"material.rheology": "local"}), comm, log,
                                                       None, section)
@@ -265,7 +283,13 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     events0 = _event_times()
     result = fluidity.converge(problem, newton, log)
     if faster is not None:
-        problem, newton = fluidity.slow_down(problem, scene, section, local.pressure, result, log)
+        problem, newton = fluidity.change_drive(problem, scene, section, local.pressure, result, log)
+    return _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0,
+                              comm)
+
+
+def _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0, comm):
+    """The Solution of a converged non-local problem: quantities, torques, the fluidity's fields, timings."""
     timings.solve = time.perf_counter() - t0
     t0 = time.perf_counter()
     qoi = analysis.quantities(problem.omega, scene)

@@ -72,7 +72,8 @@ def run_chain(cases: list[Case], out: Path, comm, report) -> list[dict]:
         checkpoint(comm)  # under mpiexec: a Ctrl-C between cases, on every rank together
         found[case.index] = (key, bool(record["converged"]))
         if needed[case.index] and sol is not None and sol.converged:
-            fields[case.index] = sol.omega
+            # a non-local Solution carries its fluidity too: the neighbour then starts from both (steady.solve)
+            fields[case.index] = sol if sol.fields else sol.omega
         if p is not None:
             needed[p] -= 1
             if needed[p] <= 0:
