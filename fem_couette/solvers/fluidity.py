@@ -6,9 +6,11 @@ is the sum of the named terms "momentum" (eta = P / g+) and "fluidity" (model.fo
 (UFL's derivative).
 
 The start (``start_from_local``): the converged local mu(I) solution on the same mesh, turned into a pair
-(Omega, g) by two linear solves and a scaling. Then the continuation in the regularisation eps
-(``converge``): the plugs' fluidity floor g_min = eps / mu_s is the local law's regularisation in the same
-units, so that both models' plugs creep alike, and a large floor makes the first stage easy.
+(Omega, g) by two linear solves and a scaling. Then the continuations (``converge``): in the regularisation eps
+(the plugs' fluidity floor g_min = eps / mu_s is the local law's regularisation in the same units, so that both
+models' plugs creep alike, and a large floor makes the first stage easy), then in the smoothing delta at mu_s.
+A slow or fast drive is solved at the reference drive first and continued in the drive (``reference_drive``,
+``change_drive``); a converged neighbour goes straight to the target (``warm_start``).
 """
 
 from __future__ import annotations
@@ -261,23 +263,30 @@ def warm_start(problem: FluidityProblem, newton: Newton, source, result: Continu
     both scaled by the ratio of the drives. Whether it converged; if not, the state is left for a fresh start."""
     from fem_couette.discretisation.transfer import transfer
 
-    scene = problem.scene
-    ratio = drive_scale(scene) / drive_scale(source.scene)
+    ratio = drive_scale(problem.scene) / drive_scale(source.scene)
     transfer(source.omega, problem.omega)
     transfer(source.fields["fluidity"], problem.fluidity)
     problem.state.x.array[problem.maps[0]] = ratio * problem.omega.x.array
     problem.state.x.array[problem.maps[1]] = ratio * problem.fluidity.x.array
     problem.state.x.scatter_forward()
     problem.bc.set(problem.state.x.array)
+    stage = _solve_at_target(problem, newton, result, log, "non-local warm start")
+    if stage.converged:
+        problem.split()
+    return stage.converged
+
+
+def _solve_at_target(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log, label: str):
+    """One Newton solve from the current state at the scene's target eps (and the problem's delta, built at its
+    target), with twice the stage budget; recorded in ``result``."""
+    scene = problem.scene
     problem.eps.value = scene.physics.regularisation_size * drive_scale(scene)
     with newton.iteration_budget(2 * scene.solver.max_iterations):
         stage = newton.solve(float(problem.eps.value))
     result.stages.append(stage)
     if log:
-        log(f"non-local warm start: {stage.reason} in {stage.iterations} Newton iterations")
-    if stage.converged:
-        problem.split()
-    return stage.converged
+        log(f"{label}: {stage.reason} in {stage.iterations} Newton iterations")
+    return stage
 
 
 DRIVE_KEYS = ("disc_angular_velocity", "ring_angular_velocity", "wall_angular_velocity",
@@ -319,15 +328,9 @@ def change_drive(source: FluidityProblem, scene: Scene, section: SectionMesh, pr
         stage_scene = scene if reached else replace(
             scene, **{f"drive.{k}": getattr(scene.drive, k) * (step * rate / target_rate) for k in DRIVE_KEYS})
         problem, newton = build(stage_scene, section, pressure)
-        problem.eps.value = stage_scene.physics.regularisation_size * drive_scale(stage_scene)
         problem.state.x.array[:] = state * step
         problem.state.x.scatter_forward()
-        with newton.iteration_budget(2 * scene.solver.max_iterations):
-            stage = newton.solve(float(problem.eps.value))
-        result.stages.append(stage)
-        if log:
-            log(f"non-local, drive {drive_scale(stage_scene):.3e} rad/s: {stage.reason} in {stage.iterations} "
-                f"Newton iterations")
+        stage = _solve_at_target(problem, newton, result, log, f"non-local, drive {drive_scale(stage_scene):.3e} rad/s")
         if stage.converged:
             state, rate, cuts = problem.state.x.array.copy(), drive_scale(stage_scene), 0
             continue
