@@ -190,7 +190,6 @@ def start_from_local(problem: FluidityProblem, omega_local, viscosity_local) -> 
 
 
 NONLOCAL_FACTOR = 0.5  # eps ratio per stage, never accelerated: squared steps failed after nearly every easy stage
-PREDICTOR = True  # secant predictor in every continuation (benchmarks/nonlocal_study.py measures without)
 SMOOTHING_START = 100.0  # delta of the eps continuation, in b I_drive (physics.fluidity_smoothing's unit)
 RECOVER_ITERATIONS = 6  # a stage this easy lets a cut step grow back (at 10: more failed stages, 376 against 301)
 STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut (a failure cost 30 before)
@@ -240,7 +239,7 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
         raise ConvergenceError(f"the non-local model did not converge from its start (regularisation {start:.3e} "
                                f"1/s): {stage.reason} after {stage.iterations} Newton iterations. {hint(scene)}")
     schedule = dict(factor=NONLOCAL_FACTOR, easy_iterations=0, max_cuts=s.max_cuts, log=log, result=result,
-                    recover_iterations=RECOVER_ITERATIONS, predictor=PREDICTOR)
+                    recover_iterations=RECOVER_ITERATIONS, predictor=True)
     try:
         with newton.iteration_budget(STAGE_BUDGET):
             # each from a converged field (a stage of 0 iterations), so that its first step can be cut too

@@ -213,6 +213,8 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     """
     if scene.material.rheology == "nonlocal":
         return solve_nonlocal(scene, comm, log, initial, section)
+    if isinstance(initial, Solution):
+        initial = initial.omega
     PETSc.Log.begin()
     timings, counts = Timings(), Counts()
     t_start = time.perf_counter()
