@@ -258,3 +258,13 @@ def test_a_failed_solve_names_what_to_try():
                                                                          "material.rheology": "nonlocal"})
     assert "mesh.band_size = 1" in fluidity.hint(jop)
     assert "warm start" in fluidity.hint(replace(jop, **{"mesh.band_size": 1.0}))
+
+
+def test_a_local_solve_takes_a_solution_as_its_start():
+    """solve(local scene, initial=a Solution): its Omega is the start (mesh sequencing), as a Function would be."""
+    local = replace(SCENE, **{"material.rheology": "local", "mesh.cells": [50, 2]})
+    coarse = fem_couette.solve(local)
+    fine = replace(local, **{"mesh.cells": [100, 2]})
+    warm, cold = fem_couette.solve(fine, initial=coarse), fem_couette.solve(fine, initial=coarse.omega)
+    assert warm.continuation.iterations == cold.continuation.iterations
+    assert math.isclose(warm.quantities.torque, cold.quantities.torque, rel_tol=1e-12)
