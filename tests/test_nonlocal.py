@@ -268,3 +268,17 @@ def test_a_local_solve_takes_a_solution_as_its_start():
     warm, cold = fem_couette.solve(fine, initial=coarse), fem_couette.solve(fine, initial=coarse.omega)
     assert warm.continuation.iterations == cold.continuation.iterations
     assert math.isclose(warm.quantities.torque, cold.quantities.torque, rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["paper_open", "fenistein2004", "annular_shear"])
+def test_the_drive_inertial_number_uses_the_drive_scale(name):
+    """model.rheology.drive_inertial_number reads the fastest wall as model.scene.drive_scale does."""
+    from fem_couette.model.rheology import drive_inertial_number
+    from fem_couette.model.scene import drive_scale
+
+    scene = fem_couette.load_scene(ROOT / "demos" / "scenes" / f"{name}.toml")
+    m = scene.material
+    pressure = m.volume_fraction * m.grain_density * scene.drive.gravity * scene.geometry.fill_height \
+        + scene.physics.surface_pressure
+    expected = drive_scale(scene) * m.grain_diameter / math.sqrt(pressure / m.grain_density)
+    assert math.isclose(drive_inertial_number(scene), expected, rel_tol=1e-14)

@@ -121,12 +121,14 @@ class Fluidity:
 def drive_inertial_number(scene) -> float:
     """I_drive = Omega_0 d / sqrt(P_bottom / rho_s): the inertial number of a shear rate Omega_0 (the fastest
     wall's) under the bottom's pressure P_bottom = phi rho_s g H + p_surface."""
-    from fem_couette.model.scene import drive_scale  # scene.py imports this module
-
-    m = scene.material
-    pressure = m.volume_fraction * m.grain_density * scene.drive.gravity * scene.geometry.fill_height \
+    m, d = scene.material, scene.drive
+    pressure = m.volume_fraction * m.grain_density * d.gravity * scene.geometry.fill_height \
         + scene.physics.surface_pressure
-    return drive_scale(scene) * m.grain_diameter / math.sqrt(pressure / m.grain_density)
+    # model.scene.drive_scale, without importing the module that imports this one: a wall that is absent
+    # (no inner cylinder, a frictionless bottom) is refused a velocity by the scene's relations
+    rate = max(abs(d.disc_angular_velocity), abs(d.ring_angular_velocity), abs(d.wall_angular_velocity),
+               abs(d.inner_wall_angular_velocity))
+    return rate * m.grain_diameter / math.sqrt(pressure / m.grain_density)
 
 
 def local_slope(material) -> float:

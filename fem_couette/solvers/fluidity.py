@@ -24,6 +24,7 @@ import numpy as np
 
 from fem_couette._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
 from fem_couette.discretisation.mesh import SectionMesh
+from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import Fluidity, drive_inertial_number
 from fem_couette.model.scene import Scene, drive_scale, replace, walls
@@ -260,8 +261,6 @@ def warm_start(problem: FluidityProblem, newton: Newton, source, result: Continu
     """Newton at the target eps and delta from ``source`` (a converged non-local Solution of a neighbouring
     scene or of a coarser mesh: any section that stretches onto this one, discretisation.transfer), Omega and g
     both scaled by the ratio of the drives. Whether it converged; if not, the state is left for a fresh start."""
-    from fem_couette.discretisation.transfer import transfer
-
     ratio = drive_scale(problem.scene) / drive_scale(source.scene)
     transfer(source.omega, problem.omega)
     transfer(source.fields["fluidity"], problem.fluidity)
