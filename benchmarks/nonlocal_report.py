@@ -158,9 +158,9 @@ def _extrapolation(h, w) -> str:
         return (h[0] ** p - h[1] ** p) / (h[1] ** p - h[2] ** p) - ratio
 
     try:
-        p = brentq(gap, 0.05, 8.0)
+        p = brentq(gap, 0.5, 4.0)
     except ValueError:
-        return " No order in (0.05, 8) fits the three finest meshes."
+        return " No order between 0.5 and 4 fits the three finest meshes."
     c = d2 / (h[1] ** p - h[2] ** p)
     return (f" Through the three finest (h = {', '.join(f'{v:g}' for v in h)}): W = W_0 + c h^p with p = {p:.2f} "
             f"and W_0 = {w[2] - c * h[2] ** p:.4f} R_s (finest minus W_0: {c * h[2] ** p:+.4f}).")
@@ -170,8 +170,8 @@ def mesh_objectivity(rows, lines, name="mesh", heading="## 2. Mesh objectivity",
     group = [r for r in rows if name in r["groups"]]
     lines += [heading, "",
               "Jop's cell, H/R_s = 0.5, 0.016 rad/s" + ("" if name == "mesh_p2" else ", P1") + "; h is the cell size along the band in grain diameters "
-              "(the other sizes scale with it); h = 0.5 starts from the h = 0.7 solution (mesh sequencing, "
-              "its time included)." + note, "",
+              "(the other sizes scale with it)" + ("; h = 0.5 starts from the h = 0.7 solution (mesh sequencing, "
+              "its time included)" if any(r["h"] == 0.5 for r in group) else "") + "." + note, "",
               "| h (d) | dofs (non-local) | W/R_s non-local | R_c/R_s non-local | dofs (local) | W/R_s local | "
               "R_c/R_s local |", "|---|---|---|---|---|---|---|"]
     series = {"nonlocal": [], "local": []}
@@ -390,8 +390,9 @@ def transition(rows, lines):
         middle, low, high = (crossing(h, p, level) for level in (0.5, 0.1, 0.9))
         width = f"{high - low:.3f}" if low is not None and high is not None else "not bracketed by the heights run"
         lines.append(f"- {rheology}, {rate:g} rad/s: omega_p = 1/2 at H/R_s ~ {_fmt(middle, 3)}; from omega_p = 0.1 "
-                     f"to 0.9 over Delta(H/R_s) = {width} (linear between heights 0.1 R_s apart, so a width below "
-                     "0.1 says only that the transition is at most that sharp).")
+                     f"to 0.9 over Delta(H/R_s) = {width} (linear between the heights run, {np.min(np.diff(h)):.2f} R_s "
+                     "apart at the least: a width near that spacing says only that the transition is at most that "
+                     "wide).")
     lines.append("")
     if series:
         def draw(ax):
