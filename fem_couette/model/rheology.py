@@ -118,12 +118,18 @@ class Fluidity:
         return (self.amplitude * self.grain_diameter) ** 2
 
 
+def bottom_pressure(scene) -> float:
+    """P_bottom = phi rho_s g H + p_surface (Pa)."""
+    m = scene.material
+    return m.volume_fraction * m.grain_density * scene.drive.gravity * scene.geometry.fill_height \
+        + scene.physics.surface_pressure
+
+
 def drive_inertial_number(scene) -> float:
     """I_drive = Omega_0 d / sqrt(P_bottom / rho_s): the inertial number of a shear rate Omega_0 (the fastest
     wall's) under the bottom's pressure P_bottom = phi rho_s g H + p_surface."""
     m, d = scene.material, scene.drive
-    pressure = m.volume_fraction * m.grain_density * d.gravity * scene.geometry.fill_height \
-        + scene.physics.surface_pressure
+    pressure = bottom_pressure(scene)
     # model.scene.drive_scale, without importing the module that imports this one: a wall that is absent
     # (no inner cylinder, a frictionless bottom) is refused a velocity by the scene's relations
     rate = max(abs(d.disc_angular_velocity), abs(d.ring_angular_velocity), abs(d.wall_angular_velocity),

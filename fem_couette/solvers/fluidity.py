@@ -26,7 +26,7 @@ from fem_couette._backend import JIT_OPTIONS, MPI, PETSc, dolfinx, ufl
 from fem_couette.discretisation.mesh import SectionMesh
 from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
-from fem_couette.model.rheology import Fluidity, drive_inertial_number
+from fem_couette.model.rheology import Fluidity, bottom_pressure, drive_inertial_number
 from fem_couette.model.scene import Scene, drive_scale, replace, walls
 from fem_couette.solvers.boundary import torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
@@ -82,13 +82,6 @@ class FluidityProblem:
         return self.pressure / weakform.fluidity_floor_rate(self.fluidity, self.floor)
 
 
-def pressure_reference(scene: Scene) -> float:
-    """phi rho_s g H + p_surface: the bottom's pressure (Pa)."""
-    m = scene.material
-    return m.volume_fraction * m.grain_density * scene.drive.gravity * scene.geometry.fill_height \
-        + scene.physics.surface_pressure
-
-
 def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem, Newton]:
     """The mixed problem on ``section`` under ``pressure`` (a UFL expression, e.g. the local solve's) and its
     Newton solver."""
@@ -122,7 +115,7 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
     # a Constant, so that the continuation can start from a wider smoothing (converge)
     model = dataclasses.replace(model, smoothing=dolfinx.fem.Constant(mesh, PETSc.ScalarType(smoothing_target)))
     # Pa s: the rows of "fluidity" are then torques, like those of "momentum"
-    weight = dolfinx.fem.Constant(mesh, PETSc.ScalarType(pressure_reference(scene) * m.mu_s / drive_scale(scene)))
+    weight = dolfinx.fem.Constant(mesh, PETSc.ScalarType(bottom_pressure(scene) * m.mu_s / drive_scale(scene)))
     dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": scene.quadrature_degree})
     r = weakform.radius(mesh)
     terms = {"momentum": weakform.fluidity_momentum(omega_part, g_part, w, pressure, floor, dx, r),
@@ -154,7 +147,7 @@ def start_from_local(problem: FluidityProblem, omega_local, viscosity_local) -> 
     mu0 = dolfinx.fem.Function(Q, name="mu0")
     rate = ufl.sqrt(r**2 * ufl.inner(ufl.grad(omega_local), ufl.grad(omega_local)) + problem.rate_floor**2)
     # eta_local ~ P: the ratio is finite where P = 0 (the free surface), once 0 / 0 is kept away
-    tiny = dolfinx.fem.Constant(mesh, PETSc.ScalarType(1e-12 * pressure_reference(scene)))
+    tiny = dolfinx.fem.Constant(mesh, PETSc.ScalarType(1e-12 * bottom_pressure(scene)))
     mu0.interpolate(dolfinx.fem.Expression(viscosity_local * rate / (problem.pressure + tiny),
                                            Q.element.interpolation_points))
     # a P2 node on the free surface can see P = -1e-20 (H - z in round-off): sqrt(P) of the local law is NaN
