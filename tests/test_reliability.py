@@ -439,22 +439,28 @@ def _wait_locked(folder: Path, process: subprocess.Popen, timeout: float = 240) 
 
 def test_second_run_into_a_busy_folder_is_refused(tmp_path):
     """While a sweep works in DIR, a solve and the same sweep into DIR are refused: exit 2, one line naming
-    DIR and the first run's pid; the first run finishes undisturbed."""
+    DIR and the first run's pid; the first run finishes undisturbed.
+
+    The first run is held with SIGSTOP once it has its lock (a stopped process keeps its locks), so the test
+    does not race it: CI once saw the first sweep finish while the second run was still starting."""
     scene = _scene(tmp_path, {**SLOW, "mesh": {"kind": "uniform", "cells": [24, 12]}})
     out = tmp_path / "busy"
-    sweep_args = ["sweep", scene, "--vary", "geometry.fill_height=0.03:0.09:0.005", "--out", out, "--quiet"]
+    sweep_args = ["sweep", scene, "--vary", "geometry.fill_height=0.03:0.09:0.02", "--out", out, "--quiet"]
     first = subprocess.Popen(_command(*sweep_args), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
     _wait_locked(out, first)
-    for args in (sweep_args, ["solve", scene, "--out", out, "--quiet"]):
-        done = _run(*args, cwd=tmp_path)
-        if first.poll() is not None:
-            pytest.fail("the first run ended before the second was refused: make it longer")
-        assert done.returncode == 2, done.stderr
-        _one_line(done.stderr, str(out), f"pid {first.pid}")
+    os.kill(first.pid, signal.SIGSTOP)
+    try:
+        for args in (sweep_args, ["solve", scene, "--out", out, "--quiet"]):
+            done = _run(*args, cwd=tmp_path)
+            assert first.poll() is None
+            assert done.returncode == 2, done.stderr
+            _one_line(done.stderr, str(out), f"pid {first.pid}")
+    finally:
+        os.kill(first.pid, signal.SIGCONT)
     stdout, stderr = first.communicate(timeout=300)
     assert first.returncode == 0, stderr
-    assert len(json.loads((out / "sweep.json").read_text())["rows"]) == 13
+    assert len(json.loads((out / "sweep.json").read_text())["rows"]) == 4
     _records_consistent(out)
 
 
