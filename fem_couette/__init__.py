@@ -26,8 +26,8 @@ if TYPE_CHECKING:
     from fem_couette.solvers.steady import Solution
     from fem_couette.solvers.transient import SpinupResult
 
-__all__ = ["ConvergenceError", "Quantities", "Scene", "SceneError", "Solution", "__version__", "load_scene",
-           "solve", "spinup", "write"]
+__all__ = ["ConvergenceError", "Quantities", "Scene", "SceneError", "Solution", "__version__", "error_bars",
+           "load_scene", "solve", "solve_to_tolerance", "spinup", "write"]
 
 _LAZY = {  # attribute -> module that defines it (an attribute of that name) or is it (the module itself)
     "Scene": "fem_couette.model.scene", "SceneError": "fem_couette.model.scene", "load_scene": "fem_couette.model.scene",
@@ -50,6 +50,23 @@ def solve(scene: Scene, comm: Any = None, log=None, initial=None, section=None) 
     from fem_couette.solvers import steady
 
     return steady.solve(scene, comm or MPI.COMM_WORLD, log=log, initial=initial, section=section)
+
+
+def error_bars(solution: Solution, comm: Any = None) -> Solution:
+    """``solution`` with ``solution.error_bars`` set: each quantity's ``value``, ``error`` and its parts
+    (fem_couette.studies.error_bars; the command line and sweeps attach them to every solve)."""
+    from fem_couette.studies import error_bars as bars
+
+    return bars.attach(solution, comm)
+
+
+def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm: Any = None, log=None) -> Solution:
+    """Solve, and refine the mesh until each named quantity's estimated error is within its tolerance, e.g.
+    ``{"precession": 1e-3}`` (fem_couette.studies.error_bars.solve_to_tolerance; raises ToleranceError, a
+    ConvergenceError, past solver.max_cells or solver.time_budget)."""
+    from fem_couette.studies import error_bars as bars
+
+    return bars.solve_to_tolerance(scene, tolerances, comm, log=log)
 
 
 def write(solution: Solution, directory: str | Path, force: bool = False) -> Path:

@@ -21,7 +21,7 @@ from fem_couette._version import __version__
 from fem_couette.analysis.quantities import text
 from fem_couette.errors import ConvergenceError, SolverOptionError
 from fem_couette.interrupts import checkpoint, handle_termination, signal_number, under_mpiexec
-from fem_couette.model.scene import SceneError, derived_numbers, load_scene
+from fem_couette.model.scene import SceneError, derived_numbers, load_scene, replace
 from fem_couette.output.folders import OUTPUTS, OutputFolder, OutputFolderError
 
 EXIT_INTERNAL = 1  # a bug
@@ -115,8 +115,24 @@ def petsc_options(text: str | None) -> dict:
     return options
 
 
+def _tolerances(items: list[str]) -> dict[str, float]:
+    """--tolerance NAME=VALUE (repeatable) as solver.tolerances."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise SceneError(f"--tolerance {item}: expected NAME=VALUE, e.g. --tolerance precession=1e-3")
+    return out
+
+
 def _scene(args):
     scene = load_scene(args.scene, args.set)
+    if getattr(args, "tolerance", None):
+        scene = replace(scene, **{"solver.tolerances": {**scene.solver.tolerances, **_tolerances(args.tolerance)}})
     if getattr(args, "petsc", None):
         scene.solver.petsc_options.update(petsc_options(args.petsc))
     return scene
@@ -153,7 +169,12 @@ def _parser() -> argparse.ArgumentParser:
     output.add_argument("--quiet", action="store_true", help="no progress lines")
     petsc = argparse.ArgumentParser(add_help=False)
     petsc.add_argument("--petsc", help='raw PETSc options, e.g. "-snes_monitor -snes_linesearch_type l2"')
-    solve = sub.add_parser("solve", parents=[common, output, petsc],
+    accuracy = argparse.ArgumentParser(add_help=False)
+    accuracy.add_argument("--tolerance", action="append", default=[], metavar="NAME=ERROR",
+                          help="refine until NAME's estimated error is at most ERROR, e.g. --tolerance "
+                               "precession=1e-3 (repeatable; solver.tolerances; exit 3 past solver.max_cells or "
+                               "solver.time_budget)")
+    solve = sub.add_parser("solve", parents=[common, output, petsc, accuracy],
                            help="steady solve; writes DIR/solution.xdmf, results.json, omega.png")
     solve.add_argument("--initial", type=Path, metavar="DIR",
                        help="start Newton from the result in DIR (its omega.npz: a solve or a sweep case, any mesh)")
@@ -167,7 +188,7 @@ def _parser() -> argparse.ArgumentParser:
     conv.add_argument("--regularisation", help="regularisation sizes on the finest mesh, e.g. 1e-2:1e-6 (decades)")
     conv.add_argument("--adaptive", type=int, nargs="?", const=4, default=0, metavar="STEPS",
                       help="also refine adaptively from the coarsest mesh, STEPS times (default 4)")
-    sweep = sub.add_parser("sweep", parents=[common, output, petsc],
+    sweep = sub.add_parser("sweep", parents=[common, output, petsc, accuracy],
                            help="vary scene keys over lists or ranges, each case warm-started from its neighbour; "
                                 "resumable; writes DIR/sweep.{csv,json,xdmf} and DIR/cases/")
     sweep.add_argument("--vary", action="append", default=[], metavar="KEY=VALUES",
@@ -295,18 +316,26 @@ def _main(argv, console: _Console) -> int:
                 f"{folder.path} with converged: false; raise spinup.end_time or spinup.max_steps")
         return 0
     from fem_couette.output.files import write_solution
-    from fem_couette.solvers.steady import solve
+    from fem_couette.studies.error_bars import solve_with_error_bars
 
     initial = _initial(args.initial, comm) if args.initial is not None else None
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["solve"]) as folder:
         console.folder = folder
-        sol = solve(scene, comm, log=log, initial=initial)
+        sol = solve_with_error_bars(scene, comm, log=log, initial=initial)
         write_solution(sol, folder)
     q = sol.qoi
     band = q["surface_band"] or q["axis_band"]
-    console.say(f"{scene.name}: {q['regime']}, omega_p = {text(q['precession'])}"
-                + (f", band centre {band['centre/R_s']:.4f} R_s, width {band['width/R_s']:.4f} R_s" if band else "")
-                + f", torque {q['torque']['reaction']:.5g} N m; {sol.dofs} dofs, "
+    bars = sol.error_bars
+
+    def value(name, number, spec):
+        error = getattr(bars, name).error if bars is not None else None
+        return text(number, spec) + ("" if error is None else f" +- {error:.1g}")
+
+    centre, width = ("surface_centre", "surface_width") if q["surface_band"] else ("axis_centre", "axis_width")
+    console.say(f"{scene.name}: {q['regime']}, omega_p = {value('precession', q['precession'], '.4f')}"
+                + (f", band centre {value(centre, band['centre/R_s'], '.4f')} R_s, width "
+                   f"{value(width, band['width/R_s'], '.4f')} R_s" if band else "")
+                + f", torque {value('torque', q['torque']['reaction'], '.5g')} N m; {sol.dofs} dofs, "
                 f"{sol.continuation.iterations} Newton iterations, {sol.timings.total:.1f} s -> {folder.path}")
     return 0
 

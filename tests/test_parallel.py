@@ -1,4 +1,4 @@
-"""mpiexec -n 2 gives the serial quantities of interest to 1e-8 relative."""
+"""mpiexec -n 2 gives the serial quantities of interest, and their error bars, to 1e-8 relative."""
 
 import json
 import subprocess
@@ -56,4 +56,15 @@ def test_two_processes_match_serial(tmp_path, scene, extra):
         else:
             assert p[key] == value, key
     assert compared > 10
+    # the error bars: differences of quantities that agree to 1e-8 relative, so to 1e-8 of the quantity (the
+    # algebraic part is at round-off on both)
+    bars = [run["error_bars"] for run in (serial, parallel)]
+    assert bars[0]["coarse_dofs"] == bars[1]["coarse_dofs"]
+    for name in ("precession", "surface_centre", "surface_width", "axis_centre", "torque"):
+        a, b = bars[0][name], bars[1][name]
+        assert (a["error"] is None) == (b["error"] is None), name
+        if a["error"] is not None:
+            scale = max(abs(a["value"]), 1e-12)
+            for part in ("discretisation", "regularisation", "algebraic", "error"):
+                assert abs(a[part] - b[part]) <= 2e-8 * scale, (name, part, a[part], b[part])
     assert (tmp_path / "parallel" / "solution.xdmf").exists() and (tmp_path / "parallel" / "omega.png").exists()

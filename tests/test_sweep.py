@@ -24,9 +24,9 @@ from fem_couette import cli
 from fem_couette.model.scene import SceneError
 from fem_couette.output import files as io
 from fem_couette.output import folders
-from fem_couette.solvers import steady
 from fem_couette.studies import coulomb_limit as companion
 from fem_couette.studies import sweep
+from fem_couette.studies.sweep import chain
 
 ROOT = Path(__file__).resolve().parents[1]
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
@@ -89,12 +89,13 @@ def _csv_rows(out: Path) -> list[dict]:
 
 
 class Counter:
-    """Wraps the steady solver (fem_couette.solvers.steady.solve) to count the solves of a sweep."""
+    """Wraps a sweep case's solve (studies.error_bars.solve_with_error_bars, as the chain calls it) to count
+    the cases solved."""
 
     def __init__(self, monkeypatch, fail_at=None, exception=KeyboardInterrupt):
         self.calls, self.fail_at, self.exception = 0, fail_at, exception
-        self.original = steady.solve
-        monkeypatch.setattr(steady, "solve", self)
+        self.original = chain.solve_with_error_bars
+        monkeypatch.setattr(chain, "solve_with_error_bars", self)
 
     def __call__(self, *args, **kwargs):
         self.calls += 1

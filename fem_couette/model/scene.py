@@ -37,6 +37,13 @@ FINITE = Check(math.isfinite, "must be finite")
 AT_LEAST_1 = Check(lambda v: v >= 1, "must be at least 1")
 
 
+# the quantities that carry error bars (studies.error_bars) and may be given a tolerance
+ERROR_BAR_QUANTITIES = ("precession", "surface_centre", "surface_width", "axis_centre", "axis_width", "torque")
+TOLERANCES = Check(lambda v: isinstance(v, dict) and all(
+    k in ERROR_BAR_QUANTITIES and isinstance(x, int | float) and not isinstance(x, bool) and 0 < x < math.inf
+    for k, x in v.items()), "must map quantities (" + ", ".join(ERROR_BAR_QUANTITIES) + ") to positive numbers")
+
+
 def one_of(*choices: str) -> Check:
     """A check that the value is one of ``choices``."""
     return Check(lambda v: v in choices, f"must be one of {', '.join(choices)}")
@@ -196,6 +203,14 @@ class Solver:
     max_iterations: int = key(30, "", "Newton iterations per stage", AT_LEAST_1)
     petsc_options: dict[str, Any] = key({}, "", "PETSc options of SNES, KSP, PC and Mat, e.g. {snes_monitor = \"\"}; "
                                         "an unknown one is refused by name")
+    error_bars: bool = key(True, "", "estimate each quantity's error (studies.error_bars: a warm solve on a mesh "
+                           "twice as coarse, one at 4 eps, one Newton correction) and report it beside the value")
+    tolerances: dict[str, float] = key({}, "each quantity's unit", "refine the mesh until each named quantity's estimated error "
+                                       "is within its value, e.g. {precession = 1e-3} (--tolerance); names: "
+                                       + ", ".join(ERROR_BAR_QUANTITIES), TOLERANCES)
+    max_cells: int = key(2_000_000, "", "--tolerance: refine no further than this many cells", AT_LEAST_1)
+    time_budget: float = key(600.0, "s", "--tolerance: stop refining when the next mesh would end after this",
+                             POSITIVE)
 
 
 @dataclass

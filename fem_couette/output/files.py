@@ -112,20 +112,23 @@ def one_dataset(xdmf: Path) -> None:
 
 def results(sol) -> dict:
     """The results.json record (schema SCHEMA_VERSION): the resolved scene, derived numbers, ``converged``,
-    ``quantities`` (the one flat record) with their ``units``, the counts (Newton iterations per stage,
+    ``quantities`` (the one flat record) with their ``units``, ``error_bars`` (studies.error_bars: each
+    quantity's value, error and its parts, or None), ``tolerance_steps`` (meshes of a --tolerance solve), the counts (Newton iterations per stage,
     factorisations, dofs, cells, processes), ``wall_time`` in seconds per phase (``total``: the solve and its
     output), the detailed ``qoi`` and the versions. The writer adds ``files``."""
     stages = sol.continuation.stages
     qoi = {k: v for k, v in sol.qoi.items() if not k.startswith("_")}
     comm = sol.omega.function_space.mesh.comm
     wall_time = dict(vars(sol.timings))
-    wall_time["total"] = sol.timings.total + sol.timings.output
+    wall_time["total"] = sol.timings.total + sol.timings.error_bars + sol.timings.output
     return {
         "schema_version": SCHEMA_VERSION,
         "scene": sol.scene.to_dict(),
         "derived": derived_numbers(sol.scene),
         "converged": sol.converged,
         "quantities": sol.quantities.row(),
+        "error_bars": sol.error_bars.row() if sol.error_bars is not None else None,
+        "tolerance_steps": sol.tolerance_steps,
         "units": {**UNITS, "wall_time": "s", "torques in qoi": "N m", "lengths in qoi": "R_s"},
         "newton_iterations": {
             "total": sum(s.iterations for s in stages),

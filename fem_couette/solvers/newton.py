@@ -294,6 +294,20 @@ class Newton:
             self.reset()
         return stage
 
+    def correction(self):
+        """One more Newton correction of the converged field: du = J^-1 F(u) with the last Jacobian's
+        factorisation (a residual and a back substitution, no new LU), as a dolfinx Function; u - du is the
+        next iterate. Its effect on a quantity estimates the algebraic (Newton) error."""
+        du = dolfinx.fem.Function(self.u.function_space)
+        residual = du.x.petsc_vec.duplicate()
+        x = self.u.x.petsc_vec.copy()
+        self.snes.computeFunction(x, residual)
+        self.snes.getKSP().solve(residual, du.x.petsc_vec)
+        du.x.scatter_forward()
+        for vector in (residual, x):
+            vector.destroy()
+        return du
+
     def _interrupt_requested(self) -> bool:
         """Ctrl-C during this solve, on any rank (all ranks must stop at the same iteration)."""
         comm = self.u.function_space.mesh.comm

@@ -36,6 +36,7 @@ class Timings:
     linear_solve: float = 0.0  # forward and backward substitution
     one_factorisation: float = 0.0  # mean time of one numeric LU: the floor for one Newton step
     analysis: float = 0.0
+    error_bars: float = 0.0  # set by studies.error_bars: its coarse solves
     output: float = 0.0  # set by the writer (output.files)
     total: float = 0.0  # everything above; the writer adds its output time
 
@@ -84,6 +85,8 @@ class Solution:
     counts: Counts = field(default_factory=Counts)
     band_guide: dict | None = None
     fields: dict = field(default_factory=dict)  # more fields for solution.xdmf (the non-local model's g, mu, g_loc)
+    error_bars: object = None  # studies.error_bars.ErrorBars, where estimated
+    tolerance_steps: int = 0  # meshes solved by studies.error_bars.solve_to_tolerance (0: not asked for)
 
     @property
     def quantities(self) -> Quantities:
@@ -236,6 +239,8 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
 
     t0 = time.perf_counter()
     qoi = measure(problem, newton)
+    if scene.solver.error_bars:
+        qoi["_algebraic"] = algebraic_errors(problem, newton, qoi)
     timings.analysis = time.perf_counter() - t0
 
     _account(timings, counts, events0, result, t_start, comm)
@@ -397,6 +402,24 @@ def measure(problem: FlowProblem, newton: Newton | None = None) -> dict:
     qoi = analysis.quantities(problem.omega, problem.scene)
     qoi.update(torques(problem, newton.problem.F if newton is not None else None))
     return qoi
+
+
+ALGEBRAIC_QUANTITIES = ("precession", "surface_centre", "surface_width", "axis_centre", "axis_width", "torque")
+
+
+def algebraic_errors(problem: FlowProblem, newton: Newton, qoi: dict) -> dict[str, float | None]:
+    """|q(u - du) - q(u)| of each quantity, du = J^-1 F(u) one more Newton correction (Newton.correction):
+    what the Newton (algebraic) error moves it by."""
+    du = newton.correction()
+    saved = problem.omega.x.array.copy()
+    problem.omega.x.array[:] -= du.x.array
+    try:
+        corrected = measure(problem, newton)
+    finally:
+        problem.omega.x.array[:] = saved
+    a, b = Quantities.from_qoi(qoi, problem.scene), Quantities.from_qoi(corrected, problem.scene)
+    return {name: None if getattr(a, name) is None or getattr(b, name) is None
+            else abs(getattr(a, name) - getattr(b, name)) for name in ALGEBRAIC_QUANTITIES}
 
 
 def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionMesh, Solution | None]:

@@ -13,7 +13,7 @@ from fem_couette._backend import MPI
 from fem_couette.errors import ConvergenceError
 from fem_couette.interrupts import checkpoint, interrupt_deferred
 from fem_couette.output.files import load_field
-from fem_couette.solvers import steady
+from fem_couette.studies.error_bars import solve_with_error_bars
 from fem_couette.studies.sweep.plan import Case, case_key
 from fem_couette.studies.sweep.store import make_record, make_row, store_case, stored_record
 
@@ -23,7 +23,7 @@ def solve_case(case: Case, key: str, start: str | None, source, comm) -> tuple[d
     with its diagnosis; any other error becomes a row only (it may not recur)."""
     t0 = time.perf_counter()
     try:
-        sol = steady.solve(case.scene, comm, initial=source)
+        sol = solve_with_error_bars(case.scene, comm, initial=source)
     except ConvergenceError as err:
         wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
         return make_record(case.scene, key, start, wall=wall, diagnosis=" ".join(str(err).splitlines())), None, True

@@ -9,16 +9,17 @@ from pathlib import Path
 
 import numpy as np
 
-from fem_couette.model.scene import Scene
+from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene
 from fem_couette.output import files as io
 from fem_couette.output import folders
 from fem_couette.studies.sweep.plan import Case
 
 # The columns of sweep.csv, after "index" and the swept keys; sweep.json's rows carry them with "values".
+ERROR_KEYS = tuple(f"{name}_error" for name in ERROR_BAR_QUANTITIES)  # studies.error_bars: each quantity's error
 ROW_KEYS = ("height_ratio", "converged", "warm", "newton_iterations", "wall_s", "precession", "regime",
             "surface_centre", "surface_width", "axis_centre", "axis_width", "torque", "torque_normalised",
-            "torque_boundary", "omega_top", "dofs", "stages", "warm_fallback", "final_reason", "key", "from",
-            "case_dir", "diagnosis")
+            "torque_boundary", "omega_top", *ERROR_KEYS, "dofs", "stages", "warm_fallback", "final_reason", "key",
+            "from", "case_dir", "diagnosis")
 
 
 FIELD_FILES = ("solution.xdmf", "solution.h5", "results.json", "omega.npz", "case.json")
@@ -48,6 +49,8 @@ def make_record(scene: Scene, key: str, start: str | None, sol=None, wall: float
         stages = sol.continuation.stages
         target = scene.physics.regularisation_size * abs(scene.drive.disc_angular_velocity)
         record.update(sol.quantities.row())
+        if sol.error_bars is not None:
+            record.update({f"{name}_error": getattr(sol.error_bars, name).error for name in ERROR_BAR_QUANTITIES})
         record.update(
             converged=sol.converged, newton_iterations=sol.continuation.iterations, dofs=sol.dofs,
             stages=len(stages),

@@ -12,12 +12,13 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from fem_couette.analysis.quantities import UNITS, text
-from fem_couette.model.scene import Scene, key_unit
+from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, key_unit
 from fem_couette.output import folders
 from fem_couette.studies.sweep.plan import Case
 from fem_couette.studies.sweep.store import ROW_KEYS
 
-ROW_UNITS = {**UNITS, "wall_s": "s"}  # the other columns are counts, flags and names
+ROW_UNITS = {**UNITS, **{f"{name}_error": UNITS[name] for name in ERROR_BAR_QUANTITIES},
+             "wall_s": "s"}  # the other columns are counts, flags and names
 
 
 def csv_text(rows: list[dict], swept: list[str]) -> str:

@@ -1,0 +1,366 @@
+"""How good are the error bars? Effectivity (estimated / true error) of studies.error_bars over many scenes.
+
+    python benchmarks/error_estimates.py [--processes 2]   # solve what is missing -> benchmarks/error_estimates/
+    python benchmarks/error_estimates.py --report          # benchmarks/error_estimates.{md,png}
+
+Scenes: Jop's cell (demos/scenes/paper_open.toml with its default graded P2 mesh) at H/R_s from 0.3 to 1.0 and
+0.16 and 3.2 rad/s (open, two-band and closed), and hard cases (0.016 rad/s). For each scene:
+
+- the reference: graded P2 at levels 0, 1, 2 (every mesh size / 2^level), Richardson where the three are
+  asymptotic (studies.convergence.richardson), else the finest, with that estimate's own error;
+- at levels 0 (the default mesh) and -1: the solve, its error bars (the shipped two-level estimate), and the
+  warm solve on a mesh 4 times coarser, so that the report can also score the three-level alternative (observed
+  order) on the same solves.
+
+Resumable: one JSON per scene (benchmarks/error_estimates/NAME.json, atomic), written as soon as it is done.
+Centripetal pressure off (the reference's meshes would each need the fixed point).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import platform
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+CASES_DIR = HERE / "error_estimates"
+SCENE = ROOT / "demos/scenes/paper_open.toml"
+R_S = 0.09
+HEIGHTS = (0.3, 0.4, 0.5, 0.6, 0.65, 0.7, 0.72, 0.75, 0.8, 0.9)  # H/R_s: open, transition, two-band, closed
+RATES = (0.16, 3.2)
+HARD = ((0.5, 0.016), (0.75, 0.016), (1.0, 0.16))  # (H/R_s, rad/s): a slow drive, a deep closed flow
+LEVELS = (0, -1)  # where the estimates are scored
+REFERENCE_LEVELS = (0, 1, 2)
+QUANTITIES = ("precession", "surface_centre", "surface_width", "axis_centre", "axis_width", "torque")
+
+
+def scenes() -> list[dict]:
+    out = [{"height_ratio": h, "rate": w} for w in RATES for h in HEIGHTS]
+    out += [{"height_ratio": h, "rate": w, "hard": True} for h, w in HARD]
+    for s in out:
+        s["name"] = f"jop_H{s['height_ratio']:g}_w{s['rate']:g}"
+    return out
+
+
+def _scene(spec: dict, level: float):
+    import fem_couette
+    from fem_couette.model.scene import scale_mesh_sizes
+
+    scene = fem_couette.load_scene(SCENE, {"geometry.fill_height": spec["height_ratio"] * R_S,
+                                           "drive.disc_angular_velocity": spec["rate"],
+                                           "physics.centripetal_pressure": False, "solver.error_bars": False})
+    return scale_mesh_sizes(scene, 2.0**-level)
+
+
+def _values(sol) -> dict:
+    q = sol.quantities
+    return {name: getattr(q, name) for name in QUANTITIES}
+
+
+def solve_scene(spec: dict) -> dict:
+    """The record of one scene: reference levels, and per scored level the solve, its bars and the 4h solve."""
+    import fem_couette
+    from fem_couette.errors import ConvergenceError
+    from fem_couette.studies import error_bars
+    from fem_couette.studies.convergence import richardson
+
+    row = {**spec, "reference_levels": [], "levels": {}}
+    try:
+        previous = None
+        for level in REFERENCE_LEVELS:
+            t0 = time.perf_counter()
+            sol = fem_couette.solve(_scene(spec, level), initial=previous)
+            row["reference_levels"].append({"level": level, "dofs": sol.dofs, "wall_s": time.perf_counter() - t0,
+                                            **_values(sol)})
+            previous = sol
+        row["reference"] = {name: richardson([r[name] for r in row["reference_levels"]]) for name in QUANTITIES}
+        for level in LEVELS:
+            t0 = time.perf_counter()
+            sol = fem_couette.solve(_scene(spec, level))
+            solve_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            bars = error_bars.estimate(sol)
+            estimate_s = time.perf_counter() - t0
+            coarse = fem_couette.solve(error_bars.coarsened(sol.scene, 2.0), initial=sol)
+            coarser = fem_couette.solve(error_bars.coarsened(coarse.scene, 2.0), initial=coarse)
+            row["levels"][str(level)] = {
+                "dofs": sol.dofs, "solve_s": solve_s, "estimate_s": estimate_s, "values": _values(sol),
+                "bars": bars.row(), "coarse": _values(coarse), "coarser": _values(coarser),
+                "ratios": [error_bars.mesh_ratio(sol, coarse), error_bars.mesh_ratio(coarse, coarser)]}
+        row["ok"] = True
+    except ConvergenceError as err:
+        row.update(ok=False, diagnosis=" ".join(str(err).splitlines()))
+    return row
+
+
+# --tolerance against fixed meshes: the oracle (the fastest graded level that meets the tolerance, known only
+# afterwards) and uniform refinement, in the same run
+TOLERANCE_CASES = (("jop_H0.5_w0.16", ("precession", "surface_centre"), (1e-2, 1e-3)),
+                   ("jop_H0.7_w0.16", ("precession", "surface_centre"), (1e-2, 3e-3)),
+                   ("jop_H0.9_w0.16", ("precession", "axis_centre"), (1e-2, 3e-3)))
+LADDER = (-2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0)  # graded levels
+UNIFORM = (12, 24, 48, 96)  # cells per side, P2
+
+
+def tolerance_runs(spec: dict, names: tuple, tolerances: tuple) -> dict:
+    """The fixed meshes' values and times, and solve_to_tolerance at each tolerance, for one scene."""
+    import fem_couette
+    from fem_couette.errors import ConvergenceError
+    from fem_couette.model.scene import replace
+    from fem_couette.studies import error_bars
+
+    out = {"scene": spec["name"], "names": list(names), "ladder": [], "uniform": [], "tolerance": []}
+    for level in LADDER:
+        t0 = time.perf_counter()
+        sol = fem_couette.solve(_scene(spec, level))
+        out["ladder"].append({"level": level, "wall_s": time.perf_counter() - t0, "dofs": sol.dofs, **_values(sol)})
+    for n in UNIFORM:
+        scene = replace(_scene(spec, 0), **{"mesh.kind": "uniform", "mesh.cells": [n, n]})
+        t0 = time.perf_counter()
+        try:
+            sol = fem_couette.solve(scene)
+            out["uniform"].append({"cells": n, "wall_s": time.perf_counter() - t0, "dofs": sol.dofs, **_values(sol)})
+        except ConvergenceError as err:
+            out["uniform"].append({"cells": n, "wall_s": time.perf_counter() - t0, "failed": str(err)[:200]})
+    for tolerance in tolerances:
+        t0 = time.perf_counter()
+        try:
+            sol = error_bars.solve_to_tolerance(_scene(spec, 0), dict.fromkeys(names, tolerance))
+            out["tolerance"].append({"tolerance": tolerance, "wall_s": time.perf_counter() - t0, "dofs": sol.dofs,
+                                     "steps": sol.tolerance_steps, **_values(sol),
+                                     "errors": {n: getattr(sol.error_bars, n).error for n in names}})
+        except ConvergenceError as err:
+            out["tolerance"].append({"tolerance": tolerance, "wall_s": time.perf_counter() - t0,
+                                     "failed": " ".join(str(err).splitlines())[:300]})
+    return out
+
+
+def run_tolerance(case) -> str:
+    from fem_couette.output.folders import json_text, write_atomic
+
+    name, names, tolerances = case
+    spec = next(s for s in scenes() if s["name"] == name)
+    t0 = time.perf_counter()
+    write_atomic(CASES_DIR / f"tolerance_{name}.json", json_text(tolerance_runs(spec, names, tolerances)))
+    return f"tolerance {name}: done in {time.perf_counter() - t0:.0f} s"
+
+
+def run_and_store(spec: dict) -> str:
+    from fem_couette.output.folders import json_text, write_atomic
+
+    t0 = time.perf_counter()
+    row = solve_scene(spec)
+    write_atomic(CASES_DIR / f"{spec['name']}.json", json_text(row))
+    return f"{spec['name']}: {'done' if row['ok'] else 'FAILED'} in {time.perf_counter() - t0:.0f} s"
+
+
+def missing() -> list[dict]:
+    return [s for s in scenes() if not (CASES_DIR / f"{s['name']}.json").exists()]
+
+
+def load() -> list[dict]:
+    return [json.loads(p.read_text()) for s in scenes() if (p := CASES_DIR / f"{s['name']}.json").exists()]
+
+
+# ------------------------------------------------------------------------------------------------ report
+
+def three_level(values: list, ratios: list, degree: int = 2):
+    """The alternative scored beside the shipped estimate: the observed order of three meshes (h, 2h, 4h),
+    kept within [1, 2 degree], e = |q_h - q_2h| / (2^p - 1); where the changes do not shrink with one sign,
+    the larger change."""
+    if values[0] is None or values[1] is None:
+        return None
+    d1 = values[0] - values[1]
+    if values[2] is None:
+        return abs(d1) / (ratios[0] ** degree - 1)
+    d2 = values[1] - values[2]
+    if d1 == 0 or d1 * d2 < 0 or abs(d2) <= abs(d1):
+        return max(abs(d1), abs(d2))
+    p = min(2.0 * degree, max(1.0, math.log(abs(d2) / abs(d1)) / math.log(math.sqrt(ratios[0] * ratios[1]))))
+    return abs(d1) / (ratios[0] ** p - 1)
+
+
+def regime(omega_p):
+    if omega_p is None:
+        return "-"
+    return "open" if omega_p < 0.03 else "closed" if omega_p > 0.97 else "two-band"
+
+
+def scores(rows: list[dict]) -> list[dict]:
+    """One entry per (scene, level, quantity) with a finite true error above the reference's own error."""
+    out = []
+    for row in rows:
+        if not row.get("ok"):
+            continue
+        for level, data in row["levels"].items():
+            for name in QUANTITIES:
+                ref = row["reference"][name]
+                value = data["values"][name]
+                if value is None or ref["extrapolated"] is None:
+                    continue
+                true = abs(value - ref["extrapolated"])
+                ref_error = ref["error_finest"] or 0.0
+                bar = data["bars"][name]
+                out.append({
+                    "scene": row["name"], "level": int(level), "quantity": name, "rate": row["rate"],
+                    "height_ratio": row["height_ratio"], "regime": regime(row["levels"]["0"]["values"]["precession"]),
+                    "true": true, "reference_error": ref_error, "resolved": true > 3 * ref_error,
+                    "two_level": bar["discretisation"], "total": bar["error"],
+                    "three_level": three_level([value, data["coarse"][name], data["coarser"][name]], data["ratios"]),
+                    "cost": data["estimate_s"] / data["solve_s"]})
+    return out
+
+
+def _fraction(entries, key):
+    good = [e for e in entries if e[key] is not None and e["true"] > 0 and 1 / 3 <= e[key] / e["true"] <= 3]
+    return len(good), len([e for e in entries if e[key] is not None])
+
+
+def write_report(rows: list[dict]) -> None:
+    import numpy as np
+
+    entries = scores(rows)
+    resolved = [e for e in entries if e["resolved"]]
+    lines = ["# Error bars: effectivity over many scenes (generated by benchmarks/error_estimates.py --report)", "",
+             f"Machine: Python {sys.version.split()[0]}, {platform.platform()}. {len(rows)} scenes "
+             f"({sum(bool(r.get('ok')) for r in rows)} solved on every mesh), estimates scored at levels "
+             f"{', '.join(map(str, LEVELS))} (0: the scene's default graded P2 mesh; -1: twice as coarse). "
+             "Jop's cell from demos/scenes/paper_open.toml, centripetal pressure off.", "",
+             "Effectivity = estimated / true discretisation error; the true error is |q_h - q*| with q* the "
+             "Richardson reference of levels 0, 1, 2 (or the finest where not asymptotic). Only cases whose true "
+             "error exceeds 3 times the reference's own error are scored (else the reference cannot tell); "
+             f"{len(resolved)} of {len(entries)} (scene, mesh, quantity) cases are.", "",
+             "| quantity | cases | two-level (shipped) in [1/3, 3] | three-level (observed order) in [1/3, 3] | "
+             "median two-level effectivity | under-estimates (< 1/3) |", "|---|---|---|---|---|---|"]
+    for name in QUANTITIES:
+        group = [e for e in resolved if e["quantity"] == name]
+        if not group:
+            continue
+        a, n = _fraction(group, "two_level")
+        b, m = _fraction(group, "three_level")
+        eff = [e["two_level"] / e["true"] for e in group if e["two_level"] is not None and e["true"] > 0]
+        under = sum(x < 1 / 3 for x in eff)
+        lines.append(f"| {name} | {n} | {a}/{n} = {a / max(n, 1):.0%} | {b}/{m} = {b / max(m, 1):.0%} | "
+                     f"{np.median(eff):.2f} | {under} |")
+    lines += ["", "By regime (every quantity, two-level):", "", "| regime | cases | in [1/3, 3] |", "|---|---|---|"]
+    for reg in ("open", "two-band", "closed"):
+        group = [e for e in resolved if e["regime"] == reg]
+        a, n = _fraction(group, "two_level")
+        if n:
+            lines.append(f"| {reg} | {n} | {a / n:.0%} |")
+    costs = [e["cost"] for e in entries if e["quantity"] == "torque"]
+    if costs:
+        lines += ["", f"Cost of the estimate (its coarse solve and the one at 4 eps) over the solve: median "
+                      f"{np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f} (target: at most 1.5).", ""]
+    lines += tolerance_report({r["name"]: r for r in rows})
+    failed = [r for r in rows if not r.get("ok")]
+    if failed:
+        lines += ["Scenes that failed:", ""] + [f"- {r['name']}: {r.get('diagnosis', '')[:300]}" for r in failed] + [""]
+    lines += ["## Every scored case", "", "| scene | level | regime | quantity | value error (true) | reference error | "
+              "two-level | effectivity | three-level | effectivity |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for e in entries:
+        def eff(key, e=e):
+            return "-" if e[key] is None or e["true"] == 0 else f"{e[key] / e['true']:.2f}"
+        lines.append(f"| {e['scene']} | {e['level']} | {e['regime']} | {e['quantity']} | {e['true']:.2e} | "
+                     f"{e['reference_error']:.1e}{'' if e['resolved'] else ' (not scored)'} | "
+                     f"{e['two_level'] if e['two_level'] is None else format(e['two_level'], '.2e')} | "
+                     f"{eff('two_level')} | "
+                     f"{e['three_level'] if e['three_level'] is None else format(e['three_level'], '.2e')} | "
+                     f"{eff('three_level')} |")
+    (HERE / "error_estimates.md").write_text("\n".join(lines) + "\n")
+    _plot(resolved)
+
+
+def _true_errors(row: dict, ref: dict) -> dict:
+    return {n: abs(row[n] - v) if row.get(n) is not None and v is not None else math.inf for n, v in ref.items()}
+
+
+def _fastest(rows: list[dict], ref: dict, tolerance: float) -> float | None:
+    ok = [r for r in rows if "failed" not in r and max(_true_errors(r, ref).values()) <= tolerance]
+    return min((r["wall_s"] for r in ok), default=None)
+
+
+def tolerance_report(by_name: dict) -> list[str]:
+    lines = ["## --tolerance against fixed meshes (same run)", "",
+             "The oracle is the fastest of the graded levels " + ", ".join(f"{v:g}" for v in LADDER) + " whose true "
+             "errors (against the scene's reference above) are all within the tolerance, known only afterwards; "
+             "uniform: P2 on " + ", ".join(f"{n} x {n}" for n in UNIFORM) + " cells, the fastest that meets it.", "",
+             "| scene | quantities | tolerance | --tolerance wall s | meshes | true errors | met | oracle s | ratio "
+             "| uniform s | ratio |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, names, _ in TOLERANCE_CASES:
+        path = CASES_DIR / f"tolerance_{name}.json"
+        if not path.exists() or name not in by_name or not by_name[name].get("ok"):
+            continue
+        data = json.loads(path.read_text())
+        ref = {n: by_name[name]["reference"][n]["extrapolated"] for n in names}
+        for run in data["tolerance"]:
+            tol = run["tolerance"]
+            oracle, uniform = _fastest(data["ladder"], ref, tol), _fastest(data["uniform"], ref, tol)
+            cells = [f"{name}", ", ".join(names), f"{tol:g}", f"{run['wall_s']:.2f}"]
+            if "failed" in run:
+                cells += ["-", f"failed: {run['failed'][:120]}", "no"]
+            else:
+                true = _true_errors(run, ref)
+                cells += [str(run["steps"]), ", ".join(f"{v:.1e}" for v in true.values()),
+                          "yes" if max(true.values()) <= tol else "NO"]
+            for t in (oracle, uniform):
+                cells += ["none meets it" if t is None else f"{t:.2f}",
+                          "-" if t is None else f"{run['wall_s'] / t:.2f}"]
+            lines.append("| " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
+def _plot(entries):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    markers = {"precession": "o", "surface_centre": "s", "surface_width": "^", "axis_centre": "v",
+               "axis_width": "<", "torque": "D"}
+    for name, marker in markers.items():
+        group = [e for e in entries if e["quantity"] == name and e["two_level"] is not None and e["true"] > 0]
+        if group:
+            ax.scatter([e["true"] for e in group], [e["two_level"] / e["true"] for e in group], marker=marker,
+                       label=name, alpha=0.7)
+    ax.axhspan(1 / 3, 3, color="0.9", zorder=0)
+    ax.axhline(1, color="0.5", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("true error (against the Richardson reference)")
+    ax.set_ylabel("effectivity (two-level estimate / true)")
+    ax.legend(fontsize=7)
+    ax.set_title("error bars of the default and twice-coarser meshes")
+    fig.tight_layout()
+    fig.savefig(HERE / "error_estimates.png", dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    if "--report" in sys.argv:
+        write_report(load())
+        return
+    processes = int(sys.argv[sys.argv.index("--processes") + 1]) if "--processes" in sys.argv else 1
+    todo = missing()
+    CASES_DIR.mkdir(exist_ok=True)
+    print(f"{len(todo)} scenes to solve", flush=True)
+    if processes > 1:
+        with multiprocessing.get_context("spawn").Pool(processes) as pool:
+            for line in pool.imap_unordered(run_and_store, todo):
+                print(line, flush=True)
+    else:
+        for spec in todo:
+            print(run_and_store(spec), flush=True)
+    for case in TOLERANCE_CASES:  # one at a time: their wall times are compared
+        if not (CASES_DIR / f"tolerance_{case[0]}.json").exists():
+            print(run_tolerance(case), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,223 @@
+"""Error bars of a solve's quantities of interest, and solves refined until they meet a requested accuracy.
+
+Each quantity q of a solution on a mesh of size h and element degree p carries three estimated errors, kept
+apart because they have different cures:
+
+- discretisation (a two-level estimate): the same scene on a mesh ``COARSENING`` times coarser, Newton warm
+  from the fine field, gives q_H; if q_h - q* ~ C h^p then
+
+      e_h ~ |q_h - q_H| / ((H/h)^p - 1);
+
+- regularisation: the coarse solve again at ``REGULARISATION_FACTOR`` eps (warm), and if the effect of eps is
+  linear in eps, e_eps ~ |q_H(k eps) - q_H(eps)| / (k - 1);
+- algebraic: one more Newton correction of the fine field (the last Jacobian's factorisation, one residual):
+  e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
+
+``error`` is their sum. benchmarks/error_estimates.py measures the effectivity (estimate / true error against
+a converged Richardson reference) over many scenes; docs/convergence.md says how to read the bars.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields
+
+from fem_couette._backend import MPI
+from fem_couette.analysis.quantities import Quantities
+from fem_couette.errors import ConvergenceError
+from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, replace, scale_mesh_sizes
+from fem_couette.solvers.steady import Solution, solve
+
+COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the estimate costs ~1/4 of the solve
+REGULARISATION_FACTOR = 4.0
+QUANTITIES = ERROR_BAR_QUANTITIES
+METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve); regularisation "
+          f"|q_H({REGULARISATION_FACTOR:g} eps) - q_H(eps)| / {REGULARISATION_FACTOR - 1:g}; algebraic: one more "
+          "Newton correction")
+
+
+class ToleranceError(ConvergenceError):
+    """The requested accuracy was not reached within the cell or time budget (exit code 3, as a failed
+    solve)."""
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One quantity with its error bar: ``value`` on the fine mesh, ``error`` = ``discretisation`` +
+    ``regularisation`` + ``algebraic`` (each None where it could not be estimated), in the quantity's unit
+    (analysis.quantities.UNITS)."""
+
+    value: float | None
+    error: float | None
+    discretisation: float | None
+    regularisation: float | None
+    algebraic: float | None
+    method: str = METHOD
+
+    def row(self) -> dict:
+        """The estimate as a plain dict (results.json)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class ErrorBars:
+    """The Estimate of each studied quantity (QUANTITIES), and what the estimate cost."""
+
+    precession: Estimate
+    surface_centre: Estimate
+    surface_width: Estimate
+    axis_centre: Estimate
+    axis_width: Estimate
+    torque: Estimate
+    coarse_dofs: int
+    wall_s: float  # the estimate's own time (its two coarse solves and the correction)
+    note: str = ""  # why a part is missing (a coarse solve that failed)
+
+    def row(self) -> dict:
+        """results.json's ``error_bars``."""
+        out = {name: getattr(self, name).row() for name in QUANTITIES}
+        out.update(coarse_dofs=self.coarse_dofs, wall_s=self.wall_s, note=self.note)
+        return out
+
+
+def coarsened(scene: Scene, factor: float) -> Scene:
+    """The scene on a mesh ``factor`` times coarser (every graded size times it; a uniform mesh's cell
+    counts divided by it, at least 2)."""
+    if scene.mesh.kind == "uniform":
+        return replace(scene, **{"mesh.cells": [max(2, round(n / factor)) for n in scene.mesh.cells]})
+    return scale_mesh_sizes(scene, factor)
+
+
+def mesh_ratio(fine: Solution, coarse: Solution) -> float:
+    """H / h from the cell counts of two meshes of the same section (h ~ cells^(-1/2) in 2D)."""
+    cells = [s.section.mesh.topology.index_map(2).size_global for s in (fine, coarse)]
+    return math.sqrt(cells[0] / cells[1])
+
+
+def _values(sol: Solution) -> dict[str, float | None]:
+    record = sol.quantities
+    return {name: getattr(record, name) for name in QUANTITIES}
+
+
+def _difference(a: dict, b: dict, name: str) -> float | None:
+    if a.get(name) is None or b.get(name) is None:
+        return None
+    return abs(a[name] - b[name])
+
+
+def discretisation_errors(fine: dict, coarse: dict, ratio: float, degree: int) -> dict[str, float | None]:
+    """|q_h - q_H| / (ratio^p - 1), p = degree, for each quantity both solves have."""
+    scale = ratio**degree - 1.0
+    return {name: (None if (d := _difference(fine, coarse, name)) is None else d / scale) for name in QUANTITIES}
+
+
+def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorBars:
+    """The error bars of ``sol`` (the module's docstring). ``coarse``: a converged solve of the same scene on a
+    coarser mesh, if one exists (the previous step of solve_to_tolerance), used instead of a new one."""
+    t0 = time.perf_counter()
+    comm = comm or sol.omega.function_space.mesh.comm
+    fine = _values(sol)
+    note = []
+    discretisation = dict.fromkeys(QUANTITIES)
+    regularisation = dict.fromkeys(QUANTITIES)
+    coarse_dofs = 0
+    try:
+        if coarse is None:
+            coarse = solve(coarsened(sol.scene, COARSENING), comm, initial=sol)
+        coarse_dofs = coarse.dofs
+        discretisation = discretisation_errors(fine, _values(coarse), mesh_ratio(sol, coarse), sol.scene.solver.degree)
+    except ConvergenceError as err:
+        note.append(f"no discretisation estimate: the coarse solve failed ({err})")
+    if coarse is not None:
+        physics = sol.scene.physics
+        loose = replace(coarse.scene, **{
+            "physics.regularisation_size": physics.regularisation_size * REGULARISATION_FACTOR,
+            "solver.regularisation_start": max(sol.scene.solver.regularisation_start,
+                                               physics.regularisation_size * REGULARISATION_FACTOR)})
+        try:
+            looser = solve(loose, comm, initial=coarse)
+            changes = {name: _difference(_values(coarse), _values(looser), name) for name in QUANTITIES}
+            regularisation = {k: (None if v is None else v / (REGULARISATION_FACTOR - 1)) for k, v in changes.items()}
+        except ConvergenceError as err:
+            note.append(f"no regularisation estimate: the solve at {REGULARISATION_FACTOR:g} eps failed ({err})")
+    algebraic = sol.qoi.get("_algebraic") or dict.fromkeys(QUANTITIES)
+    estimates = {}
+    for name in QUANTITIES:
+        parts = (discretisation.get(name), regularisation.get(name), algebraic.get(name))
+        total = None if fine[name] is None or parts[0] is None else sum(p for p in parts if p is not None)
+        estimates[name] = Estimate(fine[name], total, *parts)
+    return ErrorBars(**estimates, coarse_dofs=coarse_dofs, wall_s=time.perf_counter() - t0, note="; ".join(note))
+
+
+def attach(sol: Solution, comm=None, coarse: Solution | None = None) -> Solution:
+    """``sol`` with ``sol.error_bars`` set (estimate()) and its time in sol.timings.error_bars (max over
+    ranks)."""
+    comm = comm or sol.omega.function_space.mesh.comm
+    sol.error_bars = estimate(sol, comm, coarse)
+    sol.timings.error_bars = comm.allreduce(sol.error_bars.wall_s, op=MPI.MAX)
+    return sol
+
+
+def solve_with_error_bars(scene: Scene, comm=None, log=None, initial=None) -> Solution:
+    """What a solve command runs: solve_to_tolerance with solver.tolerances, else the solve with its error
+    bars (solver.error_bars), else the plain solve."""
+    if scene.solver.tolerances:
+        return solve_to_tolerance(scene, scene.solver.tolerances, comm, log=log, initial=initial)
+    sol = solve(scene, comm, log=log, initial=initial)
+    return attach(sol, comm) if scene.solver.error_bars else sol
+
+
+def unmet(bars: ErrorBars, tolerances: dict[str, float]) -> dict[str, tuple[float | None, float]]:
+    """The requested quantities whose error exceeds the tolerance (or has none): name -> (error, tolerance)."""
+    out = {}
+    for name, tolerance in tolerances.items():
+        e = getattr(bars, name)
+        if e.value is not None and (e.error is None or e.error > tolerance):
+            out[name] = (e.error, tolerance)
+    return out
+
+
+def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, log=None,
+                       initial=None) -> Solution:
+    """Solve, estimate, and refine the mesh (every size scaled, Newton warm from the last field) until each
+    requested quantity's error is within its tolerance; the step before serves as the next estimate's coarse
+    level. The refinement of a step is predicted from the worst ratio error/tolerance and the order p,
+    h_new = h (0.8 tolerance / error)^(1/p), between 1.3 and 4 times finer. Raises ToleranceError when
+    solver.max_cells or solver.time_budget would be exceeded."""
+    unknown = sorted(set(tolerances) - set(QUANTITIES))
+    if unknown:
+        raise ValueError(f"--tolerance: unknown quantity {', '.join(unknown)} (one of {', '.join(QUANTITIES)})")
+    t0 = time.perf_counter()
+    budget = scene.solver
+    sol = attach(solve(scene, comm, log=log, initial=initial), comm)
+    steps = 1
+    while missing := unmet(sol.error_bars, tolerances):
+        worst = max((e / t if e is not None else 4.0 ** scene.solver.degree) for e, t in missing.values())
+        refine = min(4.0, max(1.3, (worst / 0.8) ** (1.0 / scene.solver.degree)))
+        cells = sol.section.mesh.topology.index_map(2).size_global
+        elapsed = time.perf_counter() - t0
+        # the next solve costs about refine^2 times the cells; its time grows at least as fast
+        if cells * refine**2 > budget.max_cells or elapsed * (1 + refine**2) > budget.time_budget:
+            worst_line = ", ".join(f"{name} error {text(e)} > {t:g}" for name, (e, t) in missing.items())
+            raise ToleranceError(
+                f"tolerance not met after {steps} mesh(es) and {elapsed:.1f} s ({worst_line}); the next mesh "
+                f"({cells * refine**2:.0f} cells) would exceed solver.max_cells = {budget.max_cells} or "
+                f"solver.time_budget = {budget.time_budget:g} s: raise them, or ask for less")
+        if log:
+            log(f"tolerance: {', '.join(f'{n} error {text(e)} > {t:g}' for n, (e, t) in missing.items())}: mesh "
+                f"{refine:.2f} times finer")
+        previous = sol
+        scene = coarsened(scene, 1.0 / refine)
+        sol = attach(solve(scene, comm, log=log, initial=previous), comm, coarse=previous)
+        steps += 1
+    sol.tolerance_steps = steps
+    return sol
+
+
+def text(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.2g}"
+
+
+__all__ = ["COARSENING", "ErrorBars", "Estimate", "Quantities", "ToleranceError", "attach", "estimate",
+           "solve_to_tolerance", "solve_with_error_bars", "unmet"]

@@ -1,0 +1,111 @@
+"""Error bars (studies.error_bars) against errors known independently: the annular shear cell's closed-form
+torque (tests/test_cells.py derives it), a tightly converged Newton solve for the algebraic part, and the
+two-level formula on a sequence with a known limit. And the --tolerance loop: it stops where asked, or says
+why it cannot, with exit codes 2 and 3."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from test_cells import ANNULAR, ANNULUS
+
+import fem_couette
+from fem_couette import cli
+from fem_couette.model.scene import SceneError, replace
+from fem_couette.studies import error_bars
+
+
+def test_two_level_formula_recovers_a_known_limit():
+    """q_h = q* + C h^p on meshes h and 2h: |q_h - q_H| / (2^p - 1) is exactly |q_h - q*|, for either sign of C
+    and p = 1, 2, 3; a quantity missing on either mesh has no estimate."""
+    for p in (1, 2, 3):
+        for c in (0.3, -2.0):
+            h, limit = 0.01, 1.7
+            fine = {name: limit + c * h**p for name in error_bars.QUANTITIES}
+            coarse = {name: limit + c * (2 * h) ** p for name in error_bars.QUANTITIES}
+            coarse["axis_centre"] = None
+            errors = error_bars.discretisation_errors(fine, coarse, 2.0, p)
+            assert errors["axis_centre"] is None
+            assert errors["torque"] == pytest.approx(abs(c) * h**p, rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def annulus_bars():
+    """P2 on 16 and 32 cells across the annulus, each with its error bars."""
+    out = {}
+    for n in (16, 32):
+        sol = fem_couette.solve(replace(ANNULUS["scene"], **{"mesh.cells": [n, 2]}))
+        out[n] = error_bars.attach(sol)
+    return out
+
+
+def test_annulus_torque_bar_covers_the_closed_form(annulus_bars):
+    """The exact torque lies within value +- error, and the bar is informative: less than 10 times the true
+    error (measured 3.8 and 5.8: the torque converges faster than the h^p the estimate assumes), and smaller on
+    the finer mesh."""
+    for n, sol in annulus_bars.items():
+        bar = sol.error_bars.torque
+        true = abs(bar.value - ANNULUS["torque"])
+        assert true <= bar.error < 10 * true, (n, bar, true)
+        assert bar.value == sol.quantities.torque
+        # the regularisation (eps = 1e-4 Omega_0) and Newton parts are far below the mesh's here
+        assert bar.regularisation < 1e-3 * bar.discretisation and bar.algebraic < 1e-6 * bar.discretisation
+    assert annulus_bars[32].error_bars.torque.error < annulus_bars[16].error_bars.torque.error
+    # a quantity the flow does not have (no axis in an annulus) has no bar
+    assert annulus_bars[32].error_bars.precession.error is None
+
+
+@pytest.mark.parametrize("tolerance", [1e-3, 1e-4, 1e-5])
+def test_algebraic_part_measures_the_newton_error(tolerance):
+    """Newton stopped early (solver.torque_tolerance loosened): the algebraic part of the torque's bar, one
+    more Newton correction, is within a factor 3 of the change to the tightly converged torque."""
+    scene = replace(ANNULUS["scene"], **{"mesh.cells": [32, 2], "solver.newton": "primal"})
+    tight = fem_couette.solve(scene)
+    loose = fem_couette.solve(replace(scene, **{"solver.torque_tolerance": tolerance}))
+    true = abs(loose.quantities.torque - tight.quantities.torque)
+    estimate = loose.qoi["_algebraic"]["torque"]
+    assert true > 0 and 1 / 3 < estimate / true < 3, (estimate, true)
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "fem_couette", *map(str, args)], cwd=cwd, capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_tolerance_is_met_against_the_closed_form(tmp_path):
+    """solve --tolerance torque=T from 16 cells: more than one mesh, the estimated error at most T, and the true
+    error (closed form) too; results.json has each quantity's value, error and parts."""
+    tolerance = 5e-6  # N m: about 1/40 of the 16-cell mesh's error
+    done = _cli("solve", ANNULAR, "--set", "mesh.cells=[16, 2]", "--tolerance", f"torque={tolerance}", "--out",
+                tmp_path / "out", "--quiet", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    bar = results["error_bars"]["torque"]
+    assert results["tolerance_steps"] >= 2
+    assert bar["error"] <= tolerance and abs(bar["value"] - ANNULUS["torque"]) <= tolerance
+    assert set(bar) == {"value", "error", "discretisation", "regularisation", "algebraic", "method"}
+    assert results["scene"]["solver"]["tolerances"] == {"torque": tolerance}
+    assert results["wall_time"]["error_bars"] > 0
+    assert "+-" in done.stdout
+
+
+def test_tolerance_beyond_the_budget_ends_with_exit_3(tmp_path):
+    """A tolerance the cell budget cannot reach: exit 3, one line naming the budget; a bad --tolerance: exit 2."""
+    done = _cli("solve", ANNULAR, "--set", "mesh.cells=[16, 2]", "--set", "solver.max_cells=200", "--tolerance",
+                "torque=1e-12", "--out", tmp_path / "out", "--quiet", cwd=tmp_path)
+    assert done.returncode == cli.EXIT_CONVERGENCE == 3, done.stderr
+    line = done.stderr.strip()
+    assert "\n" not in line and "tolerance not met" in line and "solver.max_cells" in line
+    for bad in ("torque", "torque=abc", "width=1e-3", "torque=-1"):
+        done = _cli("solve", ANNULAR, "--tolerance", bad, "--out", tmp_path / "bad", "--quiet", cwd=tmp_path)
+        assert done.returncode == cli.EXIT_INPUT == 2, (bad, done.stderr)
+        assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
+        assert not (tmp_path / "bad").exists()
+
+
+def test_tolerances_key_is_checked():
+    with pytest.raises(SceneError, match="solver.tolerances"):
+        replace(ANNULUS["scene"], **{"solver.tolerances": {"omega": 1e-3}})
