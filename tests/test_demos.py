@@ -25,7 +25,7 @@ def _demo(name: str):
 
 
 @pytest.mark.parametrize("name", ["demo_open_band", "demo_two_bands", "demo_sweep", "demo_spinup", "demo_coulomb",
-                                  "demo_convergence"])
+                                  "demo_convergence", "demo_error_bars"])
 def test_demo(name, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # a demo runs from any folder
     demo = _demo(name)

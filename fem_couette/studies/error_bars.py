@@ -162,6 +162,7 @@ def attach(sol: Solution, comm=None, coarse: Solution | None = None) -> Solution
 def solve_with_error_bars(scene: Scene, comm=None, log=None, initial=None) -> Solution:
     """What a solve command runs: solve_to_tolerance with solver.tolerances, else the solve with its error
     bars (solver.error_bars), else the plain solve."""
+    comm = comm or MPI.COMM_WORLD
     if scene.solver.tolerances:
         return solve_to_tolerance(scene, scene.solver.tolerances, comm, log=log, initial=initial)
     sol = solve(scene, comm, log=log, initial=initial)
@@ -189,6 +190,7 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
     if unknown:
         raise ValueError(f"--tolerance: unknown quantity {', '.join(unknown)} (one of {', '.join(QUANTITIES)})")
     t0 = time.perf_counter()
+    comm = comm or MPI.COMM_WORLD
     budget = scene.solver
     sol = attach(solve(scene, comm, log=log, initial=initial), comm)
     steps = 1
