@@ -6,10 +6,12 @@ why it cannot, with exit codes 2 and 3."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
 import pytest
+from scipy.optimize import brentq
 from test_cells import ANNULAR, ANNULUS
 
 import fem_couette
@@ -109,3 +111,34 @@ def test_tolerance_beyond_the_budget_ends_with_exit_3(tmp_path):
 def test_tolerances_key_is_checked():
     with pytest.raises(SceneError, match="solver.tolerances"):
         replace(ANNULUS["scene"], **{"solver.tolerances": {"omega": 1e-3}})
+
+
+def test_sweep_with_a_tolerance_refines_each_case(tmp_path):
+    """sweep --tolerance torque=T: every case's torque_error column is at most T, and each case's torque is
+    within T of its own closed form (the wall rate is what the sweep varies)."""
+    tolerance = 5e-6
+    rates = (0.0033671751485073717, 0.005)
+    done = _cli("sweep", ANNULAR, "--set", "mesh.cells=[16, 2]", "--vary",
+                "drive.inner_wall_angular_velocity=" + ",".join(map(repr, rates)), "--tolerance",
+                f"torque={tolerance}", "--out", tmp_path / "sweep", "--quiet", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    rows = json.loads((tmp_path / "sweep" / "sweep.json").read_text())["rows"]
+    assert len(rows) == 2
+    for row, rate in zip(rows, rates, strict=True):
+        exact = _annulus_torque(rate)
+        assert row["torque_error"] <= tolerance and abs(row["torque"] - exact) <= tolerance, (row, exact)
+
+
+def _annulus_torque(rate: float) -> float:
+    """The closed-form torque 2 pi R_i^2 mu_i P H of the annular scene with its inner wall at ``rate``
+    (tests/test_cells.py derives it): mu_i solves Omega(R_i; mu_i) = rate."""
+    scene = ANNULUS["scene"]
+    m, g, pressure = scene.material, scene.geometry, scene.physics.surface_pressure
+    prefactor = m.I_0 * math.sqrt(pressure / m.grain_density) / (2 * m.grain_diameter)
+
+    def wall_rate(mu):
+        return prefactor * ((m.mu_2 - m.mu_s) / m.mu_2 * math.log((m.mu_2 - m.mu_s) / (m.mu_2 - mu))
+                            - m.mu_s / m.mu_2 * math.log(mu / m.mu_s))
+
+    mu_i = brentq(lambda mu: wall_rate(mu) - rate, m.mu_s * (1 + 1e-12), 0.999 * m.mu_2, xtol=1e-15)
+    return 2 * math.pi * g.inner_radius**2 * mu_i * pressure * g.fill_height
