@@ -193,10 +193,13 @@ def regime(omega_p):
 
 def scores(rows: list[dict]) -> list[dict]:
     """One entry per (scene, level, quantity) with a finite true error above the reference's own error."""
+    from fem_couette.studies.error_bars import assumed_order, discretisation_errors
+
     out = []
     for row in rows:
         if not row.get("ok"):
             continue
+        order = assumed_order(_scene(row, 0))
         for level, data in row["levels"].items():
             for name in QUANTITIES:
                 ref = row["reference"][name]
@@ -210,7 +213,11 @@ def scores(rows: list[dict]) -> list[dict]:
                     "scene": row["name"], "level": int(level), "quantity": name, "rate": row["rate"],
                     "height_ratio": row["height_ratio"], "regime": regime(row["levels"]["0"]["values"]["precession"]),
                     "true": true, "reference_error": ref_error, "resolved": true > 3 * ref_error,
-                    "two_level": bar["discretisation"], "total": bar["error"],
+                    # the shipped formula on the stored solves (the estimate's coarse solve is this "coarse")
+                    "two_level": discretisation_errors(data["values"], data["coarse"], data["ratios"][0],
+                                                       order)[name],
+                    "two_level_p2": bar["discretisation"] if bar["discretisation"] is not None else None,
+                    "total": bar["error"],
                     "three_level": three_level([value, data["coarse"][name], data["coarser"][name]], data["ratios"]),
                     "cost": data["estimate_s"] / data["solve_s"]})
     return out
@@ -235,18 +242,30 @@ def write_report(rows: list[dict]) -> None:
              "Richardson reference of levels 0, 1, 2 (or the finest where not asymptotic). Only cases whose true "
              "error exceeds 3 times the reference's own error are scored (else the reference cannot tell); "
              f"{len(resolved)} of {len(entries)} (scene, mesh, quantity) cases are.", "",
-             "| quantity | cases | two-level (shipped) in [1/3, 3] | three-level (observed order) in [1/3, 3] | "
-             "median two-level effectivity | under-estimates (< 1/3) |", "|---|---|---|---|---|---|"]
+             "Three estimates of the same solves: the shipped two-level one (order p = 1.5 on this no-slip bottom, "
+             "studies.error_bars.assumed_order), the same with the smooth-solution order p = 2 (what the solves "
+             "of this benchmark stored), and three levels (h, 2h, 4h) with the observed order.", "",
+             "| quantity | cases | two-level, p = 1.5 (shipped) in [1/3, 3] | under (< 1/3) | median effectivity | "
+             "two-level, p = 2 in [1/3, 3] | under | three-level in [1/3, 3] |", "|---|---|---|---|---|---|---|---|"]
     for name in QUANTITIES:
         group = [e for e in resolved if e["quantity"] == name]
         if not group:
             continue
         a, n = _fraction(group, "two_level")
+        c, k = _fraction(group, "two_level_p2")
         b, m = _fraction(group, "three_level")
         eff = [e["two_level"] / e["true"] for e in group if e["two_level"] is not None and e["true"] > 0]
-        under = sum(x < 1 / 3 for x in eff)
-        lines.append(f"| {name} | {n} | {a}/{n} = {a / max(n, 1):.0%} | {b}/{m} = {b / max(m, 1):.0%} | "
-                     f"{np.median(eff):.2f} | {under} |")
+        eff2 = [e["two_level_p2"] / e["true"] for e in group if e["two_level_p2"] is not None and e["true"] > 0]
+        lines.append(f"| {name} | {n} | {a}/{n} = {a / max(n, 1):.0%} | {sum(x < 1 / 3 for x in eff)} | "
+                     f"{np.median(eff):.2f} | {c}/{k} = {c / max(k, 1):.0%} | {sum(x < 1 / 3 for x in eff2)} | "
+                     f"{b}/{m} = {b / max(m, 1):.0%} |")
+    orders = [row["reference"][q]["order"] for row in rows if row.get("ok") for q in QUANTITIES
+              if row["reference"][q]["order"] is not None]
+    if orders:
+        q1, q2, q3 = np.percentile(orders, [25, 50, 75])
+        lines += ["", f"Observed orders of the references' asymptotic triples (levels 0, 1, 2; {len(orders)} of them): "
+                      f"median {q2:.2f}, quartiles {q1:.2f}-{q3:.2f}: the velocity jump at the disc's edge holds P2 "
+                      "below its smooth order 2, which is why the shipped estimate assumes 1.5 on a no-slip bottom."]
     lines += ["", "By regime (every quantity, two-level):", "", "| regime | cases | in [1/3, 3] |", "|---|---|---|"]
     for reg in ("open", "two-band", "closed"):
         group = [e for e in resolved if e["regime"] == reg]

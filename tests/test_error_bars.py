@@ -29,7 +29,7 @@ def test_two_level_formula_recovers_a_known_limit():
             fine = {name: limit + c * h**p for name in error_bars.QUANTITIES}
             coarse = {name: limit + c * (2 * h) ** p for name in error_bars.QUANTITIES}
             coarse["axis_centre"] = None
-            errors = error_bars.discretisation_errors(fine, coarse, 2.0, p)
+            errors = error_bars.discretisation_errors(fine, coarse, 2.0, float(p))
             assert errors["axis_centre"] is None
             assert errors["torque"] == pytest.approx(abs(c) * h**p, rel=1e-9)
 
@@ -106,6 +106,14 @@ def test_tolerance_beyond_the_budget_ends_with_exit_3(tmp_path):
         assert done.returncode == cli.EXIT_INPUT == 2, (bad, done.stderr)
         assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
         assert not (tmp_path / "bad").exists()
+
+
+def test_assumed_order():
+    """The degree on a frictionless bottom; at most 1.5 where a no-slip bottom's velocity jumps."""
+    split = fem_couette.load_scene(ANNULAR.parent / "paper_open.toml")
+    assert error_bars.assumed_order(ANNULUS["scene"]) == 2.0
+    assert error_bars.assumed_order(split) == 1.5
+    assert error_bars.assumed_order(replace(split, **{"solver.degree": 1})) == 1.0
 
 
 def test_tolerances_key_is_checked():

@@ -6,7 +6,9 @@ apart because they have different cures:
 - discretisation (a two-level estimate): the same scene on a mesh ``COARSENING`` times coarser, Newton warm
   from the fine field, gives q_H; if q_h - q* ~ C h^p then
 
-      e_h ~ |q_h - q_H| / ((H/h)^p - 1);
+      e_h ~ |q_h - q_H| / ((H/h)^p - 1),
+
+  p the element degree, at most SINGULAR_ORDER on a no-slip bottom (assumed_order);
 
 - regularisation: the coarse solve again at ``REGULARISATION_FACTOR`` eps (warm), and if the effect of eps is
   linear in eps, e_eps ~ |q_H(k eps) - q_H(eps)| / (k - 1);
@@ -30,9 +32,15 @@ from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, replace, scale_
 from fem_couette.solvers.steady import Solution, solve
 
 COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the estimate costs ~1/4 of the solve
+# The order assumed where the bottom is no-slip: the velocity jumps where the disc meets the ring (or a moving wall
+# meets the bottom), a corner singularity that holds the quantities below the smooth-solution order p.
+# benchmarks/error_estimates.md measures it on graded P2 meshes (Richardson triples of the references: median
+# 1.49); a frictionless bottom has no such corner and keeps p.
+SINGULAR_ORDER = 1.5
 REGULARISATION_FACTOR = 4.0
 QUANTITIES = ERROR_BAR_QUANTITIES
-METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve); regularisation "
+METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve), p the degree, at most "
+          f"{SINGULAR_ORDER:g} on a no-slip bottom; regularisation "
           f"|q_H({REGULARISATION_FACTOR:g} eps) - q_H(eps)| / {REGULARISATION_FACTOR - 1:g}; algebraic: one more "
           "Newton correction")
 
@@ -106,9 +114,16 @@ def _difference(a: dict, b: dict, name: str) -> float | None:
     return abs(a[name] - b[name])
 
 
-def discretisation_errors(fine: dict, coarse: dict, ratio: float, degree: int) -> dict[str, float | None]:
-    """|q_h - q_H| / (ratio^p - 1), p = degree, for each quantity both solves have."""
-    scale = ratio**degree - 1.0
+def assumed_order(scene: Scene) -> float:
+    """The convergence order the two-level estimate assumes: the element degree p, or min(p, SINGULAR_ORDER)
+    where the bottom is no-slip (its velocity jump)."""
+    degree = scene.solver.degree
+    return float(degree) if scene.geometry.bottom == "frictionless" else min(float(degree), SINGULAR_ORDER)
+
+
+def discretisation_errors(fine: dict, coarse: dict, ratio: float, order: float) -> dict[str, float | None]:
+    """|q_h - q_H| / (ratio^order - 1) for each quantity both solves have."""
+    scale = ratio**order - 1.0
     return {name: (None if (d := _difference(fine, coarse, name)) is None else d / scale) for name in QUANTITIES}
 
 
@@ -126,7 +141,7 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
         if coarse is None:
             coarse = solve(coarsened(sol.scene, COARSENING), comm, initial=sol)
         coarse_dofs = coarse.dofs
-        discretisation = discretisation_errors(fine, _values(coarse), mesh_ratio(sol, coarse), sol.scene.solver.degree)
+        discretisation = discretisation_errors(fine, _values(coarse), mesh_ratio(sol, coarse), assumed_order(sol.scene))
     except ConvergenceError as err:
         note.append(f"no discretisation estimate: the coarse solve failed ({err})")
     if coarse is not None:
