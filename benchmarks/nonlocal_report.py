@@ -60,11 +60,12 @@ def _pm(value, error):
     return f"{value:.4g} +- {error:.1g}"
 
 
-def _pair(rows, rheology, key, **match):
-    """(value on the finer mesh, |change| between h = 1 and 0.7) of ``key``, or (value, None) with one mesh."""
-    fine = [r for r in rows if r["rheology"] == rheology and r["h"] == 0.7 and r["converged"]
+def _pair(rows, rheology, key, meshes=(1.0, 0.7), **match):
+    """(value on the finer mesh, |change| between the two ``meshes`` (coarse h, fine h)) of ``key``, or (value,
+    None) with the coarse mesh only."""
+    fine = [r for r in rows if r["rheology"] == rheology and r["h"] == meshes[1] and r["converged"]
             and all(_value(r, k) == v for k, v in match.items())]
-    coarse = [r for r in rows if r["rheology"] == rheology and r["h"] == 1.0 and r["converged"]
+    coarse = [r for r in rows if r["rheology"] == rheology and r["h"] == meshes[0] and r["converged"]
               and all(_value(r, k) == v for k, v in match.items())]
     if fine and coarse and fine[0].get(key) is not None and coarse[0].get(key) is not None:
         return fine[0][key], abs(fine[0][key] - coarse[0][key])
@@ -166,12 +167,22 @@ def _extrapolation(h, w) -> str:
             f"and W_0 = {w[2] - c * h[2] ** p:.4f} R_s (finest minus W_0: {c * h[2] ** p:+.4f}).")
 
 
-def mesh_objectivity(rows, lines, name="mesh", heading="## 2. Mesh objectivity", note=""):
+GRADED = ("Jop's cell (d = 0.5 mm, R_s = 180 d), H/R_s = 0.5, 0.016 rad/s, graded meshes; h is the cell size along "
+          "the band in grain diameters (the other sizes scale with it: 4 h far from the band, so the tails of the "
+          "wide non-local zone lie in cells of up to 4 h)")
+UNIFORM = ("Jop's cell with d = 1 mm (R_s = 90 d, Henann & Kamrin's grain), H/R_s = 0.5, 0.016 rad/s; cells of h "
+           "grain diameters everywhere (h/2 at the disc edge), so the whole zone is resolved at h")
+
+
+def mesh_objectivity(rows, lines, name="mesh", heading="## 2. Mesh objectivity", note="", description=GRADED,
+                     degree=1):
     group = [r for r in rows if name in r["groups"]]
     lines += [heading, "",
-              "Jop's cell, H/R_s = 0.5, 0.016 rad/s" + ("" if name == "mesh_p2" else ", P1") + "; h is the cell size along the band in grain diameters "
-              "(the other sizes scale with it)" + ("; h = 0.5 starts from the h = 0.7 solution (mesh sequencing, "
-              "its time included)" if any(r["h"] == 0.5 for r in group) else "") + "." + note, "",
+              description + f", P{degree}" + ("; h = 0.5 starts from the h = 0.7 solution (mesh sequencing, "
+              "its time included)" if any(r["h"] == 0.5 for r in group) else "")
+              + ("; the non-local h = 1 and 0.7 start from the next coarser mesh's solution, a chain from h = 1.4 "
+                 "(from rest their smoothing continuation stalled), its time included"
+                 if name == "objectivity_p2" else "") + "." + note, "",
               "| h (d) | dofs (non-local) | W/R_s non-local | R_c/R_s non-local | dofs (local) | W/R_s local | "
               "R_c/R_s local |", "|---|---|---|---|---|---|---|"]
     series = {"nonlocal": [], "local": []}
@@ -204,17 +215,26 @@ def mesh_objectivity(rows, lines, name="mesh", heading="## 2. Mesh objectivity",
             ax.set_yscale("log")
             ax.set_xlabel("h / d along the band")
             ax.set_ylabel("W / R_s (surface band)")
-            ax.set_title("mesh objectivity, 0.016 rad/s" + {"mesh": "", "surcharge_mesh": ", surcharge",
-                                                              "mesh_p2": ", P2"}.get(name, ""))
+            ax.set_title("mesh objectivity, 0.016 rad/s" + {"mesh": ", graded P1", "surcharge_mesh": ", graded P1, surcharge",
+                                                              "mesh_p2": ", graded P2", "objectivity_p1": ", uniform P1",
+                                                              "objectivity_p2": ", uniform P2"}.get(name, ""))
         lines += [f"![W against h]({_figure(name, draw)})", ""]
 
 
-def rate_independence(rows, lines):
-    group = [r for r in rows if "rate" in r["groups"]]
+RATE_GRADED = ("Jop's cell (d = 0.5 mm), H/R_s = 0.5: the surface band against the disc's rate, on two graded P1 "
+               "meshes (h = 1 and 0.7 d; value on the finer, bar = the change; section 2 shows these meshes are not "
+               "converged for the non-local model).")
+RATE_CONVERGED = ("Jop's cell with d = 1 mm, H/R_s = 0.5, on the converged meshes of section 2: P2, cells of h = 2 "
+                  "and 1.4 d everywhere (value on the finer, bar = the change). The non-local 0.16 rad/s solves start "
+                  "from the 0.05 rad/s solution, its time included: from rest their smoothing continuation failed "
+                  "on these meshes.")
+
+
+def rate_independence(rows, lines, name="rate", meshes=(1.0, 0.7), heading="## 3. Rate independence",
+                      description=RATE_GRADED):
+    group = [r for r in rows if name in r["groups"]]
     rates = sorted({_value(r, "drive.disc_angular_velocity") for r in group})
-    lines += ["## 3. Rate independence", "",
-              "Jop's cell, H/R_s = 0.5: the surface band against the disc's rate, on two meshes (h = 1 and 0.7 d; "
-              "value on the finer, bar = the change).", "",
+    lines += [heading, "", description, "",
               "| Omega_0 (rad/s) | W/R_s local | W/R_s non-local | R_c/R_s local | R_c/R_s non-local | torque local "
               "(N m) | torque non-local (N m) |", "|---|---|---|---|---|---|---|"]
     fits = {}
@@ -223,7 +243,7 @@ def rate_independence(rows, lines):
         cells = []
         for key in ("surface_width", "surface_centre", "torque"):
             for rheology in ("local", "nonlocal"):
-                value, error = _pair(group, rheology, key, **{"drive.disc_angular_velocity": rate})
+                value, error = _pair(group, rheology, key, meshes, **{"drive.disc_angular_velocity": rate})
                 cells.append(_pm(value, error))
                 if key == "surface_width" and value is not None:
                     data[rheology].append((rate, value, error))
@@ -235,15 +255,15 @@ def rate_independence(rows, lines):
         # the mesh error shifts every rate alike: the exponent is fitted on each mesh, its bar the larger of the
         # fine mesh's standard error and the change of the exponent between the two meshes
         each = {}
-        for h in (1.0, 0.7):
+        for h in meshes:
             on = [(_value(r, "drive.disc_angular_velocity"), r["surface_width"]) for r in group
                   if r["rheology"] == rheology and r["h"] == h and r["converged"] and r["surface_width"]]
             if len(on) >= 3:
                 each[h] = power_law(*zip(*sorted(on)))
         if not each:
             continue
-        fit = each.get(0.7, each.get(1.0))
-        change = abs(each[0.7].exponent - each[1.0].exponent) if len(each) == 2 else None
+        fit = each.get(meshes[1], each.get(meshes[0]))
+        change = abs(each[meshes[1]].exponent - each[meshes[0]].exponent) if len(each) == 2 else None
         error = max(fit.exponent_error, change or 0.0)
         fits[rheology] = fit
         lines.append(f"- {rheology}: W ~ Omega_0^b, b = {fit.exponent:.3f} +- {error:.3f} over {fit.points} rates "
@@ -261,17 +281,37 @@ def rate_independence(rows, lines):
             ax.set_yscale("log")
             ax.set_xlabel("Omega_0 (rad/s)")
             ax.set_ylabel("W / R_s (surface band)")
-            ax.set_title("Jop's cell, H/R_s = 0.5")
-        lines += [f"![W against Omega_0]({_figure('rate', draw)})", ""]
+            ax.set_title("Jop's cell, H/R_s = 0.5" + (", P2, d = 1 mm" if name != "rate" else ", graded P1"))
+        lines += [f"![W against Omega_0]({_figure(name, draw)})", ""]
     return fits
+
+
+def _mesh_bias(rows) -> list[str]:
+    """The graded P1 h = 1 mesh of this section against the converged P2 mesh (section 2), same scene: d = 1 mm,
+    H/R_s = 0.5, 0.16 rad/s."""
+    def find(group, h, rheology):
+        return next((r for r in rows if group in r["groups"] and r["h"] == h and r["rheology"] == rheology
+                     and r["converged"] and _value(r, "drive.disc_angular_velocity") == 0.16
+                     and _value(r, "material.grain_diameter") == 1e-3), None)
+
+    out = []
+    for rheology in ("nonlocal", "local"):
+        graded, converged = find("grain", 1.0, rheology), find("rate_converged", 1.4, rheology)
+        if graded and converged:
+            out.append(f"- {rheology}: with d = 1 mm at 0.16 rad/s this section's mesh gives W = "
+                       f"{graded['surface_width']:.4f} R_s, the converged P2 mesh {converged['surface_width']:.4f} "
+                       f"R_s ({graded['surface_width'] / converged['surface_width'] - 1:+.0%}): the widths below carry "
+                       "a bias of that order (not measured case by case).")
+    return out + ([""] if out else [])
 
 
 def growth(rows, lines, relative_bar):
     lines += ["## 4. Growth of the zone", "",
-              "One mesh (h = 1 d) per case; the bar on W is the relative change between h = 1 and 0.7 measured "
-              "in section 3 at the same model and 0.16 rad/s "
+              "One graded P1 mesh (h = 1 d) per case; the bar on W is the relative change between h = 1 and 0.7 "
+              "measured on the graded P1 meshes of section 3 at the same model and 0.16 rad/s "
               f"(local {relative_bar.get('local', float('nan')):.1e}, non-local "
               f"{relative_bar.get('nonlocal', float('nan')):.1e}), applied to every case.", ""]
+    lines += _mesh_bias(rows)
     figures = {}
     for group, cell_name in (("height_jop", "Jop's cell (R_s = 90 mm, d = 0.5 mm, 0.16 rad/s)"),
                              ("height_fenistein", "Fenistein's cell (R_i = 65, R_s = 85, R_o = 105 mm, d = 0.3 mm, "
@@ -473,19 +513,19 @@ def write_report(rows: list[dict], machine: dict) -> None:
              "benchmarks/nonlocal_study/ (one JSON per solve) and benchmarks/nonlocal_annulus.json. Model: Kamrin & "
              "Koval (PRL 108, 178301, 2012), Henann & Kamrin (PNAS 110, 6730, 2013), steady, glass beads "
              "(mu_s = 0.3819, b = (mu_2 - mu_s)/I_0 = 0.9377, A = 0.48); docs/model.md gives the equations and "
-             "the regularisations. P1, centripetal pressure off.",
+             "the regularisations. P1 unless a table says P2; centripetal pressure off.",
              f"Machine: Python {machine['python']}, {machine['platform']}; {len(rows)} cases, "
              f"{sum(r['converged'] for r in rows)} converged.", ""]
     verification(lines)
     regularisations(rows, lines)
-    mesh_objectivity(rows, lines)
+    mesh_objectivity(rows, lines, "objectivity_p2", "## 2. Mesh objectivity", description=UNIFORM, degree=2)
+    mesh_objectivity(rows, lines, "objectivity_p1", "### The same cells, P1", description=UNIFORM)
+    mesh_objectivity(rows, lines, "mesh", "### Graded meshes (the first study)")
     surcharge = 0.1 * 0.6 * 2450.0 * 9.81 * 0.5e-3
     mesh_objectivity(rows, lines, "surcharge_mesh", "### With Henann & Kamrin's surcharge at the free surface",
                      f" A surcharge p_surface = 0.1 phi rho_s g d = {surcharge:.3g} Pa (physics.surface_pressure) "
                      "keeps P, g_loc and eta = P/g from vanishing at the free surface.")
-    mesh_objectivity(rows, lines, "mesh_p2", "### P2 elements",
-                     " P2 instead of P1 (the same cells): the fluidity decays over xi = A d / sqrt(mu_s - mu), about "
-                     "a grain where mu << mu_s, which P1 on cells of a grain resolves poorly.")
+    mesh_objectivity(rows, lines, "mesh_p2", "### Graded meshes, P2", degree=2)
     found = [r for r in rows if "surcharge_rate" in r["groups"]]
     if found:
         lines += ["With the surcharge, h = 1 d, against the drive:", "",
@@ -496,7 +536,8 @@ def write_report(rows: list[dict], machine: dict) -> None:
                      for k in ("local", "nonlocal")]
             lines.append(f"| {rate:g} | " + " | ".join(cells) + " |")
         lines.append("")
-    rate_independence(rows, lines)
+    rate_independence(rows, lines, "rate_converged", (2.0, 1.4), description=RATE_CONVERGED)
+    rate_independence(rows, lines, heading="### On the graded P1 meshes of the other sections")
     bars = {}
     for rheology in ("local", "nonlocal"):
         value, error = _pair([r for r in rows if "rate" in r["groups"]], rheology, "surface_width",
@@ -508,4 +549,3 @@ def write_report(rows: list[dict], machine: dict) -> None:
     cost(rows, lines)
     hard(rows, lines)
     write_atomic(PAPER / "NONLOCAL.md", "\n".join(lines) + "\n")
-    print((PAPER / "NONLOCAL.md").read_text())

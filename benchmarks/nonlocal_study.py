@@ -29,8 +29,11 @@ CASES_DIR = HERE / "nonlocal_study"
 JOP, FENISTEIN = ROOT / "demos/scenes/paper_open.toml", ROOT / "demos/scenes/fenistein2004.toml"
 R_S_JOP = 0.09
 SIZES = {"size": 4.0, "band_size": 1.0, "surface_size": 1.5, "disc_edge_size": 0.5}
+# cells of h everywhere (h / 2 at the disc edge): the wide non-local zone lies in cells of h, not 4 h
+UNIFORM_SIZES = {"size": 1.0, "band_size": 1.0, "surface_size": 1.0, "disc_edge_size": 0.5}
 RATES = (0.0016, 0.005, 0.016, 0.05, 0.16)  # rad/s: two decades below 0.16
 MESHES = (2.0, 1.4, 1.0, 0.7, 0.5)  # h, for the mesh-objectivity group
+OBJECTIVITY_P1, OBJECTIVITY_P2 = (2.0, 1.4, 1.0, 0.7, 0.5), (2.0, 1.4, 1.0, 0.7)  # h, uniform cells, d = 1 mm
 HEIGHTS_JOP = (0.3, 0.4, 0.5, 0.6)  # H/R_s, open below the transition
 HEIGHTS_FENISTEIN_MM = (10, 20, 30, 40)
 GRAINS_MM = (0.35, 0.5, 0.7, 1.0)
@@ -42,17 +45,20 @@ DEFAULT_LIMIT_S = 240  # wall-clock limit of a solve on a default mesh
 PAPER_SCENES = ("paper_open", "paper_transition", "paper_closed")
 
 
-def case(group: str, cell: str, rheology: str, h: float | None = 1.0, degree: int = 1, **changes) -> dict:
+def case(group: str, cell: str, rheology: str, h: float | None = 1.0, degree: int = 1, uniform: bool = False,
+         **changes) -> dict:
     """A case: its name (the cache file's), the scene file and the changes to it; h = None: the scene's own
-    mesh and degree (a default solve)."""
+    mesh and degree (a default solve); ``uniform``: cells of h everywhere (UNIFORM_SIZES), else SIZES."""
     scene = {"jop": JOP, "fenistein": FENISTEIN}.get(cell) or ROOT / f"demos/scenes/{cell}.toml"
     over = {"physics.centripetal_pressure": False, "material.rheology": rheology, **changes}
     if h is not None:
-        over.update({"solver.degree": degree, **{f"mesh.{k}": v * h for k, v in SIZES.items()}})
+        sizes = UNIFORM_SIZES if uniform else SIZES
+        over.update({"solver.degree": degree, **{f"mesh.{k}": v * h for k, v in sizes.items()}})
     if cell == "jop":  # explicit, so that the same case has one name in every group
         changes = {"geometry.fill_height": 0.5 * R_S_JOP, "drive.disc_angular_velocity": 0.16, **changes}
         over.update(changes)
-    parts = [cell, rheology, "default" if h is None else f"h{h:g}" + ("" if degree == 1 else f"_P{degree}")] + [
+    parts = [cell, rheology, "default" if h is None else ("u" if uniform else "h") + f"{h:g}"
+             + ("" if degree == 1 else f"_P{degree}")] + [
         f"{k.split('.')[-1]}{v:g}" for k, v in sorted(changes.items())]
     return {"name": "_".join(parts), "group": group, "cell": cell, "rheology": rheology, "h": h,
             "scene": str(scene.relative_to(ROOT)), "changes": over}
@@ -111,6 +117,19 @@ def cases() -> list[dict]:
                                                                        "physics.surface_pressure": surcharge}))
     for h in (2.0, 1.4, 1.0):  # P2: the fluidity's tails (xi ~ d where mu << mu_s) resolved better per cell
         out.append(case("mesh_p2", "jop", "nonlocal", h, degree=2, **{"drive.disc_angular_velocity": 0.016}))
+    # mesh objectivity with the whole zone resolved: d = 1 mm (R_s = 90 d, Henann & Kamrin's grain), cells of h
+    # everywhere; P1 and P2 (each field's degree), both models
+    for degree, meshes in ((1, OBJECTIVITY_P1), (2, OBJECTIVITY_P2)):
+        for rheology in ("nonlocal", "local"):
+            for h in meshes:
+                out.append(case(f"objectivity_p{degree}", "jop", rheology, h, degree=degree, uniform=True,
+                                **{"drive.disc_angular_velocity": 0.016, "material.grain_diameter": 1e-3}))
+    # rate independence on those converged meshes (P2, h = 2 and 1.4 d: W changes by 0.4 % between them)
+    for rheology in ("nonlocal", "local"):
+        for rate in RATES:
+            for h in (2.0, 1.4):
+                out.append(case("rate_converged", "jop", rheology, h, degree=2, uniform=True,
+                                **{"drive.disc_angular_velocity": rate, "material.grain_diameter": 1e-3}))
     unique = {}  # a case of several groups is solved once; "groups" lists them all
     for c in out:
         unique.setdefault(c["name"], {**c, "groups": []})["groups"].append(c["group"])
@@ -135,9 +154,22 @@ def solve_case(spec: dict) -> dict:
     try:
         scene = fem_couette.load_scene(ROOT / spec["scene"], spec["changes"])
         initial = None
-        if spec["h"] is not None and spec["h"] < 0.7:  # mesh sequencing: from the h = 0.7 solve of the same case
-            coarse = {k: (v * 0.7 / spec["h"] if k.startswith("mesh.") else v) for k, v in spec["changes"].items()}
-            initial = fem_couette.solve(fem_couette.load_scene(ROOT / spec["scene"], coarse))
+        # mesh sequencing (its time included): h < 0.7 from the h = 0.7 solve of the same case; non-local P2 at
+        # h = 1 and 0.7 from the next coarser uniform mesh, in a chain from h = 1.4 (from rest the smoothing's
+        # continuation stalled on both, at delta = 5e-4, after 1350 and 2200 s)
+        h = spec["h"]
+        chain = [0.7] if h is not None and h < 0.7 else []
+        if spec["group"] == "objectivity_p2" and spec["rheology"] == "nonlocal" and h in (1.0, 0.7):
+            chain = [1.4, 1.0][: 1 if h == 1.0 else 2]
+        for start in chain:
+            coarse = {k: (v * start / h if k.startswith("mesh.") else v) for k, v in spec["changes"].items()}
+            initial = fem_couette.solve(fem_couette.load_scene(ROOT / spec["scene"], coarse), initial=initial)
+        if spec["group"] == "rate_converged" and spec["rheology"] == "nonlocal" and \
+                spec["changes"]["drive.disc_angular_velocity"] == 0.16:
+            # from the 0.05 rad/s solution (a drive continuation, solvers.fluidity.warm_start): from rest the
+            # smoothing's continuation failed on these P2 meshes at 0.16 rad/s (delta = 2.4e-2 on h = 2)
+            slower = {**spec["changes"], "drive.disc_angular_velocity": 0.05}
+            initial = fem_couette.solve(fem_couette.load_scene(ROOT / spec["scene"], slower))
         sol = fem_couette.solve(scene, initial=initial)
     except ConvergenceError as err:
         row.update(wall_s=time.perf_counter() - t0, diagnosis=str(err))
@@ -195,8 +227,10 @@ def main() -> None:
     processes = int(sys.argv[sys.argv.index("--processes") + 1]) if "--processes" in sys.argv else 1
     todo = missing()
     # the costliest (finest mesh, smallest grains) first, so that two processes end together
-    todo.sort(reverse=True, key=lambda c: ((c["h"] or 3.0) * c["changes"].get("material.grain_diameter", 5e-4) * 2e3) ** 2
-              / c["changes"].get("geometry.fill_height", 0.045))
+    # (cells ~ H / (h d)^2, times 4 for P2; the key was inverted before, cheapest first)
+    todo.sort(reverse=True, key=lambda c: c["changes"].get("geometry.fill_height", 0.045) * (
+        1 + 3 * (c["changes"].get("solver.degree", 2) == 2)) / (
+        (c["h"] or 3.0) * c["changes"].get("material.grain_diameter", 5e-4) * 2e3) ** 2)
     CASES_DIR.mkdir(exist_ok=True)
     print(f"{len(todo)} cases to solve", flush=True)
     if processes > 1:
