@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import platform
 import sys
 import time
 from pathlib import Path
+
+import resumable  # benchmarks/resumable.py
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -141,26 +142,19 @@ def tolerance_runs(spec: dict, names: tuple, tolerances: tuple) -> dict:
 
 
 def run_tolerance(case) -> str:
-    from fem_couette.output.folders import json_text, write_atomic
-
     name, names, tolerances = case
     spec = next(s for s in scenes() if s["name"] == name)
-    t0 = time.perf_counter()
-    write_atomic(CASES_DIR / f"tolerance_{name}.json", json_text(tolerance_runs(spec, names, tolerances)))
-    return f"tolerance {name}: done in {time.perf_counter() - t0:.0f} s"
+    _, wall = resumable.store(CASES_DIR, f"tolerance_{name}", lambda: tolerance_runs(spec, names, tolerances))
+    return f"tolerance {name}: done in {wall:.0f} s"
 
 
 def run_and_store(spec: dict) -> str:
-    from fem_couette.output.folders import json_text, write_atomic
-
-    t0 = time.perf_counter()
-    row = solve_scene(spec)
-    write_atomic(CASES_DIR / f"{spec['name']}.json", json_text(row))
-    return f"{spec['name']}: {'done' if row['ok'] else 'FAILED'} in {time.perf_counter() - t0:.0f} s"
+    row, wall = resumable.store(CASES_DIR, spec["name"], lambda: solve_scene(spec))
+    return f"{spec['name']}: {'done' if row['ok'] else 'FAILED'} in {wall:.0f} s"
 
 
 def missing() -> list[dict]:
-    return [s for s in scenes() if not (CASES_DIR / f"{s['name']}.json").exists()]
+    return resumable.missing(scenes(), CASES_DIR)
 
 
 def load() -> list[dict]:
@@ -366,16 +360,8 @@ def main() -> None:
         write_report(load())
         return
     processes = int(sys.argv[sys.argv.index("--processes") + 1]) if "--processes" in sys.argv else 1
-    todo = missing()
     CASES_DIR.mkdir(exist_ok=True)
-    print(f"{len(todo)} scenes to solve", flush=True)
-    if processes > 1:
-        with multiprocessing.get_context("spawn").Pool(processes) as pool:
-            for line in pool.imap_unordered(run_and_store, todo):
-                print(line, flush=True)
-    else:
-        for spec in todo:
-            print(run_and_store(spec), flush=True)
+    resumable.run(missing(), run_and_store, processes, "scenes")
     for case in TOLERANCE_CASES:  # one at a time: their wall times are compared
         if not (CASES_DIR / f"tolerance_{case[0]}.json").exists():
             print(run_tolerance(case), flush=True)

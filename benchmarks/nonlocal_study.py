@@ -16,12 +16,13 @@ size 4, surface 1.5, disc edge 0.5 grain diameters; "h = x" scales all four by x
 from __future__ import annotations
 
 import json
-import multiprocessing
 import platform
 import signal
 import sys
 import time
 from pathlib import Path
+
+import resumable  # benchmarks/resumable.py
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -197,15 +198,12 @@ def solve_case(spec: dict) -> dict:
 
 
 def run_and_store(spec: dict) -> str:
-    from fem_couette.output.folders import json_text, write_atomic
-
-    row = solve_case(spec)
-    write_atomic(CASES_DIR / f"{spec['name']}.json", json_text(row))
+    row, _ = resumable.store(CASES_DIR, spec["name"], lambda: solve_case(spec))
     return f"{spec['name']}: {'converged' if row['converged'] else 'FAILED'} in {row['wall_s']:.0f} s"
 
 
 def missing() -> list[dict]:
-    return [c for c in cases() if not (CASES_DIR / f"{c['name']}.json").exists()]
+    return resumable.missing(cases(), CASES_DIR)
 
 
 def load() -> list[dict]:
@@ -232,14 +230,7 @@ def main() -> None:
         1 + 3 * (c["changes"].get("solver.degree", 2) == 2)) / (
         (c["h"] or 3.0) * c["changes"].get("material.grain_diameter", 5e-4) * 2e3) ** 2)
     CASES_DIR.mkdir(exist_ok=True)
-    print(f"{len(todo)} cases to solve", flush=True)
-    if processes > 1:
-        with multiprocessing.get_context("spawn").Pool(processes) as pool:
-            for line in pool.imap_unordered(run_and_store, todo):
-                print(line, flush=True)
-    else:
-        for spec in todo:
-            print(run_and_store(spec), flush=True)
+    resumable.run(todo, run_and_store, processes)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,37 @@
+"""What the resumable studies of benchmarks/ share: one JSON per case in a folder, written atomically as soon as
+the case is done, so that a rerun solves only the cases that are missing (nonlocal_study.py, error_estimates.py)."""
+
+from __future__ import annotations
+
+import multiprocessing
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+
+def missing(specs: list[dict], folder: Path) -> list[dict]:
+    """The specs whose FOLDER/NAME.json is not there yet."""
+    return [s for s in specs if not (folder / f"{s['name']}.json").exists()]
+
+
+def store(folder: Path, name: str, solve: Callable[[], dict]) -> tuple[dict, float]:
+    """FOLDER/NAME.json from solve() (written atomically, fem-couette's own writer); the row and its time."""
+    from fem_couette.output.folders import json_text, write_atomic
+
+    t0 = time.perf_counter()
+    row = solve()
+    write_atomic(folder / f"{name}.json", json_text(row))
+    return row, time.perf_counter() - t0
+
+
+def run(todo: list[dict], worker: Callable[[dict], str], processes: int, what: str = "cases") -> None:
+    """worker(spec) for each spec, in ``processes`` spawned processes (worker must be a module-level function),
+    printing each one's line as it ends."""
+    print(f"{len(todo)} {what} to solve", flush=True)
+    if processes > 1:
+        with multiprocessing.get_context("spawn").Pool(processes) as pool:
+            for line in pool.imap_unordered(worker, todo):
+                print(line, flush=True)
+    else:
+        for spec in todo:
+            print(worker(spec), flush=True)
