@@ -32,7 +32,9 @@ ROOT = HERE.parent
 CASES_DIR = HERE / "error_estimates"
 SCENE = ROOT / "demos/scenes/paper_open.toml"
 R_S = 0.09
-HEIGHTS = (0.3, 0.4, 0.5, 0.6, 0.65, 0.7, 0.72, 0.75, 0.8, 0.9)  # H/R_s: open, transition, two-band, closed
+HEIGHTS = (0.3, 0.4, 0.5, 0.6, 0.65, 0.7, 0.71, 0.72, 0.73, 0.74, 0.75, 0.8, 0.9)  # open, two-band, closed
+TRANSITION = (0.7, 0.71, 0.72, 0.73, 0.74, 0.75)  # H/R_s of the --tolerance sweep through the transition
+TRANSITION_TOLERANCE = 1e-2  # on omega_p
 RATES = (0.16, 3.2)
 HARD = ((0.5, 0.016), (0.75, 0.016), (1.0, 0.16))  # (H/R_s, rad/s): a slow drive, a deep closed flow
 LEVELS = (0, -1)  # where the estimates are scored
@@ -146,6 +148,27 @@ def run_tolerance(case) -> str:
     spec = next(s for s in scenes() if s["name"] == name)
     _, wall = resumable.store(CASES_DIR, f"tolerance_{name}", lambda: tolerance_runs(spec, names, tolerances))
     return f"tolerance {name}: done in {wall:.0f} s"
+
+
+def transition_runs() -> dict:
+    """solve_to_tolerance on omega_p at each height of TRANSITION (0.16 rad/s): what a sweep case with
+    --tolerance precession=TRANSITION_TOLERANCE runs (from rest here, so that each point stands alone)."""
+    from fem_couette.errors import ConvergenceError
+    from fem_couette.studies import error_bars
+
+    out = {"tolerance": TRANSITION_TOLERANCE, "points": []}
+    for ratio in TRANSITION:
+        spec = {"height_ratio": ratio, "rate": 0.16}
+        t0 = time.perf_counter()
+        try:
+            sol = error_bars.solve_to_tolerance(_scene(spec, 0), {"precession": TRANSITION_TOLERANCE})
+            bar = sol.error_bars.precession
+            out["points"].append({"height_ratio": ratio, "value": bar.value, "error": bar.error,
+                                  "steps": sol.tolerance_steps, "dofs": sol.dofs, "wall_s": time.perf_counter() - t0})
+        except ConvergenceError as err:
+            out["points"].append({"height_ratio": ratio, "failed": " ".join(str(err).splitlines())[:300],
+                                  "wall_s": time.perf_counter() - t0})
+    return out
 
 
 def run_and_store(spec: dict) -> str:
@@ -271,6 +294,7 @@ def write_report(rows: list[dict]) -> None:
         lines += ["", f"Cost of the estimate (its coarse solve and the one at 4 eps) over the solve: median "
                       f"{np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f} (target: at most 1.5).", ""]
     lines += tolerance_report({r["name"]: r for r in rows})
+    lines += transition_report({r["name"]: r for r in rows})
     failed = [r for r in rows if not r.get("ok")]
     if failed:
         lines += ["Scenes that failed:", ""] + [f"- {r['name']}: {r.get('diagnosis', '')[:300]}" for r in failed] + [""]
@@ -328,6 +352,55 @@ def tolerance_report(by_name: dict) -> list[str]:
     return lines + [""]
 
 
+def transition_report(by_name: dict) -> list[str]:
+    path = CASES_DIR / "transition.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    tol = data["tolerance"]
+    lines = ["## A --tolerance sweep through the transition (0.16 rad/s)", "",
+             f"omega_p with --tolerance precession={tol:g} at each height, against the reference of that scene "
+             "(its own error beside it): within means |omega_p - reference| <= tolerance + the reference's error.",
+             "", "| H/R_s | omega_p | estimated error | reference | reference error | true error | within | meshes | "
+             "wall s |", "|---|---|---|---|---|---|---|---|---|"]
+    points = []
+    for p in data["points"]:
+        ref = by_name.get(f"jop_H{p['height_ratio']:g}_w0.16", {}).get("reference", {}).get("precession")
+        if "failed" in p:
+            lines.append(f"| {p['height_ratio']:g} | failed: {p['failed'][:120]} | - | - | - | - | no | - | "
+                         f"{p['wall_s']:.1f} |")
+            continue
+        if ref is None or ref["extrapolated"] is None:
+            continue
+        true = abs(p["value"] - ref["extrapolated"])
+        within = true <= tol + (ref["error_finest"] or 0.0)
+        points.append((p, ref))
+        lines.append(f"| {p['height_ratio']:g} | {p['value']:.4f} | {p['error']:.1e} | {ref['extrapolated']:.4f} | "
+                     f"{ref['error_finest']:.1e} | {true:.1e} | {'yes' if within else 'NO'} | {p['steps']} | "
+                     f"{p['wall_s']:.1f} |")
+    if points:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.errorbar([p["height_ratio"] for p, _ in points], [p["value"] for p, _ in points],
+                    yerr=[p["error"] for p, _ in points], fmt="o", capsize=4, label=f"--tolerance precession={tol:g}")
+        ax.errorbar([p["height_ratio"] + 0.002 for p, _ in points], [r["extrapolated"] for _, r in points],
+                    yerr=[r["error_finest"] or 0 for _, r in points], fmt="s", capsize=4, mfc="none",
+                    label="reference (graded P2, levels 0-2)")
+        ax.set_xlabel("H / R_s")
+        ax.set_ylabel("omega_p")
+        ax.legend(fontsize=8)
+        ax.set_title("the transition at 0.16 rad/s, with error bars")
+        fig.tight_layout()
+        fig.savefig(HERE / "error_estimates_transition.png", dpi=120)
+        plt.close(fig)
+        lines += ["", "![omega_p through the transition](error_estimates_transition.png)"]
+    return lines + [""]
+
+
 def _plot(entries):
     import matplotlib
 
@@ -365,6 +438,9 @@ def main() -> None:
     for case in TOLERANCE_CASES:  # one at a time: their wall times are compared
         if not (CASES_DIR / f"tolerance_{case[0]}.json").exists():
             print(run_tolerance(case), flush=True)
+    if not (CASES_DIR / "transition.json").exists():
+        _, wall = resumable.store(CASES_DIR, "transition", transition_runs)
+        print(f"transition: done in {wall:.0f} s", flush=True)
 
 
 if __name__ == "__main__":

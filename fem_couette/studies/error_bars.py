@@ -37,7 +37,6 @@ COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the 
 # benchmarks/error_estimates.md measures it on graded P2 meshes (Richardson triples of the references: median
 # 1.49); a frictionless bottom has no such corner and keeps p.
 SINGULAR_ORDER = 1.5
-START_COARSENING = 4.0  # the first mesh of solve_to_tolerance: the scene's, this many times coarser
 REGULARISATION_FACTOR = 4.0
 QUANTITIES = ERROR_BAR_QUANTITIES
 METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve), p the degree, at most "
@@ -199,11 +198,11 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
                        initial=None) -> Solution:
     """Solve, estimate, and refine the mesh (every size scaled, Newton warm from the last field) until each
     requested quantity's error is within its tolerance; the step before serves as the next estimate's coarse
-    level. The first mesh is the scene's, START_COARSENING times coarser (the scene's itself if Newton fails
-    there), so that a loose tolerance costs a fraction of the scene's solve. The refinement of a step is
-    predicted from the worst ratio error/tolerance and the assumed order p, h_new = h (0.8 tolerance /
-    error)^(1/p), between 1.3 and 4 times finer. Raises ToleranceError when solver.max_cells or
-    solver.time_budget would be exceeded."""
+    level. The first mesh is the scene's: starting 4 times coarser was faster on easy scenes but, in the
+    transition, both coarse levels missed the bands alike and the estimate passed answers 0.2-0.4 off in omega_p
+    (benchmarks/error_estimates.md). The refinement of a step is predicted from the worst ratio error/tolerance
+    and the assumed order p, h_new = h (0.8 tolerance / error)^(1/p), between 1.3 and 4 times finer. Raises
+    ToleranceError when solver.max_cells or solver.time_budget would be exceeded."""
     unknown = sorted(set(tolerances) - set(QUANTITIES))
     if unknown:
         raise ValueError(f"--tolerance: unknown quantity {', '.join(unknown)} (one of {', '.join(QUANTITIES)})")
@@ -211,12 +210,7 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
     comm = comm or MPI.COMM_WORLD
     budget = scene.solver
     order = assumed_order(scene)
-    try:
-        sol = solve(coarsened(scene, START_COARSENING), comm, log=log, initial=initial)
-        scene = sol.scene
-    except ConvergenceError:
-        sol = solve(scene, comm, log=log, initial=initial)
-    sol = attach(sol, comm)
+    sol = attach(solve(scene, comm, log=log, initial=initial), comm)
     steps = 1
     while missing := unmet(sol.error_bars, tolerances):
         worst = max((e / t if e is not None else 4.0**order) for e, t in missing.values())
