@@ -34,8 +34,8 @@ from fem_couette.solvers.steady import Solution, solve
 COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the estimate costs ~1/4 of the solve
 # The order assumed where the bottom is no-slip: the velocity jumps where the disc meets the ring (or a moving wall
 # meets the bottom), a corner singularity that holds the quantities below the smooth-solution order p.
-# benchmarks/error_estimates.md measures it on graded P2 meshes (Richardson triples of the references: median
-# 1.49); a frictionless bottom has no such corner and keeps p.
+# benchmarks/error_estimates.md measures it on graded P2 meshes (its "Observed orders" line: the median over the
+# references' Richardson triples); a frictionless bottom has no such corner and keeps p.
 SINGULAR_ORDER = 1.5
 REGULARISATION_FACTOR = 4.0
 QUANTITIES = ERROR_BAR_QUANTITIES
