@@ -199,8 +199,8 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
     """Solve, estimate, and refine the mesh (every size scaled, Newton warm from the last field) until each
     requested quantity's error is within its tolerance; the step before serves as the next estimate's coarse
     level. The first mesh is the scene's: starting 4 times coarser was faster on easy scenes but, in the
-    transition, both coarse levels missed the bands alike and the estimate passed answers 0.2-0.4 off in omega_p
-    (benchmarks/error_estimates.md). The refinement of a step is predicted from the worst ratio error/tolerance
+    transition, both coarse levels missed the bands alike and the estimate passed omega_p far off as met (one
+    run, commit f8d6546). The refinement of a step is predicted from the worst ratio error/tolerance
     and the assumed order p, h_new = h (0.8 tolerance / error)^(1/p), between 1.3 and 4 times finer. Raises
     ToleranceError when solver.max_cells or solver.time_budget would be exceeded."""
     unknown = sorted(set(tolerances) - set(QUANTITIES))
