@@ -181,7 +181,7 @@ def missing() -> list[dict]:
 
 
 def load() -> list[dict]:
-    return [json.loads(p.read_text()) for s in scenes() if (p := CASES_DIR / f"{s['name']}.json").exists()]
+    return resumable.load(scenes(), CASES_DIR)
 
 
 # ------------------------------------------------------------------------------------------------ report
@@ -379,35 +379,28 @@ def transition_report(by_name: dict) -> list[str]:
                      f"{ref['error_finest']:.1e} | {true:.1e} | {'yes' if within else 'NO'} | {p['steps']} | "
                      f"{p['wall_s']:.1f} |")
     if points:
-        import matplotlib
+        def draw(ax):
+            ax.errorbar([p["height_ratio"] for p, _ in points], [p["value"] for p, _ in points],
+                        yerr=[p["error"] for p, _ in points], fmt="o", capsize=4,
+                        label=f"--tolerance precession={tol:g}")
+            ax.errorbar([p["height_ratio"] + 0.002 for p, _ in points], [r["extrapolated"] for _, r in points],
+                        yerr=[r["error_finest"] or 0 for _, r in points], fmt="s", capsize=4, mfc="none",
+                        label="reference (graded P2, levels 0-2)")
+            ax.set_xlabel("H / R_s")
+            ax.set_ylabel("omega_p")
+            ax.legend(fontsize=8)
+            ax.set_title("the transition at 0.16 rad/s, with error bars")
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.errorbar([p["height_ratio"] for p, _ in points], [p["value"] for p, _ in points],
-                    yerr=[p["error"] for p, _ in points], fmt="o", capsize=4, label=f"--tolerance precession={tol:g}")
-        ax.errorbar([p["height_ratio"] + 0.002 for p, _ in points], [r["extrapolated"] for _, r in points],
-                    yerr=[r["error_finest"] or 0 for _, r in points], fmt="s", capsize=4, mfc="none",
-                    label="reference (graded P2, levels 0-2)")
-        ax.set_xlabel("H / R_s")
-        ax.set_ylabel("omega_p")
-        ax.legend(fontsize=8)
-        ax.set_title("the transition at 0.16 rad/s, with error bars")
-        fig.tight_layout()
-        fig.savefig(HERE / "error_estimates_transition.png", dpi=120)
-        plt.close(fig)
+        resumable.savefig(HERE / "error_estimates_transition.png", draw)
         lines += ["", "![omega_p through the transition](error_estimates_transition.png)"]
     return lines + [""]
 
 
 def _plot(entries):
-    import matplotlib
+    resumable.savefig(HERE / "error_estimates.png", lambda ax: _draw_effectivity(ax, entries), (7, 4.5))
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+def _draw_effectivity(ax, entries):
     markers = {"precession": "o", "surface_centre": "s", "surface_width": "^", "axis_centre": "v",
                "axis_width": "<", "torque": "D"}
     for name, marker in markers.items():
@@ -423,9 +416,6 @@ def _plot(entries):
     ax.set_ylabel("effectivity (two-level estimate / true)")
     ax.legend(fontsize=7)
     ax.set_title("error bars of the default and twice-coarser meshes")
-    fig.tight_layout()
-    fig.savefig(HERE / "error_estimates.png", dpi=120)
-    plt.close(fig)
 
 
 def main() -> None:

@@ -3,6 +3,7 @@ the case is done, so that a rerun solves only the cases that are missing (nonloc
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import time
 from collections.abc import Callable
@@ -12,6 +13,25 @@ from pathlib import Path
 def missing(specs: list[dict], folder: Path) -> list[dict]:
     """The specs whose FOLDER/NAME.json is not there yet."""
     return [s for s in specs if not (folder / f"{s['name']}.json").exists()]
+
+
+def load(specs: list[dict], folder: Path) -> list[dict]:
+    """The stored rows of ``specs``, in their order (the missing ones left out)."""
+    return [json.loads(p.read_text()) for s in specs if (p := folder / f"{s['name']}.json").exists()]
+
+
+def savefig(path: Path, draw: Callable, size: tuple[float, float] = (6, 4)) -> None:
+    """draw(ax) on a matplotlib figure (Agg) saved at ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=size)
+    draw(ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def store(folder: Path, name: str, solve: Callable[[], dict]) -> tuple[dict, float]:

@@ -15,7 +15,7 @@ from fem_couette.discretisation.mesh import SectionMesh, build_mesh, graded_mesh
 from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
-from fem_couette.model.scene import Scene, drive_scale, replace, scale_mesh_sizes, walls
+from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, drive_scale, replace, scale_mesh_sizes, walls
 from fem_couette.solvers import fluidity
 from fem_couette.solvers.boundary import torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
@@ -404,9 +404,6 @@ def measure(problem: FlowProblem, newton: Newton | None = None) -> dict:
     return qoi
 
 
-ALGEBRAIC_QUANTITIES = ("precession", "surface_centre", "surface_width", "axis_centre", "axis_width", "torque")
-
-
 def algebraic_errors(problem: FlowProblem, newton: Newton, qoi: dict) -> dict[str, float | None]:
     """|q(u - du) - q(u)| of each quantity, du = J^-1 F(u) one more Newton correction (Newton.correction):
     what the Newton (algebraic) error moves it by."""
@@ -419,7 +416,7 @@ def algebraic_errors(problem: FlowProblem, newton: Newton, qoi: dict) -> dict[st
         problem.omega.x.array[:] = saved
     a, b = Quantities.from_qoi(qoi, problem.scene), Quantities.from_qoi(corrected, problem.scene)
     return {name: None if getattr(a, name) is None or getattr(b, name) is None
-            else abs(getattr(a, name) - getattr(b, name)) for name in ALGEBRAIC_QUANTITIES}
+            else abs(getattr(a, name) - getattr(b, name)) for name in ERROR_BAR_QUANTITIES}
 
 
 def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionMesh, Solution | None]:

@@ -24,13 +24,13 @@ import numpy as np
 
 from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
 from fem_couette.analysis.quantities import Quantities, text
-from fem_couette.model.scene import Scene, replace, scale_mesh_sizes
+from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, replace, scale_mesh_sizes
 from fem_couette.output import folders
 from fem_couette.output.plots import adapted_meshes, convergence_plot
 from fem_couette.solvers.steady import solve
 from fem_couette.studies.adaptive import adaptive
 
-QUANTITIES = ("precession", "surface_centre", "surface_width", "axis_centre", "axis_width", "torque")  # studied
+QUANTITIES = ERROR_BAR_QUANTITIES  # studied: the quantities that carry error bars
 
 
 def _values(qoi: dict, scene: Scene) -> dict:

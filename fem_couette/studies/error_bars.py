@@ -137,9 +137,10 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
     discretisation = dict.fromkeys(QUANTITIES)
     regularisation = dict.fromkeys(QUANTITIES)
     coarse_dofs = 0
+    # the estimate's own solves need no algebraic part of their own (solver.error_bars = false)
     try:
         if coarse is None:
-            coarse = solve(coarsened(sol.scene, COARSENING), comm, initial=sol)
+            coarse = solve(replace(coarsened(sol.scene, COARSENING), **{"solver.error_bars": False}), comm, initial=sol)
         coarse_dofs = coarse.dofs
         discretisation = discretisation_errors(fine, _values(coarse), mesh_ratio(sol, coarse), assumed_order(sol.scene))
     except ConvergenceError as err:
@@ -147,7 +148,7 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
     if coarse is not None:
         physics = sol.scene.physics
         loose = replace(coarse.scene, **{
-            "physics.regularisation_size": physics.regularisation_size * REGULARISATION_FACTOR,
+            "solver.error_bars": False, "physics.regularisation_size": physics.regularisation_size * REGULARISATION_FACTOR,
             "solver.regularisation_start": max(sol.scene.solver.regularisation_start,
                                                physics.regularisation_size * REGULARISATION_FACTOR)})
         try:
