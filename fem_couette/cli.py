@@ -19,6 +19,7 @@ from pathlib import Path
 
 from fem_couette._version import __version__
 from fem_couette.analysis.quantities import text
+from fem_couette.clock import process_age
 from fem_couette.errors import ConvergenceError, SolverOptionError
 from fem_couette.interrupts import checkpoint, handle_termination, signal_number, under_mpiexec
 from fem_couette.model.scene import SceneError, derived_numbers, load_scene, replace
@@ -319,10 +320,13 @@ def _main(argv, console: _Console) -> int:
     from fem_couette.studies.error_bars import solve_with_error_bars
 
     initial = _initial(args.initial, comm) if args.initial is not None else None
+    startup = comm.allreduce(process_age(), op=MPI.MAX)
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["solve"]) as folder:
         console.folder = folder
         sol = solve_with_error_bars(scene, comm, log=log, initial=initial)
+        sol.timings.startup = startup
         write_solution(sol, folder)
+    elapsed = comm.allreduce(process_age(), op=MPI.MAX)
     q = sol.qoi
     band = q["surface_band"] or q["axis_band"]
     bars = sol.error_bars
@@ -336,7 +340,7 @@ def _main(argv, console: _Console) -> int:
                 + (f", band centre {value(centre, band['centre/R_s'], '.4f')} R_s, width "
                    f"{value(width, band['width/R_s'], '.4f')} R_s" if band else "")
                 + f", torque {value('torque', q['torque']['reaction'], '.5g')} N m; {sol.dofs} dofs, "
-                f"{sol.continuation.iterations} Newton iterations, {sol.timings.total:.1f} s -> {folder.path}")
+                f"{sol.continuation.iterations} Newton iterations, {elapsed:.1f} s -> {folder.path}")
     return 0
 
 

@@ -9,6 +9,7 @@ import sys
 
 def run() -> None:
     """The console script: signals handled first, then fem_couette.cli.run."""
+    import fem_couette.clock  # noqa: F401  (its fallback clock starts here)
     from fem_couette.interrupts import handle_termination, signal_number, under_mpiexec
 
     handle_termination(collective=under_mpiexec())

@@ -44,7 +44,7 @@ def test_two_processes_match_serial(tmp_path, scene, extra):
     assert parallel["dofs"] == serial["dofs"]
     assert parallel["newton_iterations"]["per_stage"] == serial["newton_iterations"]["per_stage"]
     guides = [{k: v for k, v in (run["band_guide"] or {}).items() if k != "wall_s"} for run in (serial, parallel)]
-    assert guides[0] == guides[1] and (guides[0] != {}) == ("mesh.band_guide=computed" in extra)
+    assert guides[0] == guides[1] and (guides[0] != {}) == (serial["scene"]["mesh"]["band_guide"] == "computed")
     s, p = dict(_leaves(serial["qoi"])), dict(_leaves(parallel["qoi"]))
     assert s.keys() == p.keys()
     compared = 0

@@ -27,6 +27,7 @@ from fem_couette.solvers.primal_dual import DualDirection
 class Timings:
     """Wall time (s, max over ranks) of each phase; assembly and linear solves from PETSc's event log."""
 
+    startup: float = 0.0  # set by the CLI: the process before the solve (interpreter, imports, scene, folder)
     mesh: float = 0.0  # Gmsh and, for a computed band guide, the first solve that finds the bands
     setup: float = 0.0  # spaces, forms (and their JIT compilation)
     solve: float = 0.0  # the whole continuation
@@ -38,7 +39,7 @@ class Timings:
     analysis: float = 0.0
     error_bars: float = 0.0  # set by studies.error_bars: its coarse solves
     output: float = 0.0  # set by the writer (output.files)
-    total: float = 0.0  # everything above; the writer adds its output time
+    total: float = 0.0  # the solve's phases above; results.json's total adds start-up, error bars and output
 
 
 @dataclass
@@ -435,7 +436,10 @@ def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionM
     Rs = scene.geometry.disc_radius
     lines = [np.column_stack([c["r/R_s"], c["z/R_s"]]) * Rs for c in first.qoi["band_contours"].values()]
     d = scene.material.grain_diameter
-    guides = [guide_path(*line.T) for line in lines if len(line) >= 2 and np.ptp(line, axis=0).max() > d]
+    # to a tenth of a grain: the contours of a serial and an MPI solve agree to 1e-8 R_s only, and Gmsh made
+    # different meshes (3662 and 3661 dofs) of guides that differed in their last digits
+    guides = [tuple(np.round(c / (0.1 * d)) * (0.1 * d) for c in guide_path(*line.T))
+              for line in lines if len(line) >= 2 and np.ptp(line, axis=0).max() > d]
     if log:
         log(f"band guide: {len(guides)} contour(s) from a solve on {first.dofs} dofs "
             f"({first.continuation.iterations} Newton iterations, {first.timings.total:.2f} s)")

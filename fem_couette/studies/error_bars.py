@@ -215,9 +215,11 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
     steps = 1
     while missing := unmet(sol.error_bars, tolerances):
         worst = max((e / t if e is not None else 4.0**order) for e, t in missing.values())
-        refine = min(4.0, max(1.3, (worst / 0.8) ** (1.0 / order)))
+        # to two decimals: the estimates of a serial and an MPI run agree to 1e-8 only, and Gmsh made different
+        # meshes (3662 and 3664 dofs) of sizes that differed in their last digits
+        refine = round(min(4.0, max(1.3, (worst / 0.8) ** (1.0 / order))), 2)
         cells = sol.section.mesh.topology.index_map(2).size_global
-        elapsed = time.perf_counter() - t0
+        elapsed = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)  # every rank takes the same branch
         # the next solve costs about refine^2 times the cells; its time grows at least as fast
         if cells * refine**2 > budget.max_cells or elapsed * (1 + refine**2) > budget.time_budget:
             worst_line = ", ".join(f"{name} error {text(e)} > {t:g}" for name, (e, t) in missing.items())
