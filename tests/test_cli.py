@@ -4,7 +4,9 @@ warm start from an earlier result folder (solve --initial DIR)."""
 import json
 import subprocess
 import sys
+import time
 
+import pytest
 from conftest import toml_document
 
 from fem_couette import __version__, cli
@@ -53,10 +55,19 @@ def test_initial_starts_from_an_earlier_result(tmp_path):
 
 
 def test_quantities_have_units_in_results_json(tmp_path):
+    """Units of every quantity; wall_time's total holds every phase, the process's start-up included, and is
+    no longer than the process measured from outside."""
     scene = tmp_path / "scene.toml"
     scene.write_text(toml_document(TINY))
+    t0 = time.monotonic()
     assert _run("solve", scene, "--out", tmp_path / "out", cwd=tmp_path).returncode == 0
+    outside = time.monotonic() - t0
     record = json.loads((tmp_path / "out" / "results.json").read_text())
+    w = record["wall_time"]
+    # the interpreter and the imports of DOLFINx and PETSc: never instant
+    assert 0.05 < w["startup"] < w["total"] <= outside
+    assert w["total"] == pytest.approx(w["startup"] + w["mesh"] + w["setup"] + w["solve"] + w["analysis"]
+                                       + w["error_bars"] + w["output"], rel=0.05)
     assert record["schema_version"] == 2
     assert set(record["quantities"]) <= set(record["units"])
     assert record["units"]["torque"] == "N m" and record["units"]["surface_centre"] == "R_s"
