@@ -23,7 +23,9 @@ COARSE = {"mesh.size": 16.0, "mesh.disc_edge_size": 2.0, "mesh.band_size": 8.0, 
 
 
 def main(coarse: bool = False, out: str | Path = "runs/demo_sweep") -> dict:
-    scene = fem_couette.load_scene(SCENES / "paper_open.toml", COARSE if coarse else {})
+    # without the paper scene's tolerances: every case on its own first mesh, so that warm and cold solve the
+    # same discrete problems
+    scene = fem_couette.load_scene(SCENES / "paper_open.toml", {**(COARSE if coarse else {}), "solver.tolerances": {}})
     vary = [fem_couette.sweep.parse_vary("geometry.fill_height=0.40:0.60:0.05*R_s", scene)]
     rows = {warm: fem_couette.sweep.run(scene, vary, Path(out) / ("warm" if warm else "cold"), warm=warm)
             for warm in (True, False)}

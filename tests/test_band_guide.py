@@ -140,3 +140,33 @@ def test_a_flow_without_a_band_keeps_the_expected_guide():
     section, first = build_section(scene)
     assert all(not c["r/R_s"] for c in first.qoi["band_contours"].values())
     assert node_hash(section) == node_hash(build_mesh(replace(scene, **{"mesh.band_guide": "expected"})))
+
+
+def test_the_coarse_level_of_the_error_bars_follows_the_fine_bands():
+    """paper_closed (computed guide) at twice its sizes: the error bars' coarse level is refined along
+    the fine solve's two bands (at twice the band size), solves no guide of its own, and the 4 eps solve reuses
+    that mesh; an expected-guide scene gets no guided section."""
+    from fem_couette.solvers.steady import band_guides, guided_section
+    from fem_couette.studies.error_bars import COARSENING, coarsened, estimate
+
+    scene = replace(refined(fem_couette.load_scene(PAPER_CLOSED), -1), **{"solver.tolerances": {}})
+    assert scene.mesh.band_guide == "computed"
+    sol = fem_couette.solve(scene)
+    guides = band_guides(sol)
+    assert len(guides) == 2 and sol.qoi["regime"] == "intermediate"
+    d = scene.material.grain_diameter
+    assert all(np.allclose(c, np.round(c / (0.1 * d)) * 0.1 * d, rtol=0, atol=1e-12 * d) for g in guides for c in g)
+    coarse_scene_ = coarsened(scene, COARSENING)
+    section = guided_section(coarse_scene_, sol.section.mesh.comm, sol)
+    Rs, h_band = scene.geometry.disc_radius, coarse_scene_.mesh.band_size * d
+    for name in ("lower", "upper"):
+        contour = sol.qoi["band_contours"][name]
+        points = np.column_stack([contour["r/R_s"], contour["z/R_s"]]) * Rs
+        points = points[np.hypot(points[:, 0] - Rs, points[:, 1]) > 30 * d]
+        assert np.max(size_at(section, points)) <= 1.5 * h_band, name
+    bars = estimate(sol)
+    topology = section.mesh.topology
+    topology.create_entities(1)
+    p2_dofs = topology.index_map(0).size_global + topology.index_map(1).size_global
+    assert bars.coarse_dofs == p2_dofs  # the estimate solved on this very mesh (P2: vertices and edges)
+    assert guided_section(replace(coarse_scene_, **{"mesh.band_guide": "expected"}), sol.section.mesh.comm, sol) is None

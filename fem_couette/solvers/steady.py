@@ -424,26 +424,40 @@ def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionM
     """The scene's mesh, and for mesh.band_guide = "computed" the solve whose band contours it follows.
 
     That first solve has every mesh size times mesh.guide_coarsening and the expected guide; the graded
-    mesh is then refined along its longest contour of each band level (analysis.band_levels: one band, or
-    the lower and upper bands of the two-band regime), each resampled by mesh.guide_path. Where the first
-    solve has no band contour at all (a rigid rotation), the mesh keeps the expected guide.
+    mesh is then refined along its contours (``guided_section``). Where the first solve has no band contour at
+    all (a rigid rotation), the mesh keeps the expected guide.
     """
     m = scene.mesh
-    if m.kind != "graded" or m.band_guide != "computed":
+    if m.kind != "graded" or m.band_guide != "computed" or m.file:
         return build_mesh(scene, comm), None
     coarse = replace(scale_mesh_sizes(scene, m.guide_coarsening), **{"mesh.band_guide": "expected"})
     first = solve(coarse, comm, log)
-    Rs = scene.geometry.disc_radius
-    lines = [np.column_stack([c["r/R_s"], c["z/R_s"]]) * Rs for c in first.qoi["band_contours"].values()]
-    d = scene.material.grain_diameter
+    section = guided_section(scene, comm, first)
+    if log:
+        log(f"band guide: {len(band_guides(first))} contour(s) from a solve on {first.dofs} dofs "
+            f"({first.continuation.iterations} Newton iterations, {first.timings.total:.2f} s)")
+    return section, first
+
+
+def band_guides(sol: Solution) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The guide paths of ``sol``'s band contours: the longest contour of each band level (analysis.band_levels:
+    one band, or the lower and upper bands of the two-band regime), each resampled by mesh.guide_path."""
+    Rs, d = sol.scene.geometry.disc_radius, sol.scene.material.grain_diameter
+    lines = [np.column_stack([c["r/R_s"], c["z/R_s"]]) * Rs for c in sol.qoi["band_contours"].values()]
     # to a tenth of a grain: the contours of a serial and an MPI solve agree to 1e-8 R_s only, and Gmsh made
     # different meshes (3662 and 3661 dofs) of guides that differed in their last digits
-    guides = [tuple(np.round(c / (0.1 * d)) * (0.1 * d) for c in guide_path(*line.T))
-              for line in lines if len(line) >= 2 and np.ptp(line, axis=0).max() > d]
-    if log:
-        log(f"band guide: {len(guides)} contour(s) from a solve on {first.dofs} dofs "
-            f"({first.continuation.iterations} Newton iterations, {first.timings.total:.2f} s)")
-    return graded_mesh(scene, comm, guides or None), first
+    return [tuple(np.round(c / (0.1 * d)) * (0.1 * d) for c in guide_path(*line.T))
+            for line in lines if len(line) >= 2 and np.ptp(line, axis=0).max() > d]
+
+
+def guided_section(scene: Scene, comm, source: Solution) -> SectionMesh | None:
+    """The graded mesh of ``scene`` refined along the bands of ``source`` (a converged solve of the same cell,
+    any mesh) where the scene asks for a computed guide, else None (the solve builds its own mesh). What a
+    finer or coarser level of a computed-guide scene uses: the bands of a solve it has already, not a solve of
+    its own from rest."""
+    if scene.mesh.kind != "graded" or scene.mesh.band_guide != "computed" or scene.mesh.file:
+        return None
+    return graded_mesh(scene, comm, band_guides(source) or None)
 
 
 def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, final, max_iterations=100) -> int:

@@ -29,7 +29,7 @@ from fem_couette._backend import MPI
 from fem_couette.analysis.quantities import Quantities
 from fem_couette.errors import ConvergenceError
 from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, replace, scale_mesh_sizes
-from fem_couette.solvers.steady import Solution, solve
+from fem_couette.solvers.steady import Solution, guided_section, solve
 
 COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the estimate costs ~1/4 of the solve
 # The order assumed where the bottom is no-slip: the velocity jumps where the disc meets the ring (or a moving wall
@@ -140,7 +140,9 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
     # the estimate's own solves need no algebraic part of their own (solver.error_bars = false)
     try:
         if coarse is None:
-            coarse = solve(replace(coarsened(sol.scene, COARSENING), **{"solver.error_bars": False}), comm, initial=sol)
+            scene = replace(coarsened(sol.scene, COARSENING), **{"solver.error_bars": False})
+            # a computed guide follows sol's bands, so that the two levels differ in their sizes only
+            coarse = solve(scene, comm, initial=sol, section=guided_section(scene, comm, sol))
         coarse_dofs = coarse.dofs
         discretisation = discretisation_errors(fine, _values(coarse), mesh_ratio(sol, coarse), assumed_order(sol.scene))
     except ConvergenceError as err:
@@ -152,7 +154,7 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
             "solver.regularisation_start": max(sol.scene.solver.regularisation_start,
                                                physics.regularisation_size * REGULARISATION_FACTOR)})
         try:
-            looser = solve(loose, comm, initial=coarse)
+            looser = solve(loose, comm, initial=coarse, section=coarse.section)
             changes = {name: _difference(_values(coarse), _values(looser), name) for name in QUANTITIES}
             regularisation = {k: (None if v is None else v / (REGULARISATION_FACTOR - 1)) for k, v in changes.items()}
         except ConvergenceError as err:
@@ -232,7 +234,13 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
                 f"{refine:.2f} times finer")
         previous = sol
         scene = coarsened(scene, 1.0 / refine)
-        sol = attach(solve(scene, comm, log=log, initial=previous), comm, coarse=previous)
+        t_mesh = time.perf_counter()
+        section = guided_section(scene, comm, previous)  # a computed guide follows the last step's bands
+        t_mesh = time.perf_counter() - t_mesh
+        sol = solve(scene, comm, log=log, initial=previous, section=section)
+        sol.timings.mesh += t_mesh
+        sol.timings.total += t_mesh
+        sol = attach(sol, comm, coarse=previous)
         steps += 1
     sol.tolerance_steps = steps
     return sol
