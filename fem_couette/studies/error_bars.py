@@ -240,6 +240,9 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
         sol = solve(scene, comm, log=log, initial=previous, section=section)
         sol.timings.mesh += t_mesh
         sol.timings.total += t_mesh
+        if section is not None:  # the solve whose bands this mesh follows: the previous step
+            sol.band_guide = {"dofs": previous.dofs, "newton_iterations": previous.continuation.iterations,
+                              "wall_s": previous.timings.total}
         sol = attach(sol, comm, coarse=previous)
         steps += 1
     sol.tolerance_steps = steps
