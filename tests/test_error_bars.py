@@ -9,6 +9,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 
 import pytest
 from scipy.optimize import brentq
@@ -81,6 +82,7 @@ def test_tolerance_is_met_against_the_closed_form(tmp_path):
     """solve --tolerance torque=T from 16 cells: more than one mesh, the estimated error at most T, and the true
     error (closed form) too; results.json has each quantity's value, error and parts."""
     tolerance = 5e-6  # N m: about 1/40 of the 16-cell mesh's error
+    t0 = time.monotonic()
     done = _cli("solve", ANNULAR, "--set", "mesh.cells=[16, 2]", "--tolerance", f"torque={tolerance}", "--out",
                 tmp_path / "out", "--quiet", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
@@ -90,7 +92,11 @@ def test_tolerance_is_met_against_the_closed_form(tmp_path):
     assert bar["error"] <= tolerance and abs(bar["value"] - ANNULUS["torque"]) <= tolerance
     assert set(bar) == {"value", "error", "discretisation", "regularisation", "algebraic", "method"}
     assert results["scene"]["solver"]["tolerances"] == {"torque": tolerance}
-    assert results["wall_time"]["error_bars"] > 0
+    w = results["wall_time"]
+    assert w["error_bars"] > 0 and w["earlier_steps"] > 0
+    # every mesh's solve and estimate is in the total, which the process seen from outside bounds
+    assert w["startup"] + w["earlier_steps"] + w["solve"] + w["error_bars"] + w["output"] <= w["total"]
+    assert w["total"] <= time.monotonic() - t0
     assert "+-" in done.stdout
 
 

@@ -120,7 +120,8 @@ def results(sol) -> dict:
     qoi = {k: v for k, v in sol.qoi.items() if not k.startswith("_")}
     comm = sol.omega.function_space.mesh.comm
     wall_time = dict(vars(sol.timings))
-    wall_time["total"] = sol.timings.startup + sol.timings.total + sol.timings.error_bars + sol.timings.output
+    wall_time["total"] = (sol.timings.startup + sol.timings.earlier_steps + sol.timings.total + sol.timings.error_bars
+                          + sol.timings.output)
     return {
         "schema_version": SCHEMA_VERSION,
         "scene": sol.scene.to_dict(),

@@ -38,6 +38,7 @@ class Timings:
     one_factorisation: float = 0.0  # mean time of one numeric LU: the floor for one Newton step
     analysis: float = 0.0
     error_bars: float = 0.0  # set by studies.error_bars: its coarse solves
+    earlier_steps: float = 0.0  # set by --tolerance: the meshes before the last one, their solves and error bars
     output: float = 0.0  # set by the writer (output.files)
     total: float = 0.0  # the solve's phases above; results.json's total adds start-up, error bars and output
 

@@ -214,7 +214,7 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
     budget = scene.solver
     order = assumed_order(scene)
     sol = attach(solve(scene, comm, log=log, initial=initial), comm)
-    steps = 1
+    steps, earlier = 1, 0.0  # earlier: the seconds of the steps before the last
     while missing := unmet(sol.error_bars, tolerances):
         worst = max((e / t if e is not None else 4.0**order) for e, t in missing.values())
         # to two decimals: the estimates of a serial and an MPI run agree to 1e-8 only, and Gmsh made different
@@ -233,6 +233,7 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
             log(f"tolerance: {', '.join(f'{n} error {text(e)} > {t:g}' for n, (e, t) in missing.items())}: mesh "
                 f"{refine:.2f} times finer")
         previous = sol
+        earlier += sol.timings.total + sol.timings.error_bars
         scene = coarsened(scene, 1.0 / refine)
         t_mesh = time.perf_counter()
         section = guided_section(scene, comm, previous)  # a computed guide follows the last step's bands
@@ -246,6 +247,7 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
         sol = attach(sol, comm, coarse=previous)
         steps += 1
     sol.tolerance_steps = steps
+    sol.timings.earlier_steps = comm.allreduce(earlier, op=MPI.MAX)
     return sol
 
 
