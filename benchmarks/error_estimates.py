@@ -40,6 +40,9 @@ HARD = ((0.5, 0.016), (0.75, 0.016), (1.0, 0.16))  # (H/R_s, rad/s): a slow driv
 LEVELS = (0, -1)  # where the estimates are scored
 REFERENCE_LEVELS = (0, 1, 2)
 QUANTITIES = ("precession", "surface_centre", "surface_width", "axis_centre", "axis_width", "torque")
+# the paper scenes' mesh when these cases were solved (before benchmarks/default_answer), so that a rerun of a
+# missing case solves what the stored ones solved
+FORMER_MESH = {"mesh.disc_edge_size": 0.5, "mesh.band_guide": "expected", "solver.tolerances": {}}
 
 
 def scenes() -> list[dict]:
@@ -54,7 +57,7 @@ def _scene(spec: dict, level: float):
     import fem_couette
     from fem_couette.model.scene import scale_mesh_sizes
 
-    scene = fem_couette.load_scene(SCENE, {"geometry.fill_height": spec["height_ratio"] * R_S,
+    scene = fem_couette.load_scene(SCENE, {**FORMER_MESH, "geometry.fill_height": spec["height_ratio"] * R_S,
                                            "drive.disc_angular_velocity": spec["rate"],
                                            "physics.centripetal_pressure": False, "solver.error_bars": False})
     return scale_mesh_sizes(scene, 2.0**-level)

@@ -28,6 +28,15 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 CASES_DIR = HERE / "nonlocal_study"
 JOP, FENISTEIN = ROOT / "demos/scenes/paper_open.toml", ROOT / "demos/scenes/fenistein2004.toml"
+# paper_open.toml's mesh when these cases were solved (before benchmarks/default_answer), so that a rerun of a
+# missing case solves what the stored ones solved (the built-in defaults: fenistein2004.toml unchanged by it)
+FORMER_MESH = {"mesh.disc_edge_size": 0.5, "mesh.band_guide": "expected", "solver.tolerances": {}}
+
+
+def _load(path, changes: dict):
+    import fem_couette
+
+    return fem_couette.load_scene(ROOT / path, {**FORMER_MESH, **changes})
 R_S_JOP = 0.09
 SIZES = {"size": 4.0, "band_size": 1.0, "surface_size": 1.5, "disc_edge_size": 0.5}
 # cells of h everywhere (h / 2 at the disc edge): the wide non-local zone lies in cells of h, not 4 h
@@ -153,7 +162,7 @@ def solve_case(spec: dict) -> dict:
         signal.alarm(DEFAULT_LIMIT_S)
     t0 = time.perf_counter()
     try:
-        scene = fem_couette.load_scene(ROOT / spec["scene"], spec["changes"])
+        scene = _load(spec["scene"], spec["changes"])
         initial = None
         # mesh sequencing (its time included): h < 0.7 from the h = 0.7 solve of the same case; non-local P2 at
         # h = 1 and 0.7 from the next coarser uniform mesh, in a chain from h = 1.4 (from rest the smoothing's
@@ -164,13 +173,13 @@ def solve_case(spec: dict) -> dict:
             chain = [1.4, 1.0][: 1 if h == 1.0 else 2]
         for start in chain:
             coarse = {k: (v * start / h if k.startswith("mesh.") else v) for k, v in spec["changes"].items()}
-            initial = fem_couette.solve(fem_couette.load_scene(ROOT / spec["scene"], coarse), initial=initial)
+            initial = fem_couette.solve(_load(spec["scene"], coarse), initial=initial)
         if spec["group"] == "rate_converged" and spec["rheology"] == "nonlocal" and \
                 spec["changes"]["drive.disc_angular_velocity"] == 0.16:
             # from the 0.05 rad/s solution (a drive continuation, solvers.fluidity.warm_start): from rest the
             # smoothing's continuation failed on these P2 meshes at 0.16 rad/s (delta = 2.4e-2 on h = 2)
             slower = {**spec["changes"], "drive.disc_angular_velocity": 0.05}
-            initial = fem_couette.solve(fem_couette.load_scene(ROOT / spec["scene"], slower))
+            initial = fem_couette.solve(_load(spec["scene"], slower))
         sol = fem_couette.solve(scene, initial=initial)
     except ConvergenceError as err:
         row.update(wall_s=time.perf_counter() - t0, diagnosis=str(err))
