@@ -114,8 +114,8 @@ def results(sol) -> dict:
     """The results.json record (schema SCHEMA_VERSION): the resolved scene, derived numbers, ``converged``,
     ``quantities`` (the one flat record) with their ``units``, ``error_bars`` (studies.error_bars: each
     quantity's value, error and its parts, or None), ``tolerance_steps`` (meshes of a --tolerance solve), the counts (Newton iterations per stage,
-    factorisations, dofs, cells, processes), ``wall_time`` in seconds per phase (``total``: the process's start-up, the solve, its error bars and
-    its output), the detailed ``qoi`` and the versions. The writer adds ``files``."""
+    factorisations, dofs, cells, processes), ``wall_time`` in seconds per phase (``total``: the process's start-up, the
+    meshes before the last of a --tolerance solve, the solve, its error bars and its output), the detailed ``qoi`` and the versions. The writer adds ``files``."""
     stages = sol.continuation.stages
     qoi = {k: v for k, v in sol.qoi.items() if not k.startswith("_")}
     comm = sol.omega.function_space.mesh.comm
