@@ -95,7 +95,7 @@ def run_reference(spec: dict) -> str:
 
 def default_process(spec: dict, code: Path) -> dict:
     """The default CLI solve of ``spec`` with the fem_couette package of ``code``, REPEATS times: the process's
-    wall clock (median) and the last run's results.json."""
+    wall clock of each run and the median run's results.json."""
     env = {**os.environ, "PYTHONPATH": str(code)}
     args = [sys.executable, "-m", "fem_couette", "solve", str(code / spec["toml"])]  # that code's own scene
     for key, value in spec["overrides"].items():
@@ -111,13 +111,21 @@ def default_process(spec: dict, code: Path) -> dict:
                 return {"failed": done.stdout[-300:] + done.stderr[-300:], "returncode": done.returncode}
             runs.append((wall, json.loads((out / "results.json").read_text())))
     runs.sort(key=lambda run: run[0])
-    walls = [wall for wall, _ in runs]
-    record = runs[len(runs) // 2][1]  # the median run's own record, so that its phases add up to its time
+    wall, record = runs[len(runs) // 2]  # the median run and its own record, so that its phases add up to its time
     qoi = record["quantities"]
     bars = record.get("error_bars") or {}
-    return {"process_s": walls[len(walls) // 2], "process_all_s": walls, "wall_time": record["wall_time"],
+    return {"process_s": wall, "process_all_s": [w for w, _ in runs], "wall_time": record["wall_time"],
             "dofs": record.get("dofs"), "cells": record.get("cells"), "values": {q: qoi.get(q) for q in QUANTITIES},
             "errors": {q: (bars.get(q) or {}).get("error") for q in QUANTITIES}}
+
+
+def _commit(code: Path) -> str:
+    """The checkout's commit (with "+changes" where its tracked files differ from it): what the row measured,
+    without a path of this machine."""
+    def git(*args):
+        return subprocess.run(["git", "-C", str(code), *args], capture_output=True, text=True).stdout.strip()
+
+    return git("rev-parse", "--short", "HEAD") + ("+changes" if git("status", "--porcelain", "-uno") else "")
 
 
 def run_defaults(codes: dict[str, Path]) -> None:
@@ -129,7 +137,7 @@ def run_defaults(codes: dict[str, Path]) -> None:
             if (CASES_DIR / f"{name}.json").exists():
                 continue
             row, wall = resumable.store(CASES_DIR, name, lambda spec=spec, label=label, code=code: {
-                **spec, "label": label, "code": str(code), **default_process(spec, code)})
+                **spec, "label": label, "code": _commit(code), **default_process(spec, code)})
             print(f"{label} {spec['name']}: {row.get('process_s', 'FAILED')} s", flush=True)
 
 
@@ -255,8 +263,7 @@ def write_report() -> None:
             for lab, run in zip(("before", "after"), pair):
                 w = run["wall_time"]
                 startup = w.get("startup")
-                # before: total had no start-up; what is not in total is start-up and exit together
-                exit_s = run["process_s"] - w["total"] - (0.0 if startup is not None else 0.0)
+                exit_s = run["process_s"] - w["total"]  # before: total had no start-up, so this holds both
                 ratio = f"{pair[1]['process_s'] / pair[0]['process_s']:.2f}" if lab == "after" else ""
                 lines.append(f"| {s['name']} | {lab} | {run['process_s']:.2f} | {_seconds(startup)} | {w['mesh']:.2f} "
                              f"| {w['solve']:.2f} | {w['error_bars']:.2f} | {w['output']:.2f} "

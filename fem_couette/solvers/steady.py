@@ -207,27 +207,29 @@ def _account(timings: Timings, counts: Counts, events0: dict, result: Continuati
 
 
 def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Function | Solution | None = None,
-          section: SectionMesh | None = None) -> Solution:
+          section: SectionMesh | None = None, guide: Solution | None = None) -> Solution:
     """Steady state of ``scene``; raises ConvergenceError (never returns an unconverged field).
 
     ``initial``: a converged Omega of a neighbouring problem (a coarser mesh, a nearby scene; any mesh of a
     section that stretches onto this one), or its Solution: Newton starts from it at the target regularisation,
     and only if that fails runs the continuation (from the same start). For the non-local model a non-local
     Solution also gives the fluidity (solvers.fluidity.warm_start). ``section``: a prebuilt mesh (adaptivity).
+    ``guide``: a converged solve of the same cell whose bands a computed-guide mesh follows instead of a guide
+    solve of its own (another level of the same scene: build_section).
     Build (mesh, forms, Newton), converge (the starts, the continuation, the centripetal pressure), measure.
     """
     if scene.material.rheology == "nonlocal":
-        return solve_nonlocal(scene, comm, log, initial, section)
+        return solve_nonlocal(scene, comm, log, initial, section, guide)
     if isinstance(initial, Solution):
         initial = initial.omega
     PETSc.Log.begin()
     timings, counts = Timings(), Counts()
     t_start = time.perf_counter()
-    guide = None
+    followed = None  # the solve whose bands the mesh follows
     if section is None:
-        section, guide = build_section(scene, comm, log)
-        if guide is not None and initial is None:
-            initial = guide.omega
+        section, followed = build_section(scene, comm, log, guide)
+        if followed is not None and initial is None:
+            initial = followed.omega
     timings.mesh = time.perf_counter() - t_start
     events0 = _event_times()  # after the guide's solve: its assembly and LU are part of the mesh's cost
 
@@ -246,13 +248,14 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     timings.analysis = time.perf_counter() - t0
 
     _account(timings, counts, events0, result, t_start, comm)
-    band_guide = None if guide is None else {
-        "dofs": guide.dofs, "newton_iterations": guide.continuation.iterations, "wall_s": guide.timings.total}
+    band_guide = None if followed is None else {
+        "dofs": followed.dofs, "newton_iterations": followed.continuation.iterations,
+        "wall_s": followed.timings.total}
     return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity, result, qoi, timings,
                     counts, band_guide)
 
 
-def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, section=None) -> Solution:
+def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, section=None, guide=None) -> Solution:
     """The non-local fluidity model's steady state (solvers.fluidity): the local mu(I) solve on the same mesh
     (its time is the setup's), then the mixed (Omega, g) Newton: from ``initial`` where it is a non-local
     Solution (warm_start), else from the local flow down the continuations in eps and delta (converge), for a
@@ -260,7 +263,7 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     t_start = time.perf_counter()
     local_scene = replace(scene, **{"material.rheology": "local"})
     if section is None:
-        section, _ = build_section(local_scene, comm, log)
+        section, _ = build_section(local_scene, comm, log, guide)
     timings, counts = Timings(), Counts()
     timings.mesh = time.perf_counter() - t_start
     t0 = time.perf_counter()
@@ -421,16 +424,20 @@ def algebraic_errors(problem: FlowProblem, newton: Newton, qoi: dict) -> dict[st
             else abs(getattr(a, name) - getattr(b, name)) for name in ERROR_BAR_QUANTITIES}
 
 
-def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None) -> tuple[SectionMesh, Solution | None]:
+def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None, guide: Solution | None = None
+                  ) -> tuple[SectionMesh, Solution | None]:
     """The scene's mesh, and for mesh.band_guide = "computed" the solve whose band contours it follows.
 
-    That first solve has every mesh size times mesh.guide_coarsening and the expected guide; the graded
-    mesh is then refined along its contours (``guided_section``). Where the first solve has no band contour at
-    all (a rigid rotation), the mesh keeps the expected guide.
+    That solve is ``guide`` where given (a converged solve of the same cell: the error bars' fine level, the
+    previous step of --tolerance), else a first solve with every mesh size times mesh.guide_coarsening and the
+    expected guide; the graded mesh is then refined along its contours (``guided_section``). Where that solve
+    has no band contour at all (a rigid rotation), the mesh keeps the expected guide.
     """
     m = scene.mesh
     if m.kind != "graded" or m.band_guide != "computed" or m.file:
         return build_mesh(scene, comm), None
+    if guide is not None:
+        return guided_section(scene, comm, guide), guide
     coarse = replace(scale_mesh_sizes(scene, m.guide_coarsening), **{"mesh.band_guide": "expected"})
     first = solve(coarse, comm, log)
     section = guided_section(scene, comm, first)

@@ -29,7 +29,7 @@ from fem_couette._backend import MPI
 from fem_couette.analysis.quantities import Quantities
 from fem_couette.errors import ConvergenceError
 from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, replace, scale_mesh_sizes
-from fem_couette.solvers.steady import Solution, guided_section, solve
+from fem_couette.solvers.steady import Solution, solve
 
 COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the estimate costs ~1/4 of the solve
 # The order assumed where the bottom is no-slip: the velocity jumps where the disc meets the ring (or a moving wall
@@ -142,7 +142,7 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
         if coarse is None:
             scene = replace(coarsened(sol.scene, COARSENING), **{"solver.error_bars": False})
             # a computed guide follows sol's bands, so that the two levels differ in their sizes only
-            coarse = solve(scene, comm, initial=sol, section=guided_section(scene, comm, sol))
+            coarse = solve(scene, comm, initial=sol, guide=sol)
         coarse_dofs = coarse.dofs
         discretisation = discretisation_errors(fine, _values(coarse), mesh_ratio(sol, coarse), assumed_order(sol.scene))
     except ConvergenceError as err:
@@ -235,16 +235,8 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
         previous = sol
         earlier += sol.timings.total + sol.timings.error_bars
         scene = coarsened(scene, 1.0 / refine)
-        t_mesh = time.perf_counter()
-        section = guided_section(scene, comm, previous)  # a computed guide follows the last step's bands
-        t_mesh = time.perf_counter() - t_mesh
-        sol = solve(scene, comm, log=log, initial=previous, section=section)
-        sol.timings.mesh += t_mesh
-        sol.timings.total += t_mesh
-        if section is not None:  # the solve whose bands this mesh follows: the previous step
-            sol.band_guide = {"dofs": previous.dofs, "newton_iterations": previous.continuation.iterations,
-                              "wall_s": previous.timings.total}
-        sol = attach(sol, comm, coarse=previous)
+        # a computed guide follows the last step's bands
+        sol = attach(solve(scene, comm, log=log, initial=previous, guide=previous), comm, coarse=previous)
         steps += 1
     sol.tolerance_steps = steps
     sol.timings.earlier_steps = comm.allreduce(earlier, op=MPI.MAX)
