@@ -9,12 +9,14 @@ ends as it would have.
 from __future__ import annotations
 
 import argparse
+import atexit
 import hashlib
 import json
 import os
 import shlex
 import signal
 import sys
+import threading
 from pathlib import Path
 
 from fem_couette._version import __version__
@@ -290,6 +292,13 @@ def _main(argv, console: _Console) -> int:
         out = args.out if args.out is not None else default_folder(args.command, scene)
         OutputFolder(out, force=args.force, names=OUTPUTS[args.command]).check()
         _check_size(args, scene)
+    painter = None
+    if args.command == "solve" and not under_mpiexec():
+        # matplotlib is imported and the picture drawn by a second process on the other core, while this one
+        # imports DOLFINx and solves (output.painter); under mpiexec the ranks have the cores
+        from fem_couette.output.painter import Painter
+
+        painter = Painter()
     MPI = _heavy_imports()
     comm = MPI.COMM_WORLD
     if scene.solver.petsc_options:  # a misspelt option is refused by name before any work
@@ -316,16 +325,21 @@ def _main(argv, console: _Console) -> int:
                 f"{scene.spinup.end_time:g} s, spinup.max_steps {scene.spinup.max_steps}): the last state is in "
                 f"{folder.path} with converged: false; raise spinup.end_time or spinup.max_steps")
         return 0
-    from fem_couette.output.files import write_solution
+    from fem_couette.output.files import picture_spec, write_solution
     from fem_couette.studies.error_bars import solve_with_error_bars
 
     initial = _initial(args.initial, comm) if args.initial is not None else None
     startup = comm.allreduce(process_age(), op=MPI.MAX)
+    jobs = {}  # id of a mesh's solve -> its picture's job in the painter
+
+    def solved(sol):
+        jobs[id(sol)] = painter.submit(picture_spec(sol))
+
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["solve"]) as folder:
         console.folder = folder
-        sol = solve_with_error_bars(scene, comm, log=log, initial=initial)
+        sol = solve_with_error_bars(scene, comm, log=log, initial=initial, solved=solved if painter else None)
         sol.timings.startup = startup
-        write_solution(sol, folder)
+        write_solution(sol, folder, painted=(lambda: painter.picture(jobs.get(id(sol)))) if painter else None)
     elapsed = comm.allreduce(process_age(), op=MPI.MAX)
     q = sol.qoi
     band = q["surface_band"] or q["axis_band"]
@@ -494,12 +508,26 @@ def _coulomb(args, scene, console: _Console, log) -> int:
 
 
 def run() -> None:
-    """The console script: main(), then exit with its code."""
+    """The console script: main(), then exit with its code.
+
+    Once main() has returned, every file is written and closed and the one line printed; the exit handlers
+    (PETSc's and MPI's finalisation, among them -log_view's report) run, and the process ends without the
+    interpreter's teardown of its modules and objects, which took 0.4-0.5 s of a 5 s solve (and freed nothing
+    that the operating system does not free). Where another thread still runs, the ordinary exit waits for it.
+    """
     code = main()
     # Whatever arrives while the interpreter and PETSc shut down must not print a traceback over the one line.
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_IGN)
-    sys.exit(code)
+    if threading.active_count() > 1:
+        sys.exit(code)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (| head): nothing more is printed anyway
+            pass
+    atexit._run_exitfuncs()
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -399,9 +399,12 @@ def test_leftovers_of_killed_runs_are_removed(tmp_path):
     the next run into DIR removes both, and nothing else."""
     scene = _scene(tmp_path)
     out = tmp_path / "out"
-    code, _, _ = _signal_at(_command("solve", _scene(tmp_path, SLOW, "slow.toml"), "--out", out, "--quiet"),
-                            tmp_path, signal.SIGKILL, 3.0)
-    assert code == -signal.SIGKILL
+    # killed once it holds DIR: a fixed delay raced the run's end as the process got faster
+    process = subprocess.Popen(_command("solve", _scene(tmp_path, SLOW, "slow.toml"), "--out", out, "--quiet"),
+                               cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_locked(out, process)
+    process.kill()
+    assert process.wait(timeout=120) == -signal.SIGKILL
     out.mkdir(exist_ok=True)
     (out / folders.MARKER).write_text(json.dumps({"files": []}))
     (out / f"{folders.STAGE_PREFIX}999999-0123abcd").mkdir()

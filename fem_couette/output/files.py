@@ -13,6 +13,7 @@ import csv
 import re
 import time
 import xml.etree.ElementTree as ET
+from collections.abc import Callable
 from pathlib import Path
 
 import basix.ufl
@@ -28,7 +29,7 @@ from fem_couette.model.rheology import MuI
 from fem_couette.model.scene import derived_numbers
 from fem_couette.output import folders
 from fem_couette.output.folders import write_json
-from fem_couette.output.plots import omega_map
+from fem_couette.output.plots import omega_map, omega_spec
 from fem_couette.solvers.transient import HISTORY_KEYS
 
 INERTIAL_NUMBER_CAP = 100.0
@@ -165,26 +166,41 @@ def write_fields(sol, path: Path) -> None:
         one_dataset(path)
 
 
-def write_picture(sol, path: Path) -> None:
-    """omega.png (collective sampling; drawn on rank 0 only: the sampled grid is the same on every rank)."""
+def write_picture(sol, path: Path, painted: Callable[[], bytes | None] | None = None) -> None:
+    """omega.png (collective sampling; drawn on rank 0 only: the sampled grid is the same on every rank).
+    ``painted``: returns the picture's PNG drawn by an output.painter.Painter (None: draw it here)."""
+    comm = sol.omega.function_space.mesh.comm
+    png = painted() if painted is not None and comm.rank == 0 else None
+    if comm.bcast(png is not None, root=0):
+        if comm.rank == 0:
+            with open(path, "wb") as f:
+                f.write(png)
+        return
     r, z, field = picture_grid(sol.omega, sol.scene)
-    if sol.omega.function_space.mesh.comm.rank == 0:
+    if comm.rank == 0:
         omega_map(r, z, field, sol.scene, path, contours=sol.qoi["band_contours"].values())
+
+
+def picture_spec(sol) -> dict:
+    """What omega.png of ``sol`` shows (output.plots.omega_spec), for an output.painter.Painter; collective."""
+    r, z, field = picture_grid(sol.omega, sol.scene)
+    return omega_spec(r, z, field, sol.scene, sol.qoi["band_contours"].values())
 
 
 RESULT_FILES = folders.OUTPUTS["solve"]
 SOLUTION_FILES = RESULT_FILES[:-1]
 
 
-def write_solution(sol, directory, force: bool = False) -> Path:
+def write_solution(sol, directory, force: bool = False, painted: Callable[[], bytes | None] | None = None) -> Path:
     """Write all outputs to ``directory`` (a path, or an open folders.OutputFolder), collective in MPI.
-    results.json lists the files beside it with their sizes and SHA-256 (folders.describe)."""
+    results.json lists the files beside it with their sizes and SHA-256 (folders.describe). ``painted``: the
+    picture drawn elsewhere (write_picture)."""
     t0 = time.perf_counter()
     comm = sol.omega.function_space.mesh.comm
     with folders.result_folder(directory, comm, force=force, names=RESULT_FILES) as folder:
         stage = folder.stage()
         write_fields(sol, stage / "solution.xdmf")
-        write_picture(sol, stage / "omega.png")
+        write_picture(sol, stage / "omega.png", painted)
         save_field(sol, stage / "omega.npz")
         sol.timings.output = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
         if comm.rank == 0:

@@ -10,9 +10,9 @@ import numpy as np
 from fem_couette._backend import dolfinx
 from fem_couette.interrupts import interrupt_deferred
 from fem_couette.model.scene import drive_scale, walls
+from fem_couette.output import painter
 
-MAX_ASPECT = 3.0  # picture height / width of the section, beyond which a tall section is drawn narrower
-WIDTH_INCHES, DPI = 7.0, 160  # 1120 pixels wide
+MAX_ASPECT = painter.MAX_ASPECT  # picture height / width of the section, beyond which it is drawn narrower
 
 
 def _pyplot():
@@ -27,53 +27,32 @@ def _pyplot():
     return plt
 
 
-def omega_map(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, path: Path, contours=None) -> Path:
-    """PNG of Omega / Omega_max (the fastest wall's rate) on the (r/R_s, z/R_s) section, with the band
-    contour(s) in white (the lines where Omega is the mean of the neighbouring rigid rotations,
-    analysis.qoi.quantities) and every moving wall drawn in red. At most 1120 x 3400 pixels, whatever the
-    scene."""
-    plt = _pyplot()
-    from matplotlib.ticker import MaxNLocator
-
+def omega_spec(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, contours=None) -> dict:
+    """What the picture of Omega on the r x z samples shows, as plain data (output.painter.draw_omega_map):
+    Omega / Omega_max (the fastest wall's rate) on (r/R_s, z/R_s), the band contours (the lines where Omega is
+    the mean of the neighbouring rigid rotations, analysis.qoi.quantities) and every moving wall."""
     g = scene.geometry
     Rs = g.disc_radius
     scale = drive_scale(scene)
     velocities = walls(scene)
-    x, y = r / Rs, z / Rs
-    width, height = x[-1] - x[0], y[-1] - y[0]
-    aspect = min(max(height / width, 0.2), MAX_ASPECT)
-    fig, ax = plt.subplots(figsize=(WIDTH_INCHES, 0.9 * WIDTH_INCHES * aspect + 1.4), layout="constrained")
-    dx, dy = (x[1] - x[0]) / 2, (y[1] - y[0]) / 2  # the samples are cell centres of the image: a uniform grid
-    low = min(0.0, min(velocities.values()) / scale)
-    image = ax.imshow(field / scale, origin="lower", extent=(x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy),
-                      interpolation="bilinear", cmap="viridis", vmin=low, vmax=1.0)
-    for k, line in enumerate(contours or []):
-        if len(line["r/R_s"]) > 1:
-            ax.plot(line["r/R_s"], line["z/R_s"], color="white", lw=2.0,
-                    label="band: Omega at the mean of the rigid zones" if k == 0 else None)
     ri, ro, top = g.inner_radius / Rs, g.outer_radius / Rs, g.fill_height / Rs
     where = {"bottom_disc": ([ri, 1], [0, 0]), "bottom_ring": ([1, ro], [0, 0]), "wall": ([ro, ro], [0, top]),
              "inner_wall": ([ri, ri], [0, top])}
     labels = {"bottom_disc": "disc", "bottom_ring": "ring", "wall": "outer wall", "inner_wall": "inner cylinder"}
-    for name, velocity in velocities.items():
-        if velocity != 0:
-            ax.plot(*where[name], color="tab:red", lw=6, solid_capstyle="butt", clip_on=False,
-                    label=f"{labels[name]}, {velocity:g} rad/s")
-    ax.set_xlim(x[0], x[-1])
-    ax.set_ylim(y[0], y[-1])
-    ax.set_aspect("equal" if height / width <= MAX_ASPECT else "auto")
-    for axis in (ax.xaxis, ax.yaxis):
-        axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
-    ax.set_xlabel("r / R_s", fontsize=12)
-    ax.set_ylabel("z / R_s", fontsize=12)
-    ax.tick_params(labelsize=11)
-    ax.set_title(f"{scene.name}: H/R_s = {g.fill_height / Rs:.3f}", fontsize=12)
-    ax.legend(loc="upper right", fontsize=9, framealpha=0.85)
-    bar = fig.colorbar(image, ax=ax, orientation="horizontal", fraction=0.08, pad=0.02, aspect=40)
-    bar.set_label("Omega / Omega_max (the fastest wall)", fontsize=12)
-    bar.ax.tick_params(labelsize=11)
-    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})  # zlib level 6 took 0.23 s, 1 takes 0.03 s
-    plt.close(fig)
+    return {
+        "x": np.asarray(r) / Rs, "y": np.asarray(z) / Rs, "field": np.asarray(field) / scale,
+        "low": min(0.0, min(velocities.values()) / scale),
+        "contours": [(np.asarray(line["r/R_s"]), np.asarray(line["z/R_s"])) for line in (contours or [])],
+        "walls": [(where[name], f"{labels[name]}, {velocity:g} rad/s") for name, velocity in velocities.items()
+                  if velocity != 0],
+        "title": f"{scene.name}: H/R_s = {top:.3f}",
+    }
+
+
+def omega_map(r: np.ndarray, z: np.ndarray, field: np.ndarray, scene, path: Path, contours=None) -> Path:
+    """PNG of Omega / Omega_max on the (r/R_s, z/R_s) section (omega_spec), with the band contour(s) in white
+    and every moving wall in red. At most 1120 x 3400 pixels, whatever the scene."""
+    painter.draw_omega_map(omega_spec(r, z, field, scene, contours), path)
     return path
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 from fem_couette._backend import MPI
@@ -177,14 +178,22 @@ def attach(sol: Solution, comm=None, coarse: Solution | None = None) -> Solution
     return sol
 
 
-def solve_with_error_bars(scene: Scene, comm=None, log=None, initial=None) -> Solution:
+def solve_with_error_bars(scene: Scene, comm=None, log=None, initial=None,
+                          solved: Callable[[Solution], None] | None = None) -> Solution:
     """What a solve command runs: solve_to_tolerance with solver.tolerances, else the solve with its error
-    bars (solver.error_bars), else the plain solve."""
+    bars (solver.error_bars), else the plain solve. ``solved(sol)`` is called with each mesh's converged
+    solve before its error bars (the command line sends it to be drawn meanwhile)."""
     comm = comm or MPI.COMM_WORLD
     if scene.solver.tolerances:
-        return solve_to_tolerance(scene, scene.solver.tolerances, comm, log=log, initial=initial)
-    sol = solve(scene, comm, log=log, initial=initial)
+        return solve_to_tolerance(scene, scene.solver.tolerances, comm, log=log, initial=initial, solved=solved)
+    sol = _solved(solve(scene, comm, log=log, initial=initial), solved)
     return attach(sol, comm) if scene.solver.error_bars else sol
+
+
+def _solved(sol: Solution, solved: Callable[[Solution], None] | None) -> Solution:
+    if solved is not None:
+        solved(sol)
+    return sol
 
 
 def unmet(bars: ErrorBars, tolerances: dict[str, float]) -> dict[str, tuple[float | None, float]]:
@@ -197,15 +206,20 @@ def unmet(bars: ErrorBars, tolerances: dict[str, float]) -> dict[str, tuple[floa
     return out
 
 
+MIN_REFINEMENT, MAX_REFINEMENT = 1.3, 4.0  # the bounds of one step of solve_to_tolerance (mesh sizes / step)
+
+
 def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, log=None,
-                       initial=None) -> Solution:
+                       initial=None, solved: Callable[[Solution], None] | None = None) -> Solution:
     """Solve, estimate, and refine the mesh (every size scaled, Newton warm from the last field) until each
     requested quantity's error is within its tolerance; the step before serves as the next estimate's coarse
     level. The first mesh is the scene's: starting 4 times coarser was faster on easy scenes but, in the
     transition, both coarse levels missed the bands alike and the estimate passed omega_p far off as met (one
     run, commit f8d6546). The refinement of a step is predicted from the worst ratio error/tolerance
-    and the assumed order p, h_new = h (0.8 tolerance / error)^(1/p), between 1.3 and 4 times finer. Raises
-    ToleranceError when solver.max_cells or solver.time_budget would be exceeded."""
+    and the assumed order p, h_new = h (0.8 tolerance / error)^(1/p), between MIN_REFINEMENT and MAX_REFINEMENT
+    times finer. Raises
+    ToleranceError when solver.max_cells or solver.time_budget would be exceeded. ``solved``: as in
+    solve_with_error_bars."""
     unknown = sorted(set(tolerances) - set(QUANTITIES))
     if unknown:
         raise ValueError(f"--tolerance: unknown quantity {', '.join(unknown)} (one of {', '.join(QUANTITIES)})")
@@ -213,13 +227,13 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
     comm = comm or MPI.COMM_WORLD
     budget = scene.solver
     order = assumed_order(scene)
-    sol = attach(solve(scene, comm, log=log, initial=initial), comm)
+    sol = attach(_solved(solve(scene, comm, log=log, initial=initial), solved), comm)
     steps, earlier = 1, 0.0  # earlier: the seconds of the steps before the last
     while missing := unmet(sol.error_bars, tolerances):
         worst = max((e / t if e is not None else 4.0**order) for e, t in missing.values())
         # to two decimals: the estimates of a serial and an MPI run agree to 1e-8 only, and Gmsh made different
         # meshes (3662 and 3664 dofs) of sizes that differed in their last digits
-        refine = round(min(4.0, max(1.3, (worst / 0.8) ** (1.0 / order))), 2)
+        refine = round(min(MAX_REFINEMENT, max(MIN_REFINEMENT, (worst / 0.8) ** (1.0 / order))), 2)
         cells = sol.section.mesh.topology.index_map(2).size_global
         elapsed = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)  # every rank takes the same branch
         # the next solve costs about refine^2 times the cells; its time grows at least as fast
@@ -236,7 +250,8 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
         earlier += sol.timings.total + sol.timings.error_bars
         scene = coarsened(scene, 1.0 / refine)
         # a computed guide follows the last step's bands
-        sol = attach(solve(scene, comm, log=log, initial=previous, guide=previous), comm, coarse=previous)
+        sol = attach(_solved(solve(scene, comm, log=log, initial=previous, guide=previous), solved), comm,
+                     coarse=previous)
         steps += 1
     sol.tolerance_steps = steps
     sol.timings.earlier_steps = comm.allreduce(earlier, op=MPI.MAX)
