@@ -128,9 +128,29 @@ def _commit(code: Path) -> str:
     return git("rev-parse", "--short", "HEAD") + ("+changes" if git("status", "--porcelain", "-uno") else "")
 
 
+FLOOR = {  # processes that do only what every solve process must: the interpreter, and the imports of a solve
+    "interpreter": "pass",
+    "imports": "import gmsh, fem_couette.cli, fem_couette._backend, fem_couette.solvers.steady",
+}
+
+
+def floor() -> dict:
+    """The wall clock of each FLOOR process (REPEATS runs each, their median): what no solve can go below."""
+    out = {}
+    for name, code in FLOOR.items():
+        walls = []
+        for _ in range(REPEATS):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", code], env={**os.environ, "PYTHONPATH": str(ROOT)}, check=True)
+            walls.append(time.perf_counter() - t0)
+        out[name] = {"median_s": sorted(walls)[len(walls) // 2], "all_s": walls, "code": code}
+    return out
+
+
 def run_defaults(codes: dict[str, Path]) -> None:
     """Each scene's default process for each code (label -> checkout), the codes one after the other per
-    scene, so that a drift of the machine's speed falls on both alike."""
+    scene, so that a drift of the machine's speed falls on both alike; then the floor (FLOOR) of this
+    checkout."""
     for spec in cases():
         for label, code in codes.items():
             name = f"default_{label}_{spec['name']}"
@@ -139,6 +159,8 @@ def run_defaults(codes: dict[str, Path]) -> None:
             row, wall = resumable.store(CASES_DIR, name, lambda spec=spec, label=label, code=code: {
                 **spec, "label": label, "code": _commit(code), **default_process(spec, code)})
             print(f"{label} {spec['name']}: {row.get('process_s', 'FAILED')} s", flush=True)
+    if not (CASES_DIR / "floor.json").exists():
+        resumable.store(CASES_DIR, "floor", lambda: {"code": _commit(ROOT), **floor()})
 
 
 def main() -> None:
@@ -243,7 +265,18 @@ def write_report() -> None:
                          f"| {w['error_bars']:.2f} | {w['output']:.2f} |")
     lines += ["", f"Process within {PROCESS_TARGET_S:g} s: " + ", ".join(
         f"{lab} {sum(t <= PROCESS_TARGET_S for t in summary[lab]['process'])} of {len(summary[lab]['process'])}"
-        for lab in labels) + ".", "", "A case is within targets when each error is within its target plus the reference's own error; "
+        for lab in labels) + "."]
+    if (path := CASES_DIR / "floor.json").exists():
+        f = json.loads(path.read_text())
+        solve = runs.get(("after", "paper_open"), {}).get("wall_time", {})
+        lines += ["", f"The floor on this machine (code {f['code']}, medians of {REPEATS} processes): the interpreter "
+                  f"alone {f['interpreter']['median_s']:.2f} s; a process that only imports what a solve needs "
+                  f"(`{f['imports']['code']}`) {f['imports']['median_s']:.2f} s"
+                  + (f"; with the mesh, solve and error bars of paper_open after ("
+                     f"{solve['mesh'] + solve['solve'] + solve['error_bars']:.2f} s) that is "
+                     f"{f['imports']['median_s'] + solve['mesh'] + solve['solve'] + solve['error_bars']:.2f} s "
+                     "before any output" if solve else "") + "."]
+    lines += ["", "A case is within targets when each error is within its target plus the reference's own error; "
               "a band centre the reference does not have (no band, or no surface band in the closed regime) is "
               "not scored.", "", "## Summary", "", "| code | cases within targets | median process s "
               "| process s, min-max |", "|---|---|---|---|"]
