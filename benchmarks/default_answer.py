@@ -130,6 +130,7 @@ def _commit(code: Path) -> str:
 
 FLOOR = {  # processes that do only what every solve process must: the interpreter, and the imports of a solve
     "interpreter": "pass",
+    "dolfinx": "import gmsh, fem_couette.cli, fem_couette._backend",  # DOLFINx, PETSc, Gmsh: no SciPy
     "imports": "import gmsh, fem_couette.cli, fem_couette._backend, fem_couette.solvers.steady",
 }
 
@@ -270,12 +271,17 @@ def write_report() -> None:
         f = json.loads(path.read_text())
         solve = runs.get(("after", "paper_open"), {}).get("wall_time", {})
         lines += ["", f"The floor on this machine (code {f['code']}, medians of {REPEATS} processes): the interpreter "
-                  f"alone {f['interpreter']['median_s']:.2f} s; a process that only imports what a solve needs "
-                  f"(`{f['imports']['code']}`) {f['imports']['median_s']:.2f} s"
+                  f"alone {f['interpreter']['median_s']:.2f} s; one that imports DOLFINx, PETSc and Gmsh "
+                  f"(`{f['dolfinx']['code']}`) {f['dolfinx']['median_s']:.2f} s; one that imports all a solve needs, "
+                  f"SciPy's optimize, special and spatial among them (`{f['imports']['code']}`) "
+                  f"{f['imports']['median_s']:.2f} s"
                   + (f"; with the mesh, solve and error bars of paper_open after ("
                      f"{solve['mesh'] + solve['solve'] + solve['error_bars']:.2f} s) that is "
                      f"{f['imports']['median_s'] + solve['mesh'] + solve['solve'] + solve['error_bars']:.2f} s "
-                     "before any output" if solve else "") + "."]
+                     "before any output. Even without SciPy, error bars and output, DOLFINx's import and paper_open's "
+                     f"Newton solve alone take {f['dolfinx']['median_s'] + solve['solve']:.2f} s here, "
+                     f"{(f['dolfinx']['median_s'] + solve['solve']) / PROCESS_TARGET_S:.1f} times the "
+                     f"{PROCESS_TARGET_S:g} s target" if solve else "") + "."]
     lines += ["", "A case is within targets when each error is within its target plus the reference's own error; "
               "a band centre the reference does not have (no band, or no surface band in the closed regime) is "
               "not scored.", "", "## Summary", "", "| code | cases within targets | median process s "

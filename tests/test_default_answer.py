@@ -51,7 +51,7 @@ def test_the_transition_paper_scene_is_within_its_tolerances_of_the_converged_an
 
 @pytest.mark.slow
 def test_paper_closed_is_within_its_tolerances_of_the_converged_answer(tmp_path):
-    """The two-band regime: the first mesh's bars exceed the tolerances, so it is refined (about a minute)."""
+    """The two-band regime: the first mesh's bars exceed the tolerances, so it is refined (twice, 15-90 s)."""
     record = _default_solve("paper_closed", tmp_path / "out")
     assert record["quantities"]["regime"] == "intermediate" and record["tolerance_steps"] > 1
     _check(record, "paper_closed")
