@@ -321,15 +321,19 @@ def test_signal_during_reproduce_is_one_line(tmp_path):
 
 def test_closed_pipe_is_quiet(tmp_path):
     """`fem-couette show SCENE | head -2` and a solve whose reader went away: no banner, no traceback; the
-    solve still writes its result and exits 0."""
+    solve still writes its result and exits 0. Also on a Gmsh mesh, whose initialisation had reset SIGPIPE:
+    that solve was killed (exit 141) at its first progress line."""
     scene = _scene(tmp_path)
-    for args in (["show", scene], ["solve", scene, "--out", tmp_path / "piped"]):
+    graded = [ROOT / "demos" / "scenes" / "paper_open.toml", "--set", "solver.tolerances={}", "--out",
+              tmp_path / "piped_graded"]
+    for args in (["show", scene], ["solve", scene, "--out", tmp_path / "piped"], ["solve", *graded]):
         process = subprocess.Popen(_command(*args), cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         process.stdout.close()  # the reader is gone before the first line
         stderr = process.stderr.read().decode()
         assert process.wait(timeout=300) == 0, stderr
         assert stderr == ""
     _complete(tmp_path / "piped")
+    _complete(tmp_path / "piped_graded")
     shell = subprocess.run(f"{shlex.join(map(str, _command('show', scene)))} | head -2", shell=True, cwd=tmp_path,
                            capture_output=True, text=True, timeout=300, executable="/bin/bash")
     assert shell.stderr == "" and len(shell.stdout.splitlines()) == 2

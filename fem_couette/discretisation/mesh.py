@@ -7,6 +7,8 @@ weak form and the analysis address boundaries by name, never by number.
 from __future__ import annotations
 
 import math
+import signal
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -125,13 +127,22 @@ def _mesh_with_gmsh(scene, guides) -> None:
     gmsh.model.mesh.generate(2)
 
 
+def _start_gmsh(gmsh) -> None:
+    """Gmsh initialised once per process, silent, and with SIGPIPE ignored again: its initialisation resets
+    SIGPIPE to the default action, and a closed standard output (``| head``) or a write to a child that had
+    died then killed the process (exit 141) instead of raising BrokenPipeError, as Python's default does."""
+    if not gmsh.isInitialized():
+        gmsh.initialize(interruptible=False)
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+    gmsh.option.setNumber("General.Terminal", 0)
+
+
 def write_graded_msh(scene, path: Path) -> Path:
     """The scene's built-in graded mesh as a Gmsh .msh file (a start for a mesh of your own: mesh.file)."""
     import gmsh
 
-    if not gmsh.isInitialized():
-        gmsh.initialize(interruptible=False)
-    gmsh.option.setNumber("General.Terminal", 0)
+    _start_gmsh(gmsh)
     gmsh.clear()
     _mesh_with_gmsh(scene, [_expected_guide(scene)])
     gmsh.write(str(path))
@@ -151,9 +162,7 @@ def graded_mesh(scene, comm=MPI.COMM_WORLD, guides: list[tuple[np.ndarray, np.nd
     guides = guides or [_expected_guide(scene)]
     if not 1 <= len(guides) <= 2 or any(not 2 <= len(r) <= 99 for r, _ in guides):
         raise ValueError(f"graded_mesh takes one or two band guides of 2-99 points, not {[len(r) for r, _ in guides]}")
-    if not gmsh.isInitialized():
-        gmsh.initialize(interruptible=False)
-    gmsh.option.setNumber("General.Terminal", 0)
+    _start_gmsh(gmsh)
     gmsh.clear()
     if comm.rank == 0:
         _mesh_with_gmsh(scene, guides)
@@ -211,9 +220,7 @@ def file_mesh(scene, comm=MPI.COMM_WORLD) -> SectionMesh:
 
     path = Path(scene.mesh.file)
     error = None
-    if not gmsh.isInitialized():
-        gmsh.initialize(interruptible=False)
-    gmsh.option.setNumber("General.Terminal", 0)
+    _start_gmsh(gmsh)
     gmsh.clear()
     if comm.rank == 0:
         try:
