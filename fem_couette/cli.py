@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import ctypes
 import hashlib
 import json
 import os
@@ -527,6 +528,8 @@ def run() -> None:
         except (OSError, ValueError):  # a closed pipe (| head): nothing more is printed anyway
             pass
     atexit._run_exitfuncs()
+    # os._exit does not flush C's stdio, through which PETSc prints (its monitors, into a file or a pipe)
+    ctypes.CDLL(None).fflush(None)
     os._exit(code)
 
 

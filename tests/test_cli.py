@@ -73,3 +73,21 @@ def test_quantities_have_units_in_results_json(tmp_path):
     assert record["units"]["torque"] == "N m" and record["units"]["surface_centre"] == "R_s"
     assert "numeric_factorisations" not in record["wall_time"]
     assert record["wall_time"]["total"] >= record["wall_time"]["output"] > 0
+
+
+def test_the_fast_exit_keeps_every_line_printed(tmp_path):
+    """cli.run ends with os._exit after the exit handlers: PETSc's monitors, printed through C's stdio into a
+    file, and the one line are all there, as with the interpreter's ordinary exit (main() then sys.exit)."""
+    scene = tmp_path / "scene.toml"
+    scene.write_text(toml_document(TINY))
+    outputs = {}
+    for name, start in (("fast", "from fem_couette.entry import run; run()"),
+                        ("ordinary", "import sys; from fem_couette import cli; sys.exit(cli.main())")):
+        with open(tmp_path / f"{name}.txt", "w") as out:
+            done = subprocess.run([sys.executable, "-c", start, "solve", str(scene), "--out", str(tmp_path / name),
+                                   "-snes_monitor"], cwd=tmp_path, stdout=out, stderr=subprocess.STDOUT, timeout=300)
+        assert done.returncode == 0
+        outputs[name] = (tmp_path / f"{name}.txt").read_text().splitlines()
+    monitors = {name: [line for line in lines if "SNES Function norm" in line] for name, lines in outputs.items()}
+    assert len(monitors["fast"]) == len(monitors["ordinary"]) > 0
+    assert outputs["fast"][-1].startswith("scene: ") and outputs["ordinary"][-1].startswith("scene: ")

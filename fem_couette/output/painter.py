@@ -3,13 +3,14 @@
 Importing matplotlib and drawing the picture take about a second, as long as the solve of an open scene
 (benchmarks/default_answer.md). The command line therefore starts ``Painter`` before it imports DOLFINx: a
 child process (``python -m fem_couette.output.painter``) imports matplotlib on the machine's other core, then
-draws each picture sent to it and answers with the PNG's bytes. It draws with ``draw_omega_map``, the function
-that draws the picture in this process otherwise, so the picture is the same either way.
+draws the newest picture sent to it and, when asked, answers with the PNG's bytes. It draws with
+``draw_omega_map``, the function that draws the picture in this process otherwise, so the picture is the same
+either way.
 
 Whatever goes wrong with the child (it did not start, died, answered an error or did not answer within
 ``TIMEOUT``), ``Painter.picture`` returns None and the caller draws the picture itself. The child ignores
-Ctrl-C and SIGPIPE, writes nothing to the terminal, and ends when its input ends, so it never outlives the run
-(even one killed with SIGKILL) and never prints over the run's one line.
+Ctrl-C, ends quietly on a closed pipe, writes nothing to the terminal, and ends when its input ends, so it
+never outlives the run (even one killed with SIGKILL) and never prints over the run's one line.
 
 This module imports no DOLFINx: a picture is a plain ``spec`` (output.plots.omega_spec).
 """
@@ -22,6 +23,7 @@ import pickle
 import queue
 import select
 import signal
+import socket
 import struct
 import subprocess
 import sys
@@ -104,9 +106,9 @@ def draw_omega_map(spec: dict, target) -> None:
     fig.savefig(target, dpi=DPI, format="png", pil_kwargs={"compress_level": 1})  # zlib 6: 0.23 s, 1: 0.03 s
 
 
-def _send(fd: int, message, deadline: float | None = None) -> bool:
-    """One framed message (its length, then its pickle) written whole to the pipe ``fd``; with a ``deadline``
-    (time.monotonic) on a non-blocking ``fd``, False where the pipe did not take it by then."""
+def _send(write, fd: int, message, deadline: float | None = None) -> bool:
+    """One framed message (its length, then its pickle) written whole by ``write`` (bytes -> count) to ``fd``;
+    with a ``deadline`` (time.monotonic) on a non-blocking ``fd``, False where it did not take it by then."""
     data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
     view = memoryview(_HEADER.pack(len(data)) + data)
     while view:
@@ -115,7 +117,7 @@ def _send(fd: int, message, deadline: float | None = None) -> bool:
             if remaining <= 0 or not select.select([], [fd], [], remaining)[1]:
                 return False
         try:
-            view = view[os.write(fd, view):]
+            view = view[write(view):]
         except BlockingIOError:
             continue
     return True
@@ -156,18 +158,25 @@ class Painter:
         # the fem_couette that this process runs, whatever the child's working folder and installation
         package_root = str(Path(__file__).resolve().parents[2])
         path = os.pathsep.join([package_root] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))
+        # the child's input is a socket: a write to a dead child then fails with EPIPE (MSG_NOSIGNAL) instead of
+        # killing this process with SIGPIPE, whatever a library set it to (Gmsh resets it; a test run died of it)
+        self.channel, child_end = socket.socketpair()
         try:
             self.process = subprocess.Popen([sys.executable, "-m", "fem_couette.output.painter"],
-                                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                            stdin=child_end, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
                                             bufsize=0, env={**os.environ, "PYTHONPATH": path})
         except OSError:
             self.process = None
+            self.channel.close()
             return
-        os.set_blocking(self.process.stdin.fileno(), False)
+        finally:
+            child_end.close()
+        self.channel.setblocking(False)
 
     def _send(self, message, timeout: float) -> bool:
         try:
-            if _send(self.process.stdin.fileno(), message, time.monotonic() + timeout):
+            if _send(lambda view: self.channel.send(view, socket.MSG_NOSIGNAL), self.channel.fileno(), message,
+                     time.monotonic() + timeout):
                 return True
         except OSError:  # BrokenPipeError: the child died
             pass
@@ -202,7 +211,7 @@ class Painter:
         process, self.process = self.process, None
         if process is None:
             return
-        for stream in (process.stdin, process.stdout):
+        for stream in (self.channel, process.stdout):
             try:
                 stream.close()
             except OSError:
@@ -252,7 +261,7 @@ def main() -> None:
         elif kind == "want":
             if pending is not None and pending[0] == number:
                 drawn, pending = (number, _draw(pending[1])), None
-            _send(stdout, (number, drawn[1] if drawn[0] == number else None))
+            _send(lambda view: os.write(stdout, view), stdout, (number, drawn[1] if drawn[0] == number else None))
         if pending is not None and inbox.empty():
             drawn, pending = (pending[0], _draw(pending[1])), None
 
