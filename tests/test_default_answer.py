@@ -8,8 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCES = ROOT / "benchmarks" / "default_answer"
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -49,9 +47,9 @@ def test_the_transition_paper_scene_is_within_its_tolerances_of_the_converged_an
     _check(record, "paper_transition")
 
 
-@pytest.mark.slow
 def test_paper_closed_is_within_its_tolerances_of_the_converged_answer(tmp_path):
-    """The two-band regime: the first mesh's bars exceed the tolerances, so it is refined (twice, 15-90 s)."""
+    """The two-band regime: the first mesh's bars exceed the tolerances, so it is refined (once, about 15 s since
+    a step is at most 2 times finer; it took 74 s, and was marked slow, with steps of 4)."""
     record = _default_solve("paper_closed", tmp_path / "out")
     assert record["quantities"]["regime"] == "intermediate" and record["tolerance_steps"] > 1
     _check(record, "paper_closed")
