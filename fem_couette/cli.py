@@ -512,7 +512,7 @@ def run() -> None:
     """The console script: main(), then exit with its code.
 
     Once main() has returned, every file is written and closed and the one line printed; the exit handlers
-    (PETSc's and MPI's finalisation, among them -log_view's report) run, and the process ends without the
+    (PETSc's and MPI's finalisation) run, C's stdio is flushed, and the process ends without the
     interpreter's teardown of its modules and objects, which took 0.4-0.5 s of a 5 s solve (and freed nothing
     that the operating system does not free). Where another thread still runs, the ordinary exit waits for it.
     """
