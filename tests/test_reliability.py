@@ -36,9 +36,12 @@ from fem_couette.studies import convergence
 ROOT = Path(__file__).resolve().parents[1]
 MPIEXEC = Path(sys.executable).parent / "mpiexec"
 # Python's own SIGINT handler: a test run started in the background (cmd &) ignores SIGINT, and its children
-# inherit that; a user's terminal delivers Ctrl-C to a process that handles it.
+# inherit that; a user's terminal delivers Ctrl-C to a process that handles it. Then the console script's own
+# entry (fem_couette.entry.run, as pyproject's fem-couette): fem_couette.cli directly left a Ctrl-C during its
+# imports (numpy, 0.5 s into a run on a loaded machine) to Python's traceback, which the console script turns
+# into one line.
 ENTRY = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-         "sys.argv[0] = 'fem-couette'; from fem_couette.cli import run; run()")
+         "sys.argv[0] = 'fem-couette'; from fem_couette.entry import run; run()")
 
 TINY = {"mesh": {"kind": "uniform", "cells": [8, 4]}, "solver": {"degree": 1},
         "physics": {"regularisation_size": 1e-2}}
