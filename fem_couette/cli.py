@@ -331,16 +331,14 @@ def _main(argv, console: _Console) -> int:
 
     initial = _initial(args.initial, comm) if args.initial is not None else None
     startup = comm.allreduce(process_age(), op=MPI.MAX)
-    jobs = {}  # id of a mesh's solve -> its picture's job in the painter
-
     def solved(sol):
-        jobs[id(sol)] = painter.submit(picture_spec(sol))
+        painter.submit(picture_spec(sol))
 
     with OutputFolder(out, comm, force=args.force, names=OUTPUTS["solve"]) as folder:
         console.folder = folder
         sol = solve_with_error_bars(scene, comm, log=log, initial=initial, solved=solved if painter else None)
         sol.timings.startup = startup
-        write_solution(sol, folder, painted=(lambda: painter.picture(jobs.get(id(sol)))) if painter else None)
+        write_solution(sol, folder, painted=painter.newest if painter else None)  # the last mesh's is sol's
     elapsed = comm.allreduce(process_age(), op=MPI.MAX)
     q = sol.qoi
     band = q["surface_band"] or q["axis_band"]

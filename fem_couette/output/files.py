@@ -29,7 +29,8 @@ from fem_couette.model.rheology import MuI
 from fem_couette.model.scene import derived_numbers
 from fem_couette.output import folders
 from fem_couette.output.folders import write_json
-from fem_couette.output.plots import omega_map, omega_spec
+from fem_couette.output.painter import draw_omega_map
+from fem_couette.output.plots import omega_spec
 from fem_couette.solvers.transient import HISTORY_KEYS
 
 INERTIAL_NUMBER_CAP = 100.0
@@ -176,9 +177,9 @@ def write_picture(sol, path: Path, painted: Callable[[], bytes | None] | None = 
             with open(path, "wb") as f:
                 f.write(png)
         return
-    r, z, field = picture_grid(sol.omega, sol.scene)
+    spec = picture_spec(sol)
     if comm.rank == 0:
-        omega_map(r, z, field, sol.scene, path, contours=sol.qoi["band_contours"].values())
+        draw_omega_map(spec, path)
 
 
 def picture_spec(sol) -> dict:

@@ -206,6 +206,10 @@ class Painter:
             return None
         return answer[1]
 
+    def newest(self) -> bytes | None:
+        """The PNG of the last job submitted (picture)."""
+        return self.picture(self.jobs or None)
+
     def close(self) -> None:
         """End the child: the end of its input (it finishes what it draws), SIGKILL after CLOSE_WAIT seconds."""
         process, self.process = self.process, None
