@@ -483,38 +483,58 @@ def test_sweep_command_exit_3_on_failed_cases(capsys, tmp_path):
     assert len(_csv_rows(tmp_path / "out")) == 1
 
 
+def _interrupt_sweep(command: list, tmp_path: Path, how: str, total: int
+                     ) -> tuple[Path, subprocess.Popen, str, str, int]:
+    """Run the sweep, and send it ``how`` once it has stored a case and before it has stored them all.
+
+    The child is stopped (SIGSTOP) while the test counts its cases and signals it, so the signal lands during
+    the sweep however late this process gets the processor (seen on a loaded CI machine: all 17 cases stored
+    before the signal); a sweep that finished before the stop is run again, into a new folder, at most three
+    times. ``command`` ends in ``--out``. Returns that folder, the process, its output, and the number of cases
+    stored when the signal was sent."""
+    for attempt in range(3):
+        out = tmp_path / f"out{attempt}"
+        process = subprocess.Popen([*command, str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True)
+        deadline = time.monotonic() + 300
+        while not ((out / "cases").exists() and any(not p.name.startswith(".") for p in (out / "cases").iterdir())):
+            assert process.poll() is None and time.monotonic() < deadline, process.communicate()
+            time.sleep(0.05)
+        process.send_signal(signal.SIGSTOP)
+        stored = sum(not p.name.startswith(".") for p in (out / "cases").iterdir())
+        if process.poll() is None and stored < total:
+            process.send_signal(getattr(signal, how))
+            process.send_signal(signal.SIGCONT)
+            stdout, stderr = process.communicate(timeout=300)
+            return out, process, stdout, stderr, stored
+        process.send_signal(signal.SIGCONT)
+        process.communicate(timeout=300)
+    raise AssertionError(f"the sweep stored all {total} cases before this test could stop it, three times")
+
+
 @pytest.mark.parametrize("how", ["SIGINT", "SIGKILL"])
 def test_sweep_command_interrupted(reference, tmp_path, how):
     """Ctrl-C: exit 130, one line, the finished cases complete and in the table. A killed sweep: every case
     folder complete, the table lists only stored cases, and the same command resumes and finishes it."""
     _, ref_rows, _ = reference
-    out = tmp_path / "out"
-    # 17 cases for Ctrl-C: a coarse warm case takes ~0.1 s, and the signal must land before the last one
-    heights = "geometry.fill_height=0.5:1.3:0.05*R_s" if how == "SIGINT" else HEIGHTS
-    # `python -m fem_couette` with Python's own SIGINT handler: a test run started in the background (cmd &)
-    # ignores SIGINT, and its children inherit that
+    # the console script's own entry with Python's own SIGINT handler: a test run started in the background
+    # (cmd &) ignores SIGINT, and its children inherit that
     entry = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-             "sys.argv[0] = 'fem-couette'; from fem_couette.cli import run; run()")
-    command = [sys.executable, "-c", entry, "sweep", str(_scene_file(tmp_path)), "--vary", heights,
-               "--out", str(out)]
-    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 300
-    while not ((out / "cases").exists() and sum(not p.name.startswith(".") for p in (out / "cases").iterdir())):
-        assert process.poll() is None and time.monotonic() < deadline, process.communicate()
-        time.sleep(0.05)
-    process.send_signal(getattr(signal, how))
-    stdout, stderr = process.communicate(timeout=300)
+             "sys.argv[0] = 'fem-couette'; from fem_couette.entry import run; run()")
+    command = [sys.executable, "-c", entry, "sweep", str(_scene_file(tmp_path)), "--vary", HEIGHTS,
+               "--out"]
+    out, process, stdout, stderr, signalled_at = _interrupt_sweep(command, tmp_path, how, total=5)
     cases = set(_complete_cases(out))
-    assert cases and len(cases) < (17 if how == "SIGINT" else 5), "the sweep finished before the signal"
+    assert signalled_at <= len(cases) < 5, (signalled_at, process.returncode, stdout[-2000:], stderr)
     if how == "SIGINT":
         assert process.returncode == cli.EXIT_INTERRUPTED == 130, (stdout, stderr)
         line = stderr.strip()
         assert "\n" not in line and line.startswith("fem-couette: error: interrupted:") and "resume" in line
-        assert f"{len(cases)} of 17 cases" in line
+        assert f"{len(cases)} of 5 cases" in line
         keys = [r["key"] for r in _csv_rows(out)]
         assert set(keys) == cases and len(keys) == len(cases)
-        assert keys[:5] == [r["key"] for r in ref_rows][:len(keys[:5])]  # the reference's chain, then on
-        assert stdout.count("/17 geometry.fill_height=") == len(cases)
+        assert keys == [r["key"] for r in ref_rows][:len(keys)]  # the reference's chain, in order
+        assert stdout.count("/5 geometry.fill_height=") == len(cases)
         return
     assert process.returncode == -signal.SIGKILL
     if (out / "sweep.csv").exists():
