@@ -3,14 +3,18 @@
     python benchmarks/error_estimates.py [--processes 2]   # solve what is missing -> benchmarks/error_estimates/
     python benchmarks/error_estimates.py --report          # benchmarks/error_estimates.{md,png}
 
-Scenes: Jop's cell (demos/scenes/paper_open.toml with its default graded P2 mesh) at H/R_s from 0.3 to 1.0 and
-0.16 and 3.2 rad/s (open, two-band and closed), and hard cases (0.016 rad/s). For each scene:
+Scenes (40): Jop's cell (demos/scenes/paper_open.toml with its graded P2 mesh as shipped, the computed band guide
+included, its tolerances off so that each solve is scored on its own mesh) at H/R_s from 0.3 to 0.9 at 0.16 and
+3.2 rad/s (open, two-band and closed), five heights at 0.05 rad/s, and hard cases: slow drives (0.016 and
+0.0016 rad/s), a deep closed flow (H/R_s = 1) and the ends of the hard-case suite (H/R_s 0.39 and 0.84). For
+each scene:
 
 - the reference: graded P2 at levels 0, 1, 2 (every mesh size / 2^level), Richardson where the three are
   asymptotic (studies.convergence.richardson), else the finest, with that estimate's own error;
-- at levels 0 (the default mesh) and -1: the solve, its error bars (the shipped two-level estimate), and the
-  warm solve on a mesh 4 times coarser, so that the report can also score the three-level alternative (observed
-  order) on the same solves.
+- at levels 0 (the default mesh) and -1: the solve, its error bars (the shipped two-level estimate: a warm
+  solve on a mesh twice as coarse that follows the fine solve's bands), and one more level twice as coarse
+  again (following the coarse solve's bands), so that the report can also score the three-level alternative
+  (observed order) on the same solves.
 
 Resumable: one JSON per scene (benchmarks/error_estimates/NAME.json, atomic), written as soon as it is done.
 Centripetal pressure off (the reference's meshes would each need the fixed point).
@@ -36,17 +40,21 @@ HEIGHTS = (0.3, 0.4, 0.5, 0.6, 0.65, 0.7, 0.71, 0.72, 0.73, 0.74, 0.75, 0.8, 0.9
 TRANSITION = (0.7, 0.71, 0.72, 0.73, 0.74, 0.75)  # H/R_s of the --tolerance sweep through the transition
 TRANSITION_TOLERANCE = 1e-2  # on omega_p
 RATES = (0.16, 3.2)
-HARD = ((0.5, 0.016), (0.75, 0.016), (1.0, 0.16))  # (H/R_s, rad/s): a slow drive, a deep closed flow
+MIDDLE = (0.05, (0.5, 0.7, 0.72, 0.74, 0.8))  # a third rate: (rad/s, H/R_s)
+# (H/R_s, rad/s): slow drives, a deep closed flow, the ends of the hard-case suite's heights
+HARD = ((0.5, 0.016), (0.72, 0.016), (0.75, 0.016), (0.9, 0.016), (0.5, 0.0016), (0.72, 0.0016), (1.0, 0.16),
+        (0.39, 0.16), (0.84, 0.16))
 LEVELS = (0, -1)  # where the estimates are scored
 REFERENCE_LEVELS = (0, 1, 2)
 QUANTITIES = ("precession", "surface_centre", "surface_width", "axis_centre", "axis_width", "torque")
-# the paper scenes' mesh when these cases were solved (before benchmarks/default_answer), so that a rerun of a
-# missing case solves what the stored ones solved
-FORMER_MESH = {"mesh.disc_edge_size": 0.5, "mesh.band_guide": "expected", "solver.tolerances": {}}
+ORDER_SCAN = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0)  # assumed orders the report scores the two-level estimate with
+# the paper scene's mesh as shipped; its tolerances off, so that each level is one solve on its own mesh
+SHIPPED_MESH = {"solver.tolerances": {}}
 
 
 def scenes() -> list[dict]:
     out = [{"height_ratio": h, "rate": w} for w in RATES for h in HEIGHTS]
+    out += [{"height_ratio": h, "rate": MIDDLE[0]} for h in MIDDLE[1]]
     out += [{"height_ratio": h, "rate": w, "hard": True} for h, w in HARD]
     for s in out:
         s["name"] = f"jop_H{s['height_ratio']:g}_w{s['rate']:g}"
@@ -57,7 +65,7 @@ def _scene(spec: dict, level: float):
     import fem_couette
     from fem_couette.model.scene import scale_mesh_sizes
 
-    scene = fem_couette.load_scene(SCENE, {**FORMER_MESH, "geometry.fill_height": spec["height_ratio"] * R_S,
+    scene = fem_couette.load_scene(SCENE, {**SHIPPED_MESH, "geometry.fill_height": spec["height_ratio"] * R_S,
                                            "drive.disc_angular_velocity": spec["rate"],
                                            "physics.centripetal_pressure": False, "solver.error_bars": False})
     return scale_mesh_sizes(scene, 2.0**-level)
@@ -72,6 +80,7 @@ def solve_scene(spec: dict) -> dict:
     """The record of one scene: reference levels, and per scored level the solve, its bars and the 4h solve."""
     import fem_couette
     from fem_couette.errors import ConvergenceError
+    from fem_couette.solvers import steady
     from fem_couette.studies import error_bars
     from fem_couette.studies.convergence import richardson
 
@@ -92,8 +101,10 @@ def solve_scene(spec: dict) -> dict:
             t0 = time.perf_counter()
             bars = error_bars.estimate(sol)
             estimate_s = time.perf_counter() - t0
-            coarse = fem_couette.solve(error_bars.coarsened(sol.scene, 2.0), initial=sol)
-            coarser = fem_couette.solve(error_bars.coarsened(coarse.scene, 2.0), initial=coarse)
+            # the estimate's coarse solve again (the same mesh: its guide is sol's bands), and one level coarser
+            coarse = steady.solve(error_bars.coarsened(sol.scene, error_bars.COARSENING), initial=sol, guide=sol)
+            coarser = steady.solve(error_bars.coarsened(coarse.scene, error_bars.COARSENING), initial=coarse,
+                                   guide=coarse)
             row["levels"][str(level)] = {
                 "dofs": sol.dofs, "solve_s": solve_s, "estimate_s": estimate_s, "values": _values(sol),
                 "bars": bars.row(), "coarse": _values(coarse), "coarser": _values(coarser),
@@ -205,6 +216,15 @@ def three_level(values: list, ratios: list, degree: int = 2):
     return abs(d1) / (ratios[0] ** p - 1)
 
 
+def _exact_order(fine, coarse, ratio: float, true: float) -> dict:
+    """|q_h - q_H|, H/h, and the order p* for which the two-level estimate would equal the true error."""
+    if coarse is None or true <= 0:
+        return {"difference": None, "ratio": ratio, "exact_order": None}
+    difference = abs(fine - coarse)
+    exact = math.log1p(difference / true) / math.log(ratio) if difference > 0 else 0.0
+    return {"difference": difference, "ratio": ratio, "exact_order": exact}
+
+
 def regime(omega_p):
     if omega_p is None:
         return "-"
@@ -213,13 +233,12 @@ def regime(omega_p):
 
 def scores(rows: list[dict]) -> list[dict]:
     """One entry per (scene, level, quantity) with a finite true error above the reference's own error."""
-    from fem_couette.studies.error_bars import assumed_order, discretisation_errors
+    from fem_couette.studies.error_bars import discretisation_errors
 
     out = []
     for row in rows:
         if not row.get("ok"):
             continue
-        order = assumed_order(_scene(row, 0))
         for level, data in row["levels"].items():
             for name in QUANTITIES:
                 ref = row["reference"][name]
@@ -233,12 +252,13 @@ def scores(rows: list[dict]) -> list[dict]:
                     "scene": row["name"], "level": int(level), "quantity": name, "rate": row["rate"],
                     "height_ratio": row["height_ratio"], "regime": regime(row["levels"]["0"]["values"]["precession"]),
                     "true": true, "reference_error": ref_error, "resolved": true > 3 * ref_error,
-                    # the shipped formula on the stored solves (the estimate's coarse solve is this "coarse")
-                    "two_level": discretisation_errors(data["values"], data["coarse"], data["ratios"][0],
-                                                       order)[name],
-                    "two_level_p2": bar["discretisation"] if bar["discretisation"] is not None else None,
+                    # the shipped estimate (its coarse solve is the stored "coarse": the same mesh and start)
+                    "two_level": bar["discretisation"],
+                    "two_level_p2": discretisation_errors(data["values"], data["coarse"], data["ratios"][0],
+                                                          2.0)[name],
                     "total": bar["error"],
                     "three_level": three_level([value, data["coarse"][name], data["coarser"][name]], data["ratios"]),
+                    **_exact_order(value, data["coarse"][name], data["ratios"][0], true),
                     "cost": data["estimate_s"] / data["solve_s"]})
     return out
 
@@ -250,6 +270,8 @@ def _fraction(entries, key):
 
 def write_report(rows: list[dict]) -> None:
     import numpy as np
+
+    from fem_couette.studies.error_bars import SINGULAR_ORDER
 
     entries = scores(rows)
     resolved = [e for e in entries if e["resolved"]]
@@ -263,8 +285,8 @@ def write_report(rows: list[dict]) -> None:
              "error exceeds 3 times the reference's own error are scored (else the reference cannot tell); "
              f"{len(resolved)} of {len(entries)} (scene, mesh, quantity) cases are.", "",
              "Three estimates of the same solves: the shipped two-level one (order p = 1.5 on this no-slip bottom, "
-             "studies.error_bars.assumed_order), the same with the smooth-solution order p = 2 (what the solves "
-             "of this benchmark stored), and three levels (h, 2h, 4h) with the observed order.", "",
+             "studies.error_bars.assumed_order; its coarse level follows the fine solve's bands), the same with "
+             "the smooth-solution order p = 2, and three levels (h, 2h, 4h) with the observed order.", "",
              "| quantity | cases | two-level, p = 1.5 (shipped) in [1/3, 3] | under (< 1/3) | median effectivity | "
              "two-level, p = 2 in [1/3, 3] | under | three-level in [1/3, 3] |", "|---|---|---|---|---|---|---|---|"]
     for name in QUANTITIES:
@@ -284,8 +306,34 @@ def write_report(rows: list[dict]) -> None:
     if orders:
         q1, q2, q3 = np.percentile(orders, [25, 50, 75])
         lines += ["", f"Observed orders of the references' asymptotic triples (levels 0, 1, 2; {len(orders)} of them): "
-                      f"median {q2:.2f}, quartiles {q1:.2f}-{q3:.2f}: the velocity jump at the disc's edge holds P2 "
-                      "below its smooth order 2, which is why the shipped estimate assumes 1.5 on a no-slip bottom."]
+                      f"median {q2:.2f}, quartiles {q1:.2f}-{q3:.2f}. The shipped estimate assumes "
+                      f"{SINGULAR_ORDER:g} on a no-slip bottom, where the velocity jump at the disc's edge holds P2 "
+                      "below its smooth order (median 1.56 on the former mesh, 0.5 d at the disc's edge against 0.05 d "
+                      "here: this report of commit f699e7c); an order assumed too low over-estimates the error, one too high under-estimates it."]
+    lines += ["", "Could another assumed order do better? The fraction in [1/3, 3] of the same two-level estimate "
+              "with each order p, and the order p* that would have made each case exact ((H/h)^p* - 1 = "
+              "|q_h - q_H| / true error; its 10th, 50th and 90th percentiles):", "",
+              "| quantity | " + " | ".join(f"p = {p:g}" for p in ORDER_SCAN) + " | p* 10% | p* 50% | p* 90% |",
+              "|---|" + "---|" * (len(ORDER_SCAN) + 3)]
+    for name in QUANTITIES:
+        group = [e for e in resolved if e["quantity"] == name and e["exact_order"] is not None]
+        if not group:
+            continue
+        cells = []
+        for order in ORDER_SCAN:
+            inside = sum(1 / 3 <= e["difference"] / (e["ratio"] ** order - 1) / e["true"] <= 3 for e in group)
+            cells.append(f"{inside / len(group):.0%}")
+        lows = np.percentile([e["exact_order"] for e in group], [10, 50, 90])
+        lines.append(f"| {name} | " + " | ".join(cells) + " | " + " | ".join(f"{v:.2f}" for v in lows) + " |")
+    lines += ["", "By mesh (two-level, shipped; level 0 is what a solve gives by default):", "",
+              "| quantity | " + " | ".join(f"level {lev}: in [1/3, 3]" for lev in LEVELS) + " |",
+              "|---|" + "---|" * len(LEVELS)]
+    for name in QUANTITIES:
+        cells = []
+        for lev in LEVELS:
+            a, n = _fraction([e for e in resolved if e["quantity"] == name and e["level"] == lev], "two_level")
+            cells.append(f"{a}/{n}" + (f" = {a / n:.0%}" if n else ""))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "By regime (every quantity, two-level):", "", "| regime | cases | in [1/3, 3] |", "|---|---|---|"]
     for reg in ("open", "two-band", "closed"):
         group = [e for e in resolved if e["regime"] == reg]
