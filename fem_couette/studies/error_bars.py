@@ -34,9 +34,11 @@ from fem_couette.solvers.steady import Solution, solve
 
 COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the estimate costs ~1/4 of the solve
 # The order assumed where the bottom is no-slip: the velocity jumps where the disc meets the ring (or a moving wall
-# meets the bottom), a corner singularity that holds the quantities below the smooth-solution order p.
-# benchmarks/error_estimates.md measures it on graded P2 meshes (its "Observed orders" line: the median over the
-# references' Richardson triples); a frictionless bottom has no such corner and keeps p.
+# meets the bottom), a corner singularity that holds the quantities below the smooth-solution order p. How far
+# below depends on the cells at that corner: benchmarks/error_estimates.md ("Observed orders": the median over
+# its references' Richardson triples) measured 1.56 with cells of 0.5 d there (the built-in mesh default) and
+# 2.47 with 0.05 d (the paper scenes). The lower one is kept: an order assumed too high under-estimates the
+# error, and a --tolerance solve would stop short of its accuracy. A frictionless bottom has no corner: p.
 SINGULAR_ORDER = 1.5
 REGULARISATION_FACTOR = 4.0
 QUANTITIES = ERROR_BAR_QUANTITIES
