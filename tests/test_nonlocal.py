@@ -175,9 +175,46 @@ def test_bad_nonlocal_keys_are_refused(key, value, needle):
         replace(SCENE, **{key: value})
 
 
-def test_centripetal_pressure_is_refused_with_the_nonlocal_model():
-    with pytest.raises(SceneError, match="centripetal"):
-        replace(SCENE, **{"physics.centripetal_pressure": True})
+def test_the_centripetal_pressure_of_the_nonlocal_flow_matches_the_1d_reference():
+    """A fast inner cylinder (3 rad/s) with the centripetal pressure: P rises by phi rho_s int Omega^2 r dr, 2 %
+    of P across the band, and the torque by 1.4 % (the 1D solutions with and without it). The 2D fixed point
+    runs on the non-local Omega (the local flow's narrower band gives a P_c 8e-3 P off) and matches the 1D one
+    (analysis.annular, its own fixed point) in torque, Omega and P far inside that effect."""
+    from scipy.integrate import cumulative_trapezoid
+
+    from fem_couette._backend import dolfinx
+
+    rate = 3.0
+    scene = replace(SCENE, **{"drive.inner_wall_angular_velocity": rate, "physics.centripetal_pressure": True,
+                              "mesh.cells": [100, 2]})
+    m, g, surface = scene.material, scene.geometry, scene.physics.surface_pressure
+    sol = fem_couette.solve(scene)
+    flow = reference(scene, wall_rate=rate, density=m.volume_fraction * m.grain_density)
+    without = reference(scene, wall_rate=rate)
+    effect = flow.torque / without.torque - 1
+    assert effect > 1e-2
+    assert abs(sol.quantities.torque / flow.torque - 1) < 1e-3 * effect
+    assert sol.fixed_point_iterations >= 1
+    r = np.linspace(g.inner_radius, g.outer_radius, 2001)
+    points = np.column_stack([r, np.full_like(r, 0.5 * g.fill_height)])
+    assert np.max(np.abs(evaluate(sol.omega, points) - np.interp(r, flow.r, flow.omega))) < 1e-4 * rate
+    expected = np.interp(r, flow.r, surface + m.volume_fraction * m.grain_density
+                         * cumulative_trapezoid(flow.omega**2 * flow.r, flow.r, initial=0.0))
+    assert expected[-1] - surface > 1e-2 * surface
+
+    def pressure_error(solution):
+        V = solution.omega.function_space
+        pressure = dolfinx.fem.Function(V)
+        pressure.interpolate(dolfinx.fem.Expression(solution.pressure, V.element.interpolation_points))
+        return np.max(np.abs(evaluate(pressure, points) - expected)) / surface
+
+    assert pressure_error(sol) < 1e-4
+    assert pressure_error(fem_couette.solve(replace(scene, **{"material.rheology": "local"}))) > 1e-3
+    # a warm start from a neighbouring drive converges to the same flow, its P_c from the start's local flow
+    neighbour = fem_couette.solve(replace(scene, **{"drive.inner_wall_angular_velocity": 1.05 * rate}))
+    warm = fem_couette.solve(scene, initial=neighbour)
+    assert warm.quantities.torque == pytest.approx(sol.quantities.torque, rel=1e-8)
+    assert pressure_error(warm) < 1e-4
 
 
 def test_the_spin_up_refuses_the_nonlocal_model():

@@ -15,6 +15,14 @@ solved here by second-order finite volumes on ``points`` nodes (a sparse direct 
 with the same delta as the 2D model (model.rheology.Fluidity; delta = 0 for the exact ones). Omega(r) = int_r^{R_o}
 gamma_dot / r' dr', and mu_i is the root of Omega(R_i; mu_i) = Omega_i (Brent). Nothing here shares code with
 the finite-element solver but the formulas of the model.
+
+With the centripetal pressure (``density`` = phi rho_s > 0) the pressure is no longer uniform,
+
+    P(r) = P + phi rho_s int_{R_i}^r Omega^2 r' dr'
+
+(zero extra on the inner cylinder, as the 2D model's flat surface chooses it), the shear stress still falls as
+tau(r) = mu_i P (R_i / r)^2 and mu(r) = tau(r) / P(r); P(r) is found by a fixed point (P -> Omega -> P) to a
+relative change of 1e-12 (Brent solves mu_i to 1e-13).
 """
 
 from __future__ import annotations
@@ -47,19 +55,20 @@ def _smoothed(x, delta):
 
 
 def nonlocal_annulus(inner_radius, outer_radius, height, pressure, grain_diameter, grain_density, mu_s, b,
-                     amplitude, wall_rate, smoothing=0.0, points=20001) -> AnnularFlow:
-    """The non-local fluidity model's annular flow (the module's docstring)."""
+                     amplitude, wall_rate, smoothing=0.0, points=20001, density=0.0) -> AnnularFlow:
+    """The non-local fluidity model's annular flow (the module's docstring); ``density``: phi rho_s of the
+    centripetal pressure (0: the uniform pressure P alone)."""
     R_i, R_o, d = inner_radius, outer_radius, grain_diameter
-    rate_scale = math.sqrt(pressure / grain_density) / d
     length2 = (amplitude * d) ** 2
     r = np.linspace(R_i, R_o, points)
 
-    def fluidity(mu_i):
+    def fluidity(mu_i, P):
         # finite volumes on the nodes r_k: (A d)^2 [r_{k+1/2} (g_{k+1} - g_k) - r_{k-1/2} (g_k - g_{k-1})] / h^2
         # = r_k |mu - mu_s| (g_k - g_loc,k), zero flux through both walls (half cells there)
         h = r[1] - r[0]
-        distance, excess = _smoothed(mu_i * (R_i / r) ** 2 - mu_s, smoothing)
-        g_loc = rate_scale * excess / (b * mu_i * (R_i / r) ** 2)
+        mu = mu_i * pressure * (R_i / r) ** 2 / P
+        distance, excess = _smoothed(mu - mu_s, smoothing)
+        g_loc = np.sqrt(P / grain_density) / d * excess / (b * mu)
         faces = 0.5 * (r[1:] + r[:-1])
         volume = r * h
         volume[[0, -1]] *= 0.5
@@ -67,18 +76,30 @@ def nonlocal_annulus(inner_radius, outer_radius, height, pressure, grain_diamete
         diagonal[:-1] += length2 * faces / h
         diagonal[1:] += length2 * faces / h
         matrix = diags([-length2 * faces / h, diagonal, -length2 * faces / h], [-1, 0, 1], format="csc")
-        return spsolve(matrix, volume * distance * g_loc)
+        return spsolve(matrix, volume * distance * g_loc), mu
 
-    def omega(mu_i):
-        g = fluidity(mu_i)
-        rate = g * mu_i * (R_i / r) ** 2
+    def omega(mu_i, P):
+        g, mu = fluidity(mu_i, P)
+        rate = g * mu
         # Omega(r) = int_r^R_o gamma_dot / r' dr'
         outward = cumulative_trapezoid(rate / r, r, initial=0.0)
         return outward[-1] - outward, g
 
-    def mismatch(mu_i):
-        return omega(mu_i)[0][0] - wall_rate
+    def flow(P):
+        mu_i = brentq(lambda mu: omega(mu, P)[0][0] - wall_rate, mu_s * (1 + 1e-9), mu_s * 2, xtol=1e-14,
+                      rtol=1e-13)
+        return (mu_i, *omega(mu_i, P))
 
-    mu_i = brentq(mismatch, mu_s * (1 + 1e-9), mu_s * 2, xtol=1e-14, rtol=1e-13)
-    values, g = omega(mu_i)
+    P = np.full_like(r, pressure)
+    mu_i, values, g = flow(P)
+    for _ in range(100 if density > 0 else 0):
+        updated = pressure + density * cumulative_trapezoid(values**2 * r, r, initial=0.0)
+        change = np.max(np.abs(updated - P)) / pressure
+        P = updated
+        mu_i, values, g = flow(P)
+        if change < 1e-12:
+            break
+    else:
+        if density > 0:
+            raise RuntimeError(f"the centripetal pressure's fixed point did not converge (last change {change:.1e})")
     return AnnularFlow(mu_i, 2 * math.pi * R_i**2 * mu_i * pressure * height, r, values, g)

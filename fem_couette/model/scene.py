@@ -394,9 +394,6 @@ RELATIONS = (  # checks that relate two keys, after every key's own checks
     _relation(lambda s: drive_scale(s) > 0,
               lambda s: f"drive.disc_angular_velocity = {_fmt(s.drive.disc_angular_velocity)} with every other "
                         "wall at rest: nothing drives the flow (and the velocity sets the scales)"),
-    _relation(lambda s: s.material.rheology == "local" or not s.physics.centripetal_pressure,
-              lambda s: "physics.centripetal_pressure = true: not available with material.rheology = 'nonlocal' "
-                        "yet (set it to false)"),
     _relation(lambda s: s.material.mu_2 > s.material.mu_s,
               lambda s: f"material.mu_2 = {_fmt(s.material.mu_2)}: must be larger than material.mu_s = "
                         f"{_fmt(s.material.mu_s)}"),

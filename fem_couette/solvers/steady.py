@@ -271,14 +271,16 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     if isinstance(initial, Solution):
         initial = initial.omega
     local = solve(local_scene, comm, log, initial, section)
+    pressure, centripetal = _nonlocal_pressure(scene, section, local)
     if warm is not None:  # a converged non-local flow of a neighbouring scene or mesh: straight to the target
-        problem, newton = fluidity.build(scene, section, local.pressure)
+        problem, newton = fluidity.build(scene, section, pressure)
         timings.setup = time.perf_counter() - t0
         t0 = time.perf_counter()
         PETSc.Log.begin()
         events0 = _event_times()
         result = ContinuationResult()
         if fluidity.warm_start(problem, newton, warm, result, log):
+            _converge_nonlocal_centripetal(problem, newton, centripetal, result, counts)
             return _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start,
                                       events0, comm)
         if log:
@@ -287,7 +289,7 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     start_scene = scene if faster is None else faster
     start_local = local if faster is None else solve(replace(faster, **{"material.rheology": "local"}), comm, log,
                                                       None, section)
-    problem, newton = fluidity.build(start_scene, section, local.pressure)
+    problem, newton = fluidity.build(start_scene, section, pressure)
     fluidity.start_from_local(problem, start_local.omega, start_local.viscosity)
     timings.setup = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -295,9 +297,54 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     events0 = _event_times()
     result = fluidity.converge(problem, newton, log)
     if faster is not None:
-        problem, newton = fluidity.change_drive(problem, scene, section, local.pressure, result, log)
+        problem, newton = fluidity.change_drive(problem, scene, section, pressure, result, log)
+    _converge_nonlocal_centripetal(problem, newton, centripetal, result, counts)
     return _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0,
                               comm)
+
+
+class _NonlocalCentripetal:
+    """The centripetal pressure of the non-local flow: P_c from the Omega part of the mixed state (copied onto
+    the local solve's space, where the pressure Function lives), for _converge_centripetal."""
+
+    def __init__(self, pressure: CentripetalPressure, holder: dolfinx.fem.Function):
+        self.pressure, self.holder, self.problem = pressure, holder, None
+
+    def restart(self) -> None:
+        self.pressure.restart()
+
+    def update(self) -> float:
+        self.problem.split()
+        self.holder.interpolate(self.problem.omega)
+        return self.pressure.update()
+
+
+def _nonlocal_pressure(scene: Scene, section: SectionMesh, local: Solution):
+    """The non-local problem's pressure: the local solve's (hydrostatic) or, with the centripetal pressure, the
+    hydrostatic part plus a P_c of its own, started from the local flow's Omega (its fixed point then runs on
+    the non-local Omega: _converge_nonlocal_centripetal). Returns (pressure, _NonlocalCentripetal or None)."""
+    if not scene.physics.centripetal_pressure:
+        return local.pressure, None
+    m, g = scene.material, scene.geometry
+    holder = dolfinx.fem.Function(local.omega.function_space, name="Omega")
+    holder.x.array[:] = local.omega.x.array
+    centripetal = CentripetalPressure(holder, m.volume_fraction, m.grain_density, g.outer_radius, g.fill_height,
+                                      _pressure_spacing(scene, section.mesh), g.inner_radius)
+    centripetal.field.x.array[:] = centripetal.values()
+    pressure = weakform.hydrostatic_pressure(section.mesh, m.volume_fraction, m.grain_density, scene.drive.gravity,
+                                             g.fill_height, scene.physics.surface_pressure) + centripetal.field
+    return pressure, _NonlocalCentripetal(centripetal, holder)
+
+
+def _converge_nonlocal_centripetal(problem, newton, centripetal: _NonlocalCentripetal | None, result, counts) -> None:
+    """The centripetal pressure's fixed point on the converged non-local flow (P_c from its Omega, Newton at
+    fixed P_c, to the final tolerance of _converge_centripetal); nothing without the centripetal pressure."""
+    if centripetal is None:
+        return
+    centripetal.problem = problem
+    eps = float(problem.eps.value)
+    counts.centripetal_fixed_point += _converge_centripetal(newton, centripetal, result, problem.scene,
+                                                            counts.centripetal_fixed_point, eps, final=True)
 
 
 def _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0, comm):
