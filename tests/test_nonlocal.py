@@ -144,14 +144,17 @@ def test_normalised_flow_is_rate_independent_unlike_the_local_law():
 
 
 @pytest.mark.skipif(not MPIEXEC.exists(), reason="the venv has no mpiexec (the mpich wheel provides it)")
-def test_command_line_serial_and_parallel(tmp_path):
+@pytest.mark.parametrize("changes", [[], ["physics.centripetal_pressure=true", "drive.inner_wall_angular_velocity=3.0"]],
+                         ids=["hydrostatic", "centripetal"])
+def test_command_line_serial_and_parallel(tmp_path, changes):
     """fem-couette solve with --set material.rheology=nonlocal, serial and mpiexec -n 2: exit 0, the same
-    quantities to 1e-8, the fluidity and g_loc in solution.xdmf."""
+    quantities to 1e-8, the fluidity and g_loc in solution.xdmf; with the centripetal pressure's fixed point
+    too (a fast drive, continued from the reference drive)."""
     records = []
     for processes in (1, 2):
         command = [sys.executable, "-m", "fem_couette", "solve", str(ANNULAR), "--set",
                    'material.rheology="nonlocal"', "--set", "mesh.cells=[100, 2]", "--out",
-                   str(tmp_path / f"n{processes}"), "--quiet"]
+                   str(tmp_path / f"n{processes}"), "--quiet", *[a for c in changes for a in ("--set", c)]]
         if processes > 1:
             command = [str(MPIEXEC), "-n", str(processes), *command]
         done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
