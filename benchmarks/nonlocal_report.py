@@ -445,6 +445,41 @@ def transition(rows, lines):
         lines += [f"![omega_p against H]({_figure('transition', draw)})", ""]
 
 
+def centripetal(rows, lines):
+    """Section 5b: each case of the centripetal group with and without the paper's centripetal pressure."""
+    found = [r for r in rows if "centripetal" in r["groups"]]
+    if not found:
+        return
+    lines += ["### With the centripetal pressure (the paper's model)", "",
+              "Jop's cell, h = 1 d, 3.2 rad/s (Froude number Omega_0^2 R_s / g = 0.094): each case with P = phi rho_s "
+              "(g (H - z) + int_0^r Omega^2 r' dr') against the hydrostatic P of the other sections. The non-local "
+              "model's P_c is its own flow's (docs/model.md; tests/test_nonlocal.py checks it against the 1D "
+              "annular solution).", "",
+              "| H/R_s | rheology | omega_p without | omega_p with | W/R_s without | W/R_s with | (R_s - R_c)/R_s "
+              "without | with | torque with / without - 1 | Newton without | with |", "|" + "---|" * 11]
+    for height in sorted({_value(r, "geometry.fill_height") for r in found}):
+        for rheology in ("local", "nonlocal"):
+            by = {bool(_value(r, "physics.centripetal_pressure")): r for r in found if r["rheology"] == rheology
+                  and _value(r, "geometry.fill_height") == height}
+            off, on = by.get(False), by.get(True)
+            if off is None or on is None:
+                continue
+            if not (off["converged"] and on["converged"]):
+                lines.append(f"| {height / 0.09:.2f} | {rheology} | did not converge: "
+                             f"{'without' if not off['converged'] else 'with'} |" + " - |" * 8)
+                continue
+
+            def inward(r):
+                return None if r.get("surface_centre") is None else 1 - r["surface_centre"]
+
+            torque = on["torque"] / off["torque"] - 1 if off.get("torque") and on.get("torque") else None
+            lines.append(f"| {height / 0.09:.2f} | {rheology} | {_fmt(off['precession'])} | {_fmt(on['precession'])} | "
+                         f"{_fmt(off['surface_width'])} | {_fmt(on['surface_width'])} | {_fmt(inward(off))} | "
+                         f"{_fmt(inward(on))} | {_fmt(torque, 3)} | {off['newton_iterations']} | "
+                         f"{on['newton_iterations']} |")
+    lines.append("")
+
+
 def cost(rows, lines):
     lines += ["## 6. Cost", "",
               "Every converged non-local case against its local start (the local solve on the same mesh, timed "
@@ -513,7 +548,8 @@ def write_report(rows: list[dict], machine: dict) -> None:
              "benchmarks/nonlocal_study/ (one JSON per solve) and benchmarks/nonlocal_annulus.json. Model: Kamrin & "
              "Koval (PRL 108, 178301, 2012), Henann & Kamrin (PNAS 110, 6730, 2013), steady, glass beads "
              "(mu_s = 0.3819, b = (mu_2 - mu_s)/I_0 = 0.9377, A = 0.48); docs/model.md gives the equations and "
-             "the regularisations. P1 unless a table says P2; centripetal pressure off.",
+             "the regularisations. P1 unless a table says P2; centripetal pressure off except in its own table "
+             "(section 5).",
              f"Machine: Python {machine['python']}, {machine['platform']}; {len(rows)} cases, "
              f"{sum(r['converged'] for r in rows)} converged.", ""]
     verification(lines)
@@ -546,6 +582,7 @@ def write_report(rows: list[dict], machine: dict) -> None:
             bars[rheology] = error / value
     growth(rows, lines, bars)
     transition(rows, lines)
+    centripetal(rows, lines)
     cost(rows, lines)
     hard(rows, lines)
     write_atomic(PAPER / "NONLOCAL.md", "\n".join(lines) + "\n")

@@ -49,6 +49,7 @@ HEIGHTS_FENISTEIN_MM = (10, 20, 30, 40)
 GRAINS_MM = (0.35, 0.5, 0.7, 1.0)
 TRANSITION = (0.6, 0.7, 0.8, 0.9)  # H/R_s at 0.16 and 3.2 rad/s
 TRANSITION_FINE = (0.65, 0.75)  # H/R_s at 0.16 rad/s, halving the spacing where omega_p rises
+CENTRIPETAL_HEIGHTS = (0.6, 0.7)  # H/R_s at 3.2 rad/s, with and without the centripetal pressure
 
 
 DEFAULT_LIMIT_S = 240  # wall-clock limit of a solve on a default mesh
@@ -140,6 +141,14 @@ def cases() -> list[dict]:
             for h in (2.0, 1.4):
                 out.append(case("rate_converged", "jop", rheology, h, degree=2, uniform=True,
                                 **{"drive.disc_angular_velocity": rate, "material.grain_diameter": 1e-3}))
+    # the paper's centripetal pressure at the fast drive, where it matters (Froude Omega_0^2 R_s / g = 0.094):
+    # each case with it and without it (the latter the transition group's)
+    for rheology in ("nonlocal", "local"):
+        for ratio in CENTRIPETAL_HEIGHTS:
+            for centripetal in (True, False):
+                extra = {"physics.centripetal_pressure": True} if centripetal else {}
+                out.append(case("centripetal", "jop", rheology, 1.0, **{"geometry.fill_height": ratio * R_S_JOP,
+                                                                        "drive.disc_angular_velocity": 3.2, **extra}))
     unique = {}  # a case of several groups is solved once; "groups" lists them all
     for c in out:
         unique.setdefault(c["name"], {**c, "groups": []})["groups"].append(c["group"])

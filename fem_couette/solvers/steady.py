@@ -289,6 +289,11 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     start_scene = scene if faster is None else faster
     start_local = local if faster is None else solve(replace(faster, **{"material.rheology": "local"}), comm, log,
                                                       None, section)
+    if centripetal is not None and faster is not None:
+        # the start's own P_c (start_from_local divides its stress by P): measured, the target drive's P_c at
+        # the reference drive failed from the start (Jop's cell, H/R_s = 0.6, 3.2 rad/s); the drive's stages
+        # keep it, and the fixed point at the target converges it on the non-local flow
+        centripetal.start_from(start_local.omega)
     problem, newton = fluidity.build(start_scene, section, pressure)
     fluidity.start_from_local(problem, start_local.omega, start_local.viscosity)
     timings.setup = time.perf_counter() - t0
@@ -310,6 +315,11 @@ class _NonlocalCentripetal:
     def __init__(self, pressure: CentripetalPressure, holder: dolfinx.fem.Function):
         self.pressure, self.holder, self.problem = pressure, holder, None
 
+    def start_from(self, omega: dolfinx.fem.Function) -> None:
+        """P_c of ``omega`` (a local flow on the holder's space): the pressure a start is consistent with."""
+        self.holder.x.array[:] = omega.x.array
+        self.pressure.field.x.array[:] = self.pressure.values()
+
     def restart(self) -> None:
         self.pressure.restart()
 
@@ -327,13 +337,13 @@ def _nonlocal_pressure(scene: Scene, section: SectionMesh, local: Solution):
         return local.pressure, None
     m, g = scene.material, scene.geometry
     holder = dolfinx.fem.Function(local.omega.function_space, name="Omega")
-    holder.x.array[:] = local.omega.x.array
     centripetal = CentripetalPressure(holder, m.volume_fraction, m.grain_density, g.outer_radius, g.fill_height,
                                       _pressure_spacing(scene, section.mesh), g.inner_radius)
-    centripetal.field.x.array[:] = centripetal.values()
     pressure = weakform.hydrostatic_pressure(section.mesh, m.volume_fraction, m.grain_density, scene.drive.gravity,
                                              g.fill_height, scene.physics.surface_pressure) + centripetal.field
-    return pressure, _NonlocalCentripetal(centripetal, holder)
+    nonlocal_centripetal = _NonlocalCentripetal(centripetal, holder)
+    nonlocal_centripetal.start_from(local.omega)
+    return pressure, nonlocal_centripetal
 
 
 def _converge_nonlocal_centripetal(problem, newton, centripetal: _NonlocalCentripetal | None, result, counts) -> None:
