@@ -92,14 +92,13 @@ def nonlocal_annulus(inner_radius, outer_radius, height, pressure, grain_diamete
 
     P = np.full_like(r, pressure)
     mu_i, values, g = flow(P)
+    change = 0.0
     for _ in range(100 if density > 0 else 0):
         updated = pressure + density * cumulative_trapezoid(values**2 * r, r, initial=0.0)
-        change = np.max(np.abs(updated - P)) / pressure
-        P = updated
+        change, P = np.max(np.abs(updated - P)) / pressure, updated
         mu_i, values, g = flow(P)
         if change < 1e-12:
             break
-    else:
-        if density > 0:
-            raise RuntimeError(f"the centripetal pressure's fixed point did not converge (last change {change:.1e})")
+    if change >= 1e-12:
+        raise RuntimeError(f"the centripetal pressure's fixed point did not converge (last change {change:.1e})")
     return AnnularFlow(mu_i, 2 * math.pi * R_i**2 * mu_i * pressure * height, r, values, g)

@@ -150,11 +150,24 @@ class FlowProblem:
         self.bc.g.x.array[:] = fraction * self.full_drive.x.array
 
 
+def scene_pressure(scene: Scene, section: SectionMesh, omega: dolfinx.fem.Function):
+    """P = phi rho_s g (H - z) + p_surface, plus (physics.centripetal_pressure) the centripetal P_c of ``omega``
+    held in a Function (solvers.centripetal). Returns (the UFL pressure, the CentripetalPressure or None)."""
+    m, g = scene.material, scene.geometry
+    pressure = weakform.hydrostatic_pressure(section.mesh, m.volume_fraction, m.grain_density, scene.drive.gravity,
+                                             g.fill_height, scene.physics.surface_pressure)
+    if not scene.physics.centripetal_pressure:
+        return pressure, None
+    centripetal = CentripetalPressure(omega, m.volume_fraction, m.grain_density, g.outer_radius, g.fill_height,
+                                      _pressure_spacing(scene, section.mesh), g.inner_radius)
+    return pressure + centripetal.field, centripetal
+
+
 def build_problem(scene: Scene, section: SectionMesh) -> FlowProblem:
     """Space, boundary data, pressure (hydrostatic, and centripetal if asked), regularised
     viscosity and the named terms of the steady weak form on ``section``."""
     mesh = section.mesh
-    m, g, dr, ph, s = scene.material, scene.geometry, scene.drive, scene.physics, scene.solver
+    m, g, ph, s = scene.material, scene.geometry, scene.physics, scene.solver
     V = dolfinx.fem.functionspace(mesh, ("Lagrange", s.degree))
     omega = dolfinx.fem.Function(V, name="Omega")
     w = ufl.TestFunction(V)
@@ -165,13 +178,7 @@ def build_problem(scene: Scene, section: SectionMesh) -> FlowProblem:
     indicators = wall_indicators(V, section, scene)
     bc = dolfinx.fem.dirichletbc(g_bc, bc_dofs)
 
-    pressure = weakform.hydrostatic_pressure(mesh, m.volume_fraction, m.grain_density, dr.gravity,
-                                             g.fill_height, ph.surface_pressure)
-    centripetal = None
-    if ph.centripetal_pressure:
-        centripetal = CentripetalPressure(omega, m.volume_fraction, m.grain_density, g.outer_radius,
-                                          g.fill_height, _pressure_spacing(scene, mesh), g.inner_radius)
-        pressure = pressure + centripetal.field
+    pressure, centripetal = scene_pressure(scene, section, omega)
 
     eps = dolfinx.fem.Constant(mesh, PETSc.ScalarType(s.regularisation_start * drive_scale(scene)))
     viscosity = weakform.Viscosity(MuI.from_material(m), ph.regularisation, eps)(omega, pressure)
@@ -335,12 +342,8 @@ def _nonlocal_pressure(scene: Scene, section: SectionMesh, local: Solution):
     the non-local Omega: _converge_nonlocal_centripetal). Returns (pressure, _NonlocalCentripetal or None)."""
     if not scene.physics.centripetal_pressure:
         return local.pressure, None
-    m, g = scene.material, scene.geometry
     holder = dolfinx.fem.Function(local.omega.function_space, name="Omega")
-    centripetal = CentripetalPressure(holder, m.volume_fraction, m.grain_density, g.outer_radius, g.fill_height,
-                                      _pressure_spacing(scene, section.mesh), g.inner_radius)
-    pressure = weakform.hydrostatic_pressure(section.mesh, m.volume_fraction, m.grain_density, scene.drive.gravity,
-                                             g.fill_height, scene.physics.surface_pressure) + centripetal.field
+    pressure, centripetal = scene_pressure(scene, section, holder)
     nonlocal_centripetal = _NonlocalCentripetal(centripetal, holder)
     nonlocal_centripetal.start_from(local.omega)
     return pressure, nonlocal_centripetal

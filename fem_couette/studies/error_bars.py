@@ -220,10 +220,9 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
     run, commit f8d6546). The refinement of a step is predicted from the worst ratio error/tolerance
     and the assumed order p, h_new = h (0.8 tolerance / error)^(1/p), between MIN_REFINEMENT and MAX_REFINEMENT
     times finer. At most 2 times finer a step: in the two-band regime a coarse mesh's estimate carries its mesh
-    noise (+-0.01-0.02 in omega_p), and a step 4 times finer (16 times the cells) solved far more than the tolerance needed,
-    while a step that proves too small costs at most the next step's quarter again (the five two-band scenes of
-    benchmarks/default_answer, one run: 208 s in all with steps of at most 2, 308 s with 4; paper_closed 15
-    against 88 s, the worst case 66 against 57 s; each within the tolerances either way). Raises
+    noise, and a step 4 times finer (16 times the cells) solved far more than the tolerance needed, while a
+    step that proves too small costs at most the next step's quarter again (measured on the five two-band
+    scenes of benchmarks/default_answer: commit 3c409a5's message). Raises
     ToleranceError when solver.max_cells or solver.time_budget would be exceeded. ``solved``: as in
     solve_with_error_bars."""
     unknown = sorted(set(tolerances) - set(QUANTITIES))
