@@ -483,9 +483,12 @@ def centripetal(rows, lines):
 def cost(rows, lines):
     lines += ["## 6. Cost", "",
               "Every converged non-local case against its local start (the local solve on the same mesh, timed "
-              "in the same process; wall time of fem_couette.solve, set-up included).", "",
-              "| case | dofs | Newton non-local | Newton local | wall s non-local | wall s local | ratio |",
-              "|---|---|---|---|---|---|---|"]
+              "in the same process; wall time of fem_couette.solve, set-up included). Path: how the case was "
+              "solved, by the continuations alone (the cases stored before solvers/pseudo_transient.py) or by "
+              "the pseudo-transient path (with its pseudo-time steps among the Newton iterations). "
+              "benchmarks/nonlocal_cost.md solves a set of these cases both ways in one run.", "",
+              "| case | dofs | path | Newton non-local | Newton local | wall s non-local | wall s local | ratio |",
+              "|---|---|---|---|---|---|---|---|"]
     ratios = []
     for r in rows:
         if r["rheology"] != "nonlocal" or not r["converged"] or not r.get("local"):
@@ -493,7 +496,9 @@ def cost(rows, lines):
         local = r["local"]
         ratio = r["wall_s"] / local["wall_s"]
         ratios.append(ratio)
-        lines.append(f"| {r['name']} | {r['dofs']} | {r['newton_iterations']} | {local['newton_iterations']} | "
+        steps = r.get("pseudo_transient_steps")
+        path = r.get("path", "continuations") + ("" if steps is None else f" ({steps} steps)")
+        lines.append(f"| {r['name']} | {r['dofs']} | {path} | {r['newton_iterations']} | {local['newton_iterations']} | "
                      f"{r['wall_s']:.1f} | {local['wall_s']:.1f} | {ratio:.1f} |")
     if ratios:
         lines += ["", f"Median ratio {np.median(ratios):.1f}, range {min(ratios):.1f} to {max(ratios):.1f} over "
@@ -532,11 +537,12 @@ def hard(rows, lines):
     found = [r for r in rows if "hard" in r["groups"]]
     lines += ["## Hard cases of the non-local model", "",
               "Jop's cell (H/R_s = 0.5, 0.16 rad/s, h = 1 d unless the case says otherwise), from rest.", "",
-              "| case | converged | dofs | Newton | wall s | regime | omega_p | W/R_s | diagnosis |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| case | converged | path | dofs | Newton | wall s | regime | omega_p | W/R_s | diagnosis |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in found:
         diagnosis = (r.get("diagnosis") or "-").replace("|", "/")
-        lines.append(f"| {r['name']} | {r['converged']} | {_fmt(r.get('dofs'))} | {_fmt(r.get('newton_iterations'))} "
+        path = r.get("path", "continuations")  # rows stored before solvers/pseudo_transient.py carry no path
+        lines.append(f"| {r['name']} | {r['converged']} | {path} | {_fmt(r.get('dofs'))} | {_fmt(r.get('newton_iterations'))} "
                      f"| {r['wall_s']:.0f} | {_fmt(r.get('regime'))} | {_fmt(r.get('precession'))} | "
                      f"{_fmt(r.get('surface_width'))} | {diagnosis[:300]} |")
     lines.append("")

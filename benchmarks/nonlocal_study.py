@@ -159,8 +159,11 @@ def solve_case(spec: dict) -> dict:
     """One case as a record: the quantities, the cost (and, non-local, its local start's), or the diagnosis."""
     import fem_couette
     from fem_couette.errors import ConvergenceError
+    from fem_couette.solvers import fluidity
 
     row = {**spec, "converged": False}
+    if spec["rheology"] == "nonlocal":  # how the non-local cases are solved (rows without it: the continuations)
+        row["path"] = "pseudo-transient" if fluidity.PSEUDO_TRANSIENT else "continuations"
     if spec["group"] == "default":  # the non-local model on 3 d cells may crawl: a wall-clock limit
         def stop(signum, frame):
             # as a Ctrl-C: fem-couette holds it during a Newton solve and raises it when SNES returns (an
@@ -206,6 +209,9 @@ def solve_case(spec: dict) -> dict:
     q = sol.quantities
     row.update(converged=True, wall_s=time.perf_counter() - t0, dofs=sol.dofs,
                newton_iterations=sol.continuation.iterations, stages=len(sol.continuation.stages),
+               # of those, pseudo-time steps (solvers.pseudo_transient; rows without the key predate it)
+               pseudo_transient_steps=sum(s.iterations for s in sol.continuation.stages
+                                          if s.method == "pseudo-transient"),
                regime=q.regime, precession=q.precession, surface_centre=q.surface_centre,
                surface_width=q.surface_width, axis_centre=q.axis_centre, torque=q.torque,
                height_ratio=q.height_ratio, grain_diameter=scene.material.grain_diameter,

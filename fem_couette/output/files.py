@@ -137,7 +137,7 @@ def results(sol) -> dict:
             "total": sum(s.iterations for s in stages),
             "per_stage": [s.iterations for s in stages],
             "stages": [{"regularisation": s.eps, "converged": s.converged, "iterations": s.iterations,
-                        "reason": s.reason, "residuals": s.residuals} for s in stages],
+                        "reason": s.reason, "method": s.method, "residuals": s.residuals} for s in stages],
             "centripetal_fixed_point": sol.counts.centripetal_fixed_point,
             "numeric_factorisations": sol.counts.numeric_factorisations,
         },

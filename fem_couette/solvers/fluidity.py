@@ -6,9 +6,11 @@ is the sum of the named terms "momentum" (eta = P / g+) and "fluidity" (model.fo
 (UFL's derivative).
 
 The start (``start_from_local``): the converged local mu(I) solution on the same mesh, turned into a pair
-(Omega, g) by two linear solves and a scaling. Then the continuations (``converge``): in the regularisation eps
-(the plugs' fluidity floor g_min = eps / mu_s is the local law's regularisation in the same units, so that both
-models' plugs creep alike, and a large floor makes the first stage easy), then in the smoothing delta at mu_s.
+(Omega, g) by two linear solves and a scaling. Then (``converge``) Newton at a large regularisation eps (the
+plugs' fluidity floor g_min = eps / mu_s is the local law's regularisation in the same units, so that both
+models' plugs creep alike, and a large floor makes the first stage easy) and a wide smoothing delta at mu_s,
+and from there to the targets of both by pseudo-transient continuation (solvers.pseudo_transient), or where
+that fails by continuations in eps, then in delta.
 A slow or fast drive is solved at the reference drive first and continued in the drive (``reference_drive``,
 ``change_drive``); a converged neighbour goes straight to the target (``warm_start``).
 """
@@ -28,6 +30,7 @@ from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import Fluidity, bottom_pressure, drive_inertial_number
 from fem_couette.model.scene import Scene, drive_scale, replace, walls
+from fem_couette.solvers import pseudo_transient
 from fem_couette.solvers.boundary import torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 
@@ -195,9 +198,11 @@ RESOLUTION_HINT = ("The non-local model needs cells of about a grain where the f
                    "d/3 to d); with larger cells, refine the mesh, e.g. mesh.band_size = 1, mesh.size = 4, "
                    "mesh.surface_size = 1.5, mesh.disc_edge_size = 0.5 (in grain diameters)")
 # Measured in paper/NONLOCAL.md on cells of a grain: the continuation's path can turn back (a stage that
-# converges only for ever smaller steps), in the closed regime of Jop's cell (H/R_s >= 0.84) and at A = 0.1
-FOLD_HINT = ("The continuation's path turned back or stalled on cells of a grain or finer: known in the closed "
-             "regime (Jop's cell, H/R_s >= 0.84), at A = 0.1 and on cells of d/2 from rest (paper/NONLOCAL.md); "
+# converges only for ever smaller steps), at A = 0.1 (the pseudo-transient smoothing stage failed there too, then
+# the continuations). Jop's cell at H/R_s = 0.84, which failed with the continuations alone, converges by the
+# pseudo-transient path (160 steps and iterations, h = 1 d)
+FOLD_HINT = ("The continuation's path turned back or stalled on cells of a grain or finer: known at A = 0.1 and "
+             "on cells of d/2 from rest (paper/NONLOCAL.md); "
              "try a warm start from a neighbouring solution (fem_couette.solve(scene, initial=solution), which a "
              "sweep does for you)")
 
@@ -210,16 +215,18 @@ def hint(scene: Scene) -> str:
 
 
 def converge(problem: FluidityProblem, newton: Newton, log=None) -> ContinuationResult:
-    """Two continuations from the start: in the regularisation eps (the plugs' fluidity floor eps / mu_s),
-    from solver.regularisation_start to physics.regularisation_size (times the drive), as for the local law,
-    with the smoothing delta held at SMOOTHING_START b I_drive; then in delta, down to its target, at the
-    target eps. With a large floor the plugs are a viscous fluid and mu = |gamma_dot| / g+ is well
-    conditioned everywhere; with a wide smoothing Newton does not meet the kinks of |mu - mu_s| and
-    (mu - mu_s)^+ (measured: paper/NONLOCAL.md, section 6)."""
+    """From the start to the target regularisation eps and smoothing delta.
+
+    First Newton at solver.regularisation_start (times the drive) with the smoothing delta held at
+    SMOOTHING_START b I_drive: with a large floor (eps / mu_s) the plugs are a viscous fluid and
+    mu = |gamma_dot| / g+ is well conditioned everywhere; with a wide smoothing Newton does not meet the kinks
+    of |mu - mu_s| and (mu - mu_s)^+ (measured: paper/NONLOCAL.md, section 6). Then the short path
+    (``pseudo_transient_path``); where it fails, the continuations from the first stage's flow
+    (``continuation_path``)."""
     scene = problem.scene
     s, scale = scene.solver, drive_scale(scene)
     result = ContinuationResult()
-    start, target = s.regularisation_start * scale, scene.physics.regularisation_size * scale
+    start = s.regularisation_start * scale
     smoothing = problem.model.smoothing
     wide = SMOOTHING_START * problem.smoothing_target / scene.physics.fluidity_smoothing
     smoothing.value = max(wide, problem.smoothing_target)
@@ -232,13 +239,68 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
     if not stage.converged:
         raise ConvergenceError(f"the non-local model did not converge from its start (regularisation {start:.3e} "
                                f"1/s): {stage.reason} after {stage.iterations} Newton iterations. {hint(scene)}")
+    if not (PSEUDO_TRANSIENT and pseudo_transient_path(problem, newton, result, log)):
+        continuation_path(problem, newton, result, log)
+    problem.split()
+    return result
+
+
+PSEUDO_TRANSIENT = True  # False: the continuations alone (benchmarks/nonlocal_cost.py compares both)
+PSEUDO_TRANSIENT_DECADES = 2.0  # decades of eps per pseudo-transient stage
+PSEUDO_TRANSIENT_BUDGET = 100  # steps per stage, then the continuations take over
+PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
+NEWTON_TAU = 1e10  # the smoothing's stage starts as Newton: damped only after repeated shortened steps
+
+
+def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log=None) -> bool:
+    """From the first stage's flow: eps down to its target in pseudo-transient stages of
+    PSEUDO_TRANSIENT_DECADES decades each (solvers.pseudo_transient, at the wide smoothing), then delta to its
+    target in one stage that starts as Newton. Whether it converged: if not, the state, eps and delta are the
+    last converged stage's, for the continuations to go on from.
+
+    Measured against the continuations alone (benchmarks/nonlocal_cost.md): one eps stage of 4 decades failed
+    in the closed regime of Jop's cell (H/R_s = 0.8) where two of 2 decades converged; the smoothing in one
+    jump from SMOOTHING_START took 28-39 steps where its continuation took 127-171 Newton iterations."""
+    scene = problem.scene
+    scale = drive_scale(scene)
+    start, target = float(problem.eps.value), scene.physics.regularisation_size * scale
+    count = max(1, math.ceil(math.log10(start / target) / PSEUDO_TRANSIENT_DECADES - 1e-9))
+    plan = [("eps", start * (target / start) ** ((k + 1) / count), PSEUDO_TRANSIENT_TAU) for k in range(count)]
+    if float(problem.model.smoothing.value) > problem.smoothing_target:
+        plan.append(("delta", problem.smoothing_target, NEWTON_TAU))
+    for parameter, value, tau in plan:
+        constant = problem.eps if parameter == "eps" else problem.model.smoothing
+        good, before = problem.state.x.array.copy(), float(constant.value)
+        constant.value = value
+        stage = pseudo_transient.solve(newton, tau, PSEUDO_TRANSIENT_BUDGET, float(problem.eps.value))
+        result.stages.append(stage)
+        label = (f"regularisation {value:.3e} 1/s" if parameter == "eps" else f"smoothing {value:.3e}")
+        if log:
+            log(f"non-local, pseudo-transient, {label}: {stage.reason} in {stage.iterations} steps")
+        if not stage.converged:
+            problem.state.x.array[:] = good
+            problem.state.x.scatter_forward()
+            constant.value = before
+            if log:
+                log(f"non-local: the pseudo-transient path failed; the continuations from {parameter} = {before:.3e}")
+            return False
+    return True
+
+
+def continuation_path(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log=None) -> None:
+    """The continuations from the current flow (the first stage's, or the last converged pseudo-transient
+    stage's): in eps, down to physics.regularisation_size (times the drive), as for the local law, at the wide
+    smoothing; then in delta, down to its target, at the target eps (eps first: measured on Jop's cell, H/R_s = 0.5, 0.16 rad/s, delta first took 1016 Newton iterations
+    against 302, to the same flow)."""
+    scene = problem.scene
+    s, scale = scene.solver, drive_scale(scene)
+    start, target = float(problem.eps.value), scene.physics.regularisation_size * scale
+    smoothing = problem.model.smoothing
     schedule = dict(factor=NONLOCAL_FACTOR, easy_iterations=0, max_cuts=s.max_cuts, log=log, result=result,
                     recover_iterations=RECOVER_ITERATIONS, predictor=True)
     try:
         with newton.iteration_budget(STAGE_BUDGET):
             # each from a converged field (a stage of 0 iterations), so that its first step can be cut too
-            # eps first: measured on Jop's cell (H/R_s = 0.5, 0.16 rad/s), delta first took 1016 Newton
-            # iterations against 302, to the same flow
             for parameter, first, last, label in (
                     (problem.eps, start, target, "non-local, regularisation {:.3e} 1/s"),
                     (smoothing, float(smoothing.value), problem.smoothing_target, "non-local, smoothing {:.3e}")):
@@ -246,8 +308,6 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
                     continuation(newton, parameter, first, last, label=label, **schedule)
     except ConvergenceError as err:
         raise ConvergenceError(f"{str(err).split('. Try')[0]}. {hint(scene)}") from None
-    problem.split()
-    return result
 
 
 def warm_start(problem: FluidityProblem, newton: Newton, source, result: ContinuationResult, log=None) -> bool:

@@ -121,9 +121,10 @@ def reason_name(reason: int) -> str:
 class Stage:
     eps: float
     converged: bool
-    iterations: int
+    iterations: int  # Newton iterations, or pseudo-time steps (each one Jacobian and one factorisation)
     reason: str
     residuals: list[float]
+    method: str = "newton"  # or "pseudo-transient" (solvers.pseudo_transient)
 
 
 @dataclass

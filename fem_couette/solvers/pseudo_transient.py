@@ -1,0 +1,115 @@
+"""Pseudo-transient continuation: F(u) = 0 reached by implicit pseudo-time steps that grow into Newton's.
+
+Each step solves the Newton system with a damping term, (J(u_k) + D_k / tau_k) du = -F(u_k), where
+D_k = |diag J(u_k)| gives every unknown a pseudo time step of its own (local time stepping, as in implicit
+CFD solvers: rows of very different scales, such as the huge viscosities of rigid zones next to a shear
+band, are damped alike). The step is u_{k+1} = u_k + lambda du, with lambda halved, at most
+LINE_SEARCH_CUTS times, until ||F|| has grown by at most ACCEPTED_GROWTH. The method is not a descent
+method: a small, damped step follows the pseudo-time path, on which ||F|| may rise for a while. tau follows
+the switched evolution relaxation (Mulder & van Leer, J. Comput. Phys. 59, 1985), tau_{k+1} = tau_k
+max(2, ||F_k|| / ||F_{k+1}||) after a full step; it halves after a shortened step and shrinks tenfold after
+a rejected one (the field is then left where it was). As tau grows the step becomes Newton's, and the last
+steps converge quadratically (Kelley & Keyes, SIAM J. Numer. Anal. 35, 1998).
+
+The steps reuse a :class:`~fem_couette.solvers.newton.Newton`'s residual, Jacobian, linear solver, its
+convergence test (absolute ``atol``, or round-off after a step) and its Ctrl-C handling; the result is a
+``Stage`` like a Newton solve's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fem_couette._backend import MPI, PETSc, dolfinx
+from fem_couette.interrupts import checkpoint, interrupt_deferred
+from fem_couette.solvers.newton import INTERRUPTED, ROUNDOFF, Newton, Stage, reason_name
+
+ACCEPTED_GROWTH = 1.2  # ||F|| may grow by this factor in one step (a monotone test stalled: see solve())
+LINE_SEARCH_CUTS = 8  # halvings of lambda before a step is rejected
+GROWTH = 2.0  # the least factor on tau after a full step
+TAU_MAX = 1e14  # tau beyond this is Newton's step to round-off
+
+
+def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> Stage:
+    """At most ``budget`` pseudo-time steps from newton.u, starting at tau = ``tau0`` (in units of each
+    unknown's own diagonal: tau0 = 1 damps the first step by half, a large tau0 starts as Newton).
+
+    Measured on Jop's cell (P1, cells of 1-2 grains, non-local model at the target regularisation): with a
+    monotone line search (||F|| must decrease) the steps stalled at ||F|| ~ 5e-3 for 100 steps, lambda = 1/256;
+    letting ||F|| grow by 20 % a step, the same solve converged in 44 steps."""
+    problem = newton.problem
+    snes = newton.snes
+    comm = newton.u.function_space.mesh.comm
+    x, b, A = problem.x, problem.b, problem.A
+    du, trial = x.duplicate(), x.duplicate()
+    ksp = snes.getKSP()
+    dolfinx.fem.petsc.assign(newton.u, x)
+    residuals: list[float] = []
+
+    def residual_norm(vector) -> float:
+        snes.computeFunction(vector, b)
+        return b.norm()
+
+    tau, reason, steps = tau0, None, 0
+    with interrupt_deferred() as newton._interrupts:
+        try:
+            fnorm = residual_norm(x)
+            residuals.append(fnorm)
+            while reason is None:
+                if newton._interrupt_requested():
+                    reason = INTERRUPTED
+                    break
+                if not math.isfinite(fnorm):
+                    reason = PETSc.SNES.ConvergedReason.DIVERGED_FNORM_NAN
+                    break
+                if fnorm <= newton.atol:
+                    reason = PETSc.SNES.ConvergedReason.CONVERGED_FNORM_ABS
+                    break
+                if steps >= budget:
+                    reason = PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT
+                    break
+                snes.computeJacobian(x, A, A)
+                if steps > 0 and fnorm <= newton.roundoff_floor():
+                    reason = ROUNDOFF
+                    break
+                diagonal = A.getDiagonal()
+                diagonal.abs()
+                diagonal.scale(1.0 / tau)
+                A.setDiagonal(diagonal, addv=PETSc.InsertMode.ADD_VALUES)
+                diagonal.destroy()
+                ksp.setOperators(A, A)
+                ksp.solve(b, du)  # b = F(x): the step is x - lambda du
+                steps += 1
+                step, accepted = 1.0, False
+                for _ in range(LINE_SEARCH_CUTS + 1):
+                    trial.waxpy(-step, du, x)
+                    candidate = residual_norm(trial)
+                    if math.isfinite(candidate) and candidate <= ACCEPTED_GROWTH * fnorm:
+                        accepted = True
+                        break
+                    step *= 0.5
+                if accepted:
+                    trial.copy(x)
+                    fnorm = candidate
+                    tau = min(tau * max(GROWTH, residuals[-1] / fnorm), TAU_MAX) if step == 1.0 else tau * 0.5
+                else:
+                    fnorm = residual_norm(x)  # b holds F(x) again for the next step
+                    tau *= 0.1
+                residuals.append(fnorm)
+        except PETSc.Error as err:  # a failed factorisation
+            reason = PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE if err.ierr else -1
+        finally:
+            dolfinx.fem.petsc.assign(x, newton.u)
+            newton.u.x.scatter_forward()
+            for vector in (du, trial):
+                vector.destroy()
+    checkpoint(comm)  # under mpiexec: a Ctrl-C is raised here, on every rank together
+    finite = bool(comm.allreduce(bool(np.all(np.isfinite(newton.u.x.array))), op=MPI.LAND))
+    converged = reason > 0 and finite
+    stage = Stage(eps, converged, steps, reason_name(reason), residuals, method="pseudo-transient")
+    if not converged:
+        newton.reset()  # as after a failed Newton solve: no failure state kept in the linear solver
+    return stage
+

@@ -1,0 +1,102 @@
+"""Pseudo-transient continuation (solvers.pseudo_transient) against Newton on a nonlinear Poisson problem, and
+the non-local model's two paths to its steady state (solvers.fluidity.converge) against each other.
+
+The model problem is -div((1 + u^2) grad u) = f on the unit square with u = u_e on the boundary,
+u_e = 1 + x^2 + 2 y^2 (f from u_e): its discrete solution is unique, so the pseudo-time steps and Newton must
+land on the same field, and as tau grows the steps must become Newton's (fast convergence at the end).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import fem_couette
+from fem_couette._backend import MPI, dolfinx, ufl
+from fem_couette.solvers import fluidity, pseudo_transient
+from fem_couette.solvers.newton import Newton
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def nonlinear_poisson(n: int = 12):
+    """F(u; v) of the model problem on an n x n P1 mesh, u (zero inside, u_e on the boundary) and its bc."""
+    mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, n, n)
+    V = dolfinx.fem.functionspace(mesh, ("Lagrange", 1))
+    x = ufl.SpatialCoordinate(mesh)
+    exact = 1 + x[0] ** 2 + 2 * x[1] ** 2
+    f = -ufl.div((1 + exact**2) * ufl.grad(exact))
+    u, v = dolfinx.fem.Function(V), ufl.TestFunction(V)
+    dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 4})
+    F = (1 + u**2) * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx - f * v * dx
+    boundary = dolfinx.mesh.locate_entities_boundary(mesh, 1, lambda p: np.full(p.shape[1], True))
+    data = dolfinx.fem.Function(V)
+    data.interpolate(lambda p: 1 + p[0] ** 2 + 2 * p[1] ** 2)
+    bc = dolfinx.fem.dirichletbc(data, dolfinx.fem.locate_dofs_topological(V, 1, boundary))
+    bc.set(u.x.array)
+    return F, u, bc
+
+
+def test_pseudo_time_steps_reach_newtons_solution_and_end_as_newton():
+    F, u, bc = nonlinear_poisson()
+    newton = Newton(F, u, [bc], atol=1e-11, max_iterations=50)
+    stage = pseudo_transient.solve(newton, tau0=1.0, budget=100)
+    assert stage.converged, stage
+    assert stage.residuals[-1] <= 1e-11 or stage.reason == "CONVERGED_ROUNDOFF"
+    # the last steps are Newton's: each at least squares the residual's drop, not a fixed linear factor
+    r = stage.residuals
+    assert r[-1] / r[-2] < 1e-2 and r[-2] / r[-3] < 0.1, r
+    damped = u.x.array.copy()
+
+    u.x.array[:] = 0.0
+    bc.set(u.x.array)
+    reference = newton.solve()
+    assert reference.converged
+    assert np.max(np.abs(damped - u.x.array)) < 1e-9
+    # and the damping did its work: the first step is a half step of Newton's at tau = 1 (D / tau = D)
+    assert stage.iterations > reference.iterations
+
+
+def test_a_budget_too_small_is_a_failure_and_a_converged_start_takes_no_step():
+    F, u, bc = nonlinear_poisson()
+    newton = Newton(F, u, [bc], atol=1e-11, max_iterations=50)
+    stage = pseudo_transient.solve(newton, tau0=1.0, budget=2)
+    assert not stage.converged and stage.reason == "DIVERGED_MAX_IT" and stage.iterations == 2
+    assert np.all(np.isfinite(u.x.array))
+    assert pseudo_transient.solve(newton, tau0=1.0, budget=100).converged
+    again = pseudo_transient.solve(newton, tau0=1.0, budget=100)
+    assert again.converged and again.iterations == 0
+
+
+def jop_cell_on_cells_of_two_grains():
+    """Jop's cell at H/R_s = 0.5 and 0.16 rad/s, P1 on cells of 2 grains (1753 dofs; paper/NONLOCAL.md's
+    h = 2 mesh): the smallest Jop cell the non-local model resolves."""
+    return fem_couette.load_scene(ROOT / "demos" / "scenes" / "paper_open.toml", {
+        "material.rheology": "nonlocal", "physics.centripetal_pressure": False, "solver.degree": 1,
+        "mesh.size": 8.0, "mesh.band_size": 2.0, "mesh.surface_size": 3.0, "mesh.disc_edge_size": 1.0,
+        "mesh.band_guide": "expected", "solver.tolerances": {}, "geometry.fill_height": 0.045,
+        "drive.disc_angular_velocity": 0.16})
+
+
+def test_the_pseudo_transient_path_and_the_continuations_reach_one_flow(monkeypatch):
+    scene = jop_cell_on_cells_of_two_grains()
+    lines: list[str] = []
+    default = fem_couette.solve(scene, log=lines.append)
+    steps = [line for line in lines if "pseudo-transient," in line]
+    assert len(steps) == 3 and all("CONVERGED" in line for line in steps), lines
+    assert not any("path failed" in line for line in lines)
+
+    # a budget of one step fails the first pseudo-transient stage: the continuations from the first stage
+    monkeypatch.setattr(fluidity, "PSEUDO_TRANSIENT_BUDGET", 1)
+    lines.clear()
+    fallback = fem_couette.solve(scene, log=lines.append)
+    assert any("the pseudo-transient path failed" in line for line in lines)
+    assert any(line.startswith("non-local, smoothing") for line in lines)
+
+    a, b = default.quantities, fallback.quantities
+    R_s, drive = scene.geometry.disc_radius, scene.drive.disc_angular_velocity
+    assert abs(a.torque - b.torque) <= 1e-6 * abs(b.torque)
+    assert abs(a.surface_centre - b.surface_centre) <= 1e-6 * R_s
+    assert abs(a.surface_width - b.surface_width) <= 1e-6 * R_s
+    assert abs(a.precession - b.precession) <= 1e-5 * drive
