@@ -84,8 +84,9 @@ def test_the_pseudo_transient_path_and_the_continuations_reach_one_flow(monkeypa
     lines: list[str] = []
     default = fem_couette.solve(scene, log=lines.append)
     steps = [line for line in lines if "pseudo-transient," in line]
-    assert len(steps) == 3 and all("CONVERGED" in line for line in steps), lines
-    assert not any("path failed" in line for line in lines)
+    assert steps and all("CONVERGED" in line for line in steps), lines
+    assert any("pseudo-transient, smoothing" in line for line in steps)
+    assert not any("path failed" in line or line.startswith("non-local, smoothing") for line in lines)
 
     # a budget of one step fails the first pseudo-transient stage: the continuations from the first stage
     monkeypatch.setattr(fluidity, "PSEUDO_TRANSIENT_BUDGET", 1)

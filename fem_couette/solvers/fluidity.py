@@ -249,25 +249,36 @@ PSEUDO_TRANSIENT = True  # False: the continuations alone (benchmarks/nonlocal_c
 PSEUDO_TRANSIENT_DECADES = 2.0  # decades of eps per pseudo-transient stage
 PSEUDO_TRANSIENT_BUDGET = 100  # steps per stage, then the continuations take over
 PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
-NEWTON_TAU = 1e10  # the smoothing's stage starts as Newton: damped only after repeated shortened steps
+SMOOTHING_DECADES = 1.0  # decades of delta per stage (one stage from SMOOTHING_START failed at A = 0.1)
+NEWTON_TAU = 1e10  # the smoothing's stages start as Newton: damped only after repeated shortened steps
+
+
+def _stages(start: float, target: float, decades: float) -> list[float]:
+    """start -> target (start > target) in equal steps in log, of at most ``decades`` decades: the values after
+    start, the last one target itself; none where start <= target."""
+    if start <= target:
+        return []
+    count = max(1, math.ceil(math.log10(start / target) / decades - 1e-9))
+    return [start * (target / start) ** ((k + 1) / count) for k in range(count - 1)] + [target]
 
 
 def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log=None) -> bool:
     """From the first stage's flow: eps down to its target in pseudo-transient stages of
-    PSEUDO_TRANSIENT_DECADES decades each (solvers.pseudo_transient, at the wide smoothing), then delta to its
-    target in one stage that starts as Newton. Whether it converged: if not, the state, eps and delta are the
-    last converged stage's, for the continuations to go on from.
+    PSEUDO_TRANSIENT_DECADES decades each (solvers.pseudo_transient, at the wide smoothing), then delta down to
+    its target in stages of SMOOTHING_DECADES decades that start as Newton. Whether it converged: if not, the
+    state, eps and delta are the last converged stage's, for the continuations to go on from.
 
-    Measured against the continuations alone (benchmarks/nonlocal_cost.md): one eps stage of 4 decades failed
-    in the closed regime of Jop's cell (H/R_s = 0.8) where two of 2 decades converged; the smoothing in one
-    jump from SMOOTHING_START took 28-39 steps where its continuation took 127-171 Newton iterations."""
+    Measured on Jop's cell (P1; benchmarks/nonlocal_cost.md compares the whole path with the continuations
+    alone): one eps stage of 4 decades failed in the closed regime (H/R_s = 0.8) where two of 2 decades
+    converged; delta in one jump from SMOOTHING_START took 28-39 steps where its continuation took 127-171
+    Newton iterations, but failed at A = 0.1, where three stages converged (76 + 31 + 1 steps); at A = 0.48 and
+    H/R_s = 0.5 three stages took 35 steps against 39 for the jump."""
     scene = problem.scene
     scale = drive_scale(scene)
     start, target = float(problem.eps.value), scene.physics.regularisation_size * scale
-    count = max(1, math.ceil(math.log10(start / target) / PSEUDO_TRANSIENT_DECADES - 1e-9))
-    plan = [("eps", start * (target / start) ** ((k + 1) / count), PSEUDO_TRANSIENT_TAU) for k in range(count)]
-    if float(problem.model.smoothing.value) > problem.smoothing_target:
-        plan.append(("delta", problem.smoothing_target, NEWTON_TAU))
+    plan = [("eps", value, PSEUDO_TRANSIENT_TAU) for value in _stages(start, target, PSEUDO_TRANSIENT_DECADES)]
+    plan += [("delta", value, NEWTON_TAU)
+             for value in _stages(float(problem.model.smoothing.value), problem.smoothing_target, SMOOTHING_DECADES)]
     for parameter, value, tau in plan:
         constant = problem.eps if parameter == "eps" else problem.model.smoothing
         good, before = problem.state.x.array.copy(), float(constant.value)
