@@ -96,8 +96,8 @@ def test_the_pseudo_transient_path_and_the_continuations_reach_one_flow(monkeypa
     assert any(line.startswith("non-local, smoothing") for line in lines)
 
     a, b = default.quantities, fallback.quantities
-    R_s, drive = scene.geometry.disc_radius, scene.drive.disc_angular_velocity
+    # (omega_p is in units of the drive, R_c and W in R_s; measured here: 1e-8, 8e-9, 4e-9 and 6e-10 relative)
     assert abs(a.torque - b.torque) <= 1e-6 * abs(b.torque)
-    assert abs(a.surface_centre - b.surface_centre) <= 1e-6 * R_s
-    assert abs(a.surface_width - b.surface_width) <= 1e-6 * R_s
-    assert abs(a.precession - b.precession) <= 1e-5 * drive
+    assert abs(a.surface_centre - b.surface_centre) <= 1e-6
+    assert abs(a.surface_width - b.surface_width) <= 1e-6
+    assert abs(a.precession - b.precession) <= 1e-6

@@ -339,15 +339,22 @@ def warm_start(problem: FluidityProblem, newton: Newton, source, result: Continu
 
 
 def _solve_at_target(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log, label: str):
-    """One Newton solve from the current state at the scene's target eps (and the problem's delta, built at its
-    target), with twice the stage budget; recorded in ``result``."""
+    """One solve from the current state at the scene's target eps (and the problem's delta, built at its
+    target), with twice the stage budget, recorded in ``result``: pseudo-time steps that start as Newton
+    (NEWTON_TAU), or Newton itself where PSEUDO_TRANSIENT is off. Measured on Jop's cell at 0.0016 rad/s (P1,
+    h = 2 d): the drive's stages took 19 + 13 steps against 38 + 60 (failed) + 13 + 23 Newton iterations."""
     scene = problem.scene
     problem.eps.value = scene.physics.regularisation_size * drive_scale(scene)
-    with newton.iteration_budget(2 * scene.solver.max_iterations):
-        stage = newton.solve(float(problem.eps.value))
+    budget = 2 * scene.solver.max_iterations
+    if PSEUDO_TRANSIENT:
+        stage = pseudo_transient.solve(newton, NEWTON_TAU, budget, float(problem.eps.value))
+    else:
+        with newton.iteration_budget(budget):
+            stage = newton.solve(float(problem.eps.value))
     result.stages.append(stage)
     if log:
-        log(f"{label}: {stage.reason} in {stage.iterations} Newton iterations")
+        unit = "steps" if stage.method == "pseudo-transient" else "Newton iterations"
+        log(f"{label}: {stage.reason} in {stage.iterations} {unit}")
     return stage
 
 
