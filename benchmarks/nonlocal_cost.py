@@ -147,14 +147,16 @@ def report() -> None:
     (HERE / "nonlocal_cost.md").write_text("\n".join(lines) + "\n")
 
     def draw(ax):
-        names = [r["name"].replace("jop_nonlocal_", "").replace("fenistein_nonlocal_", "fen_") for r in rows]
+        names = [r["name"].replace("jop_nonlocal_", "").replace("fenistein_nonlocal_", "Fenistein ")
+                 .replace("_disc_angular_velocity", " Omega_0=").replace("_fill_height", " H=")
+                 .replace("_nonlocal_amplitude", " A=") for r in rows]
         xs = range(len(rows))
         for offset, label, name in ((-0.2, "continuation", "continuations"), (0.2, "pseudo_transient",
                                                                               "pseudo-transient")):
             values = [r[label]["wall_s"] / r["local"]["wall_s"] if r[label]["converged"] else math.nan for r in rows]
             ax.bar([x + offset for x in xs], values, width=0.4, label=name)
         ax.axhline(TARGET, color="k", ls="--", lw=1, label=f"target {TARGET:g}x")
-        ax.set_xticks(list(xs), names, rotation=70, fontsize=6, ha="right")
+        ax.set_xticks(list(xs), names, rotation=60, fontsize=7, ha="right")
         ax.set_ylabel("wall time / local solve")
         ax.set_yscale("log")
         ax.legend(fontsize=7)
