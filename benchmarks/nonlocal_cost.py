@@ -24,6 +24,7 @@ from pathlib import Path
 
 import nonlocal_study as study  # benchmarks/nonlocal_study.py
 import resumable  # benchmarks/resumable.py
+from nonlocal_report import _fmt  # benchmarks/nonlocal_report.py
 
 HERE = Path(__file__).resolve().parent
 CASES_DIR = HERE / "nonlocal_cost"
@@ -85,12 +86,6 @@ def run_and_store(spec: dict) -> str:
     summary = " ".join(f"{k} {row[k].get('newton_iterations', 'failed')}" for k in
                        ("local", "continuation", "pseudo_transient"))
     return f"{spec['name']}: {summary} ({wall:.0f} s)"
-
-
-def _fmt(value, digits=4):
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-"
-    return f"{value:.{digits}g}" if isinstance(value, float) else str(value)
 
 
 def report() -> None:

@@ -246,7 +246,7 @@ class Newton:
         residual can stall above atol; stopping there saves the iterations spent on noise."""
         fnorm = norms[2]
         reasons = PETSc.SNES.ConvergedReason
-        if self._interrupt_requested():
+        if self.interrupt_requested():
             return INTERRUPTED  # Newton.solve raises KeyboardInterrupt once SNES has returned
         if not math.isfinite(fnorm):
             return reasons.DIVERGED_FNORM_NAN
@@ -271,15 +271,13 @@ class Newton:
         (primal_dual explains what this changes)."""
         self._roundoff = False
         self._resume = resume
-        # Ctrl-C is held until SNES returns (interrupts.py says why) and stops it at its next convergence test:
-        # at most one Newton step later; the KeyboardInterrupt is raised on leaving the block.
-        with interrupt_deferred() as self._interrupts:
+        # Ctrl-C stops SNES at its next convergence test: at most one Newton step later
+        with self.interrupts_held():
             try:
                 self.problem.solve()
                 reason = self.snes.getConvergedReason()
             except PETSc.Error as err:  # a diverged linear solve can surface as an exception
                 reason = PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE if err.ierr else -1
-        checkpoint(self.u.function_space.mesh.comm)  # under mpiexec: raised here, on every rank together
         history, _ = self.snes.getConvergenceHistory()
         residuals = [float(v) for v in history]
         finite = np.all(np.isfinite(self.u.x.array)) and all(math.isfinite(v) for v in residuals)
@@ -309,7 +307,15 @@ class Newton:
             vector.destroy()
         return du
 
-    def _interrupt_requested(self) -> bool:
+    @contextmanager
+    def interrupts_held(self):
+        """A solve over which Ctrl-C and SIGTERM are held (interrupts.py says why): recorded for
+        ``interrupt_requested``, and raised on leaving the block, under mpiexec on every rank together."""
+        with interrupt_deferred() as self._interrupts:
+            yield
+        checkpoint(self.u.function_space.mesh.comm)
+
+    def interrupt_requested(self) -> bool:
         """Ctrl-C during this solve, on any rank (all ranks must stop at the same iteration)."""
         comm = self.u.function_space.mesh.comm
         local = bool(self._interrupts) or pending()

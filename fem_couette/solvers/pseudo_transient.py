@@ -12,7 +12,8 @@ a rejected one (the field is then left where it was). As tau grows the step beco
 steps converge quadratically (Kelley & Keyes, SIAM J. Numer. Anal. 35, 1998).
 
 The steps reuse a :class:`~fem_couette.solvers.newton.Newton`'s residual, Jacobian, linear solver, its
-convergence test (absolute ``atol``, or round-off after a step) and its Ctrl-C handling; the result is a
+convergence test (absolute ``atol``, or round-off after a step) and its Ctrl-C handling
+(``Newton.interrupts_held``); the result is a
 ``Stage`` like a Newton solve's.
 """
 
@@ -23,7 +24,6 @@ import math
 import numpy as np
 
 from fem_couette._backend import MPI, PETSc, dolfinx
-from fem_couette.interrupts import checkpoint, interrupt_deferred
 from fem_couette.solvers.newton import INTERRUPTED, ROUNDOFF, Newton, Stage, reason_name
 
 ACCEPTED_GROWTH = 1.2  # ||F|| may grow by this factor in one step (a monotone test stalled: see solve())
@@ -53,12 +53,12 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
         return b.norm()
 
     tau, reason, steps = tau0, None, 0
-    with interrupt_deferred() as newton._interrupts:
+    with newton.interrupts_held():  # a Ctrl-C is raised on leaving it, on every rank together
         try:
             fnorm = residual_norm(x)
             residuals.append(fnorm)
             while reason is None:
-                if newton._interrupt_requested():
+                if newton.interrupt_requested():
                     reason = INTERRUPTED
                     break
                 if not math.isfinite(fnorm):
@@ -105,7 +105,6 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
             newton.u.x.scatter_forward()
             for vector in (du, trial):
                 vector.destroy()
-    checkpoint(comm)  # under mpiexec: a Ctrl-C is raised here, on every rank together
     finite = bool(comm.allreduce(bool(np.all(np.isfinite(newton.u.x.array))), op=MPI.LAND))
     converged = reason > 0 and finite
     stage = Stage(eps, converged, steps, reason_name(reason), residuals, method="pseudo-transient")
