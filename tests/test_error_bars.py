@@ -73,6 +73,53 @@ def test_algebraic_part_measures_the_newton_error(tolerance):
     assert true > 0 and 1 / 3 < estimate / true < 3, (estimate, true)
 
 
+@pytest.fixture(scope="module")
+def nonlocal_annulus():
+    """The annulus under the non-local model, P2 on 100 cells across, Newton to the scene's tolerance."""
+    return replace(ANNULUS["scene"], **{"material.rheology": "nonlocal", "mesh.cells": [100, 2]})
+
+
+@pytest.mark.parametrize("tolerance", [1e-3, 1e-4])
+def test_nonlocal_algebraic_part_measures_the_newton_error(nonlocal_annulus, tolerance):
+    """As for the local law, on the mixed (Omega, g) system: Newton stopped early, the algebraic part of the
+    torque's bar (one more Newton correction with the Jacobian at the converged state) is within a factor 3 of
+    the change to the solve at the scene's tolerance (measured 0.96 and 1.00; that solve's own algebraic part,
+    2e-9 N m, is 300 times below the smaller change)."""
+    tight = fem_couette.solve(nonlocal_annulus)
+    loose = fem_couette.solve(replace(nonlocal_annulus, **{"solver.torque_tolerance": tolerance}))
+    true = abs(loose.quantities.torque - tight.quantities.torque)
+    estimate = loose.qoi["_algebraic"]["torque"]
+    assert tight.qoi["_algebraic"]["torque"] < 0.01 * true
+    assert true > 0 and 1 / 3 < estimate / true < 3, (estimate, true)
+
+
+def test_nonlocal_bars_carry_every_part_and_estimate_the_smoothing():
+    """Jop's cell under the non-local model (P1, cells of 2 grains): each quantity's bar has its three parts
+    and their sum; the regularisation part includes the smoothing delta's, whose estimate
+    |q(4 delta) - q(delta)| / (4^2 - 1) is within a factor 3 of the change from delta to delta / 16 (the
+    delta -> 0 limit, on the same mesh) in R_c, W and the torque. omega_p is left out: its change (2e-8) is
+    at the level of its algebraic error (4e-8)."""
+    from test_pseudo_transient import jop_cell_on_cells_of_two_grains
+
+    scene = jop_cell_on_cells_of_two_grains()
+    sol = error_bars.attach(fem_couette.solve(scene))
+    assert sol.error_bars.note == ""
+    for name in ("precession", "surface_centre", "surface_width", "torque"):
+        bar = getattr(sol.error_bars, name)
+        parts = (bar.discretisation, bar.regularisation, bar.algebraic)
+        assert all(p is not None and p >= 0 for p in parts), (name, bar)
+        assert bar.error == pytest.approx(sum(parts), rel=1e-12)
+        assert bar.algebraic < 0.01 * bar.discretisation, (name, bar)
+    delta = scene.physics.fluidity_smoothing
+    wider, limit = (fem_couette.solve(replace(scene, **{"physics.fluidity_smoothing": delta * f}), initial=sol)
+                    for f in (error_bars.REGULARISATION_FACTOR, 1 / 16))
+    estimated = error_bars.regularisation_errors(sol, wider, error_bars.SMOOTHING_ORDER)
+    for name in ("surface_centre", "surface_width", "torque"):
+        true = abs(getattr(sol.quantities, name) - getattr(limit.quantities, name))
+        assert true > 10 * sol.qoi["_algebraic"][name], name  # a change the Newton error cannot fake
+        assert 1 / 3 < estimated[name] / true < 3, (name, estimated[name], true)
+
+
 def _cli(*args, cwd):
     return subprocess.run([sys.executable, "-m", "fem_couette", *map(str, args)], cwd=cwd, capture_output=True,
                           text=True, timeout=600)

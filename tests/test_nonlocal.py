@@ -164,6 +164,13 @@ def test_command_line_serial_and_parallel(tmp_path, changes):
     for key, value in serial.items():
         if isinstance(value, float):
             assert math.isclose(value, parallel[key], rel_tol=1e-8, abs_tol=1e-14), key
+    # the error bars, algebraic part included: differences of quantities that agree to 1e-8, so to 2e-8 of the
+    # quantity (measured: 2e-10)
+    bars = [r["error_bars"] for r in records]
+    for name in ("surface_centre", "surface_width", "torque"):
+        a, b = bars[0][name], bars[1][name]
+        for part in ("discretisation", "regularisation", "algebraic", "error"):
+            assert a[part] is not None and abs(a[part] - b[part]) <= 2e-8 * abs(a["value"]), (name, part, a, b)
     xdmf = (tmp_path / "n1" / "solution.xdmf").read_text()
     assert 'Name="fluidity"' in xdmf and 'Name="local_fluidity"' in xdmf
 

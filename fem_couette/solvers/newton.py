@@ -293,14 +293,19 @@ class Newton:
             self.reset()
         return stage
 
-    def correction(self):
+    def correction(self, fresh: bool = False):
         """One more Newton correction of the converged field: du = J^-1 F(u) with the last Jacobian's
-        factorisation (a residual and a back substitution, no new LU), as a dolfinx Function; u - du is the
-        next iterate. Its effect on a quantity estimates the algebraic (Newton) error."""
+        factorisation (a residual and a back substitution, no new LU), or with ``fresh`` the Jacobian at u
+        (one assembly and LU more), as a dolfinx Function; u - du is the next iterate. Its effect on a
+        quantity estimates the algebraic (Newton) error."""
         du = dolfinx.fem.Function(self.u.function_space)
         residual = du.x.petsc_vec.duplicate()
         x = self.u.x.petsc_vec.copy()
         self.snes.computeFunction(x, residual)
+        if fresh:
+            A = self.problem.A
+            self.snes.computeJacobian(x, A, A)
+            self.snes.getKSP().setOperators(A, A)
         self.snes.getKSP().solve(residual, du.x.petsc_vec)
         du.x.scatter_forward()
         for vector in (residual, x):

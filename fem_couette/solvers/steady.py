@@ -364,14 +364,25 @@ def _nonlocal_solution(scene, section, local, problem, newton, result, timings, 
     """The Solution of a converged non-local problem: quantities, torques, the fluidity's fields, timings."""
     timings.solve = time.perf_counter() - t0
     t0 = time.perf_counter()
-    qoi = analysis.quantities(problem.omega, scene)
-    qoi.update(fluidity.torques(problem, newton.problem.F))
+    qoi = _nonlocal_measure(problem, newton)
+    if scene.solver.error_bars:
+        # fresh: the last factorisation may be a pseudo-time step's, J + |diag J| / tau, or an earlier stage's
+        qoi["_algebraic"] = _corrected_changes(newton, problem.state, problem.split,
+                                               lambda: _nonlocal_measure(problem, newton), qoi, scene, fresh=True)
     qoi["fluidity"] = fluidity.fluidity_range(problem)
     qoi["local"] = {"newton_iterations": local.continuation.iterations, "wall_s": local.timings.total}
     timings.analysis = time.perf_counter() - t0
     _account(timings, counts, events0, result, t_start, comm)
     return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity(), result, qoi, timings,
                     counts, None, fluidity.fields(problem))
+
+
+def _nonlocal_measure(problem, newton) -> dict:
+    """The quantities of interest of the non-local flow held by ``problem`` (its collapsed Omega) and the
+    walls' torques (the mixed residual's reactions)."""
+    qoi = analysis.quantities(problem.omega, problem.scene)
+    qoi.update(fluidity.torques(problem, newton.problem.F))
+    return qoi
 
 
 def _pressure_spacing(scene: Scene, mesh) -> float:
@@ -472,14 +483,25 @@ def measure(problem: FlowProblem, newton: Newton | None = None) -> dict:
 def algebraic_errors(problem: FlowProblem, newton: Newton, qoi: dict) -> dict[str, float | None]:
     """|q(u - du) - q(u)| of each quantity, du = J^-1 F(u) one more Newton correction (Newton.correction):
     what the Newton (algebraic) error moves it by."""
-    du = newton.correction()
-    saved = problem.omega.x.array.copy()
-    problem.omega.x.array[:] -= du.x.array
+    return _corrected_changes(newton, problem.omega, lambda: None, lambda: measure(problem, newton), qoi,
+                              problem.scene)
+
+
+def _corrected_changes(newton: Newton, state, refresh, measured, qoi: dict, scene: Scene, fresh: bool = False
+                       ) -> dict[str, float | None]:
+    """The change of each quantity (``measured()`` of the field ``state``, after ``refresh()``) under one more
+    Newton correction of ``state``; the state is restored afterwards. ``fresh``: with the Jacobian at the
+    converged state (Newton.correction)."""
+    du = newton.correction(fresh)
+    saved = state.x.array.copy()
+    state.x.array[:] -= du.x.array
+    refresh()
     try:
-        corrected = measure(problem, newton)
+        corrected = measured()
     finally:
-        problem.omega.x.array[:] = saved
-    a, b = Quantities.from_qoi(qoi, problem.scene), Quantities.from_qoi(corrected, problem.scene)
+        state.x.array[:] = saved
+        refresh()
+    a, b = Quantities.from_qoi(qoi, scene), Quantities.from_qoi(corrected, scene)
     return {name: None if getattr(a, name) is None or getattr(b, name) is None
             else abs(getattr(a, name) - getattr(b, name)) for name in ERROR_BAR_QUANTITIES}
 

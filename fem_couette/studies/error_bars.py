@@ -11,7 +11,9 @@ apart because they have different cures:
   p the element degree, at most SINGULAR_ORDER on a no-slip bottom (assumed_order);
 
 - regularisation: the coarse solve again at ``REGULARISATION_FACTOR`` eps (warm), and if the effect of eps is
-  linear in eps, e_eps ~ |q_H(k eps) - q_H(eps)| / (k - 1);
+  linear in eps, e_eps ~ |q_H(k eps) - q_H(eps)| / (k - 1); for the non-local model plus that of its
+  smoothing delta of |mu - mu_s| and (mu - mu_s)^+, whose effect goes as delta^2 (SMOOTHING_ORDER), a third
+  warm solve at k delta: |q_H(k delta) - q_H(delta)| / (k^2 - 1);
 - algebraic: one more Newton correction of the fine field (the last Jacobian's factorisation, one residual):
   e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
 
@@ -41,11 +43,17 @@ COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the 
 # error, and a --tolerance solve would stop short of its accuracy. A frictionless bottom has no corner: p.
 SINGULAR_ORDER = 1.5
 REGULARISATION_FACTOR = 4.0
+# The non-local smoothing delta's effect goes as delta^2: |x| and x^+ are changed by O(delta) only within
+# |mu - mu_s| < delta, a layer of width O(delta). Measured on Jop's cell (P1, h = 2 d, 0.16 rad/s): the changes
+# from delta to 4 delta are 20-26 times those from delta / 4 to delta (4^2 = 16), in omega_p, R_c, W and the
+# torque (tests/test_error_bars.py checks the estimate against the change to delta / 16)
+SMOOTHING_ORDER = 2.0
 QUANTITIES = ERROR_BAR_QUANTITIES
 METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve), p the degree, at most "
           f"{SINGULAR_ORDER:g} on a no-slip bottom; regularisation "
-          f"|q_H({REGULARISATION_FACTOR:g} eps) - q_H(eps)| / {REGULARISATION_FACTOR - 1:g}; algebraic: one more "
-          "Newton correction")
+          f"|q_H({REGULARISATION_FACTOR:g} eps) - q_H(eps)| / {REGULARISATION_FACTOR - 1:g} (non-local: plus "
+          f"|q_H({REGULARISATION_FACTOR:g} delta) - q_H(delta)| / {REGULARISATION_FACTOR**SMOOTHING_ORDER - 1:g} of the "
+          f"smoothing delta); algebraic: one more Newton correction")
 
 
 class ToleranceError(ConvergenceError):
@@ -130,6 +138,20 @@ def discretisation_errors(fine: dict, coarse: dict, ratio: float, order: float) 
     return {name: (None if (d := _difference(fine, coarse, name)) is None else d / scale) for name in QUANTITIES}
 
 
+def regularisation_errors(reference: Solution, loose: Solution, order: float = 1.0) -> dict[str, float | None]:
+    """|q(k x) - q(x)| / (k^order - 1), k = REGULARISATION_FACTOR, for each quantity: the error of a
+    regularisation x whose effect goes as x^order, from ``reference`` (at x) and ``loose`` (the same mesh at
+    k x)."""
+    changes = {name: _difference(_values(reference), _values(loose), name) for name in QUANTITIES}
+    scale = REGULARISATION_FACTOR**order - 1
+    return {k: (None if v is None else v / scale) for k, v in changes.items()}
+
+
+def _sum(a: float | None, b: float | None) -> float | None:
+    """a + b, either of them None where it is missing (both: None)."""
+    return None if a is None and b is None else (a or 0.0) + (b or 0.0)
+
+
 def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorBars:
     """The error bars of ``sol`` (the module's docstring). ``coarse``: a converged solve of the same scene on a
     coarser mesh, if one exists (the previous step of solve_to_tolerance), used instead of a new one."""
@@ -157,11 +179,20 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
             "solver.regularisation_start": max(sol.scene.solver.regularisation_start,
                                                physics.regularisation_size * REGULARISATION_FACTOR)})
         try:
-            looser = solve(loose, comm, initial=coarse, section=coarse.section)
-            changes = {name: _difference(_values(coarse), _values(looser), name) for name in QUANTITIES}
-            regularisation = {k: (None if v is None else v / (REGULARISATION_FACTOR - 1)) for k, v in changes.items()}
+            regularisation = regularisation_errors(coarse, solve(loose, comm, initial=coarse, section=coarse.section))
         except ConvergenceError as err:
             note.append(f"no regularisation estimate: the solve at {REGULARISATION_FACTOR:g} eps failed ({err})")
+        if sol.scene.material.rheology == "nonlocal":
+            # the smoothing delta of |mu - mu_s| and (mu - mu_s)^+ is a regularisation too, estimated alike
+            smoother = replace(coarse.scene, **{
+                "solver.error_bars": False,
+                "physics.fluidity_smoothing": physics.fluidity_smoothing * REGULARISATION_FACTOR})
+            try:
+                smoothing = regularisation_errors(coarse, solve(smoother, comm, initial=coarse, section=coarse.section),
+                                                  SMOOTHING_ORDER)
+                regularisation = {name: _sum(regularisation.get(name), smoothing[name]) for name in QUANTITIES}
+            except ConvergenceError as err:
+                note.append(f"no smoothing estimate: the solve at {REGULARISATION_FACTOR:g} delta failed ({err})")
     algebraic = sol.qoi.get("_algebraic") or dict.fromkeys(QUANTITIES)
     estimates = {}
     for name in QUANTITIES:
