@@ -93,6 +93,19 @@ def test_nonlocal_algebraic_part_measures_the_newton_error(nonlocal_annulus, tol
     assert true > 0 and 1 / 3 < estimate / true < 3, (estimate, true)
 
 
+def test_nonlocal_tolerance_is_met_against_the_1d_reference():
+    """--tolerance under the non-local model: from 16 cells across the annulus (torque error 1.6e-5 N m against
+    the independent 1D solution of tests/test_nonlocal.py), refined until the torque's estimated error is
+    within T = 2e-6 N m: more than one mesh, and the true error within T too."""
+    from test_nonlocal import REFERENCE, SCENE
+
+    tolerance = 2e-6
+    sol = fem_couette.solve_to_tolerance(replace(SCENE, **{"mesh.cells": [16, 2]}), {"torque": tolerance})
+    assert sol.tolerance_steps >= 2
+    assert sol.error_bars.torque.error <= tolerance
+    assert abs(sol.quantities.torque - REFERENCE.torque) <= tolerance
+
+
 def test_nonlocal_bars_carry_every_part_and_estimate_the_smoothing():
     """Jop's cell under the non-local model (P1, cells of 2 grains): each quantity's bar has its three parts
     and their sum; the regularisation part includes the smoothing delta's, whose estimate
