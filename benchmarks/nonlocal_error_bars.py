@@ -150,14 +150,5 @@ def report() -> None:
     print(f"wrote {HERE / 'nonlocal_error_bars.md'}")
 
 
-def main() -> None:
-    if "--report" in sys.argv:
-        report()
-        return
-    CASES_DIR.mkdir(exist_ok=True)
-    resumable.run(resumable.missing(cases(), CASES_DIR), run_and_store, processes=1)
-    report()
-
-
 if __name__ == "__main__":
-    main()
+    resumable.main(cases, CASES_DIR, run_and_store, report, sys.argv)

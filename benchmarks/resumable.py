@@ -55,3 +55,14 @@ def run(todo: list[dict], worker: Callable[[dict], str], processes: int, what: s
     else:
         for spec in todo:
             print(worker(spec), flush=True)
+
+
+def main(specs: Callable[[], list[dict]], folder: Path, worker: Callable[[dict], str], report: Callable[[], None],
+         argv: list[str]) -> None:
+    """The command line of a study solved in one process, case after case (its times are compared): with
+    --report in ``argv`` only report() from the stored cases, else worker(spec) for each missing one of
+    specs(), then report()."""
+    if "--report" not in argv:
+        folder.mkdir(exist_ok=True)
+        run(missing(specs(), folder), worker, processes=1)
+    report()
