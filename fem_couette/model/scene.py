@@ -189,7 +189,8 @@ class Solver:
     degree: int = key(2, "", "Lagrange degree 1, 2 or 3", Check(lambda v: v in (1, 2, 3), "must be 1, 2 or 3"))
     quadrature_degree: int = key(0, "", "quadrature degree of the nonlinear forms, fixed; 0 = 3 x degree "
                                  "(benchmarks/quadrature.md)", Check(lambda v: v >= 0, "must be >= 0 (0 = automatic)"))
-    regularisation_start: float = key(1.0, "Omega_0", "eps of the first continuation stage", POSITIVE)
+    regularisation_start: float = key(1.0, "Omega_0", "eps of the first continuation stage (the non-local "
+                                      "model's first pseudo-transient stage: at most 1e-2)", POSITIVE)
     start_at_target: bool = key(True, "", "primal-dual Newton first tries the target eps from rest (with the "
                                 "budget of two stages), the continuation only if that fails")
     continuation_factor: float = key(1e-4, "1", "first eps ratio between stages",

@@ -6,11 +6,12 @@ is the sum of the named terms "momentum" (eta = P / g+) and "fluidity" (model.fo
 (UFL's derivative).
 
 The start (``start_from_local``): the converged local mu(I) solution on the same mesh, turned into a pair
-(Omega, g) by two linear solves and a scaling. Then (``converge``) Newton at a large regularisation eps (the
-plugs' fluidity floor g_min = eps / mu_s is the local law's regularisation in the same units, so that both
-models' plugs creep alike, and a large floor makes the first stage easy) and a wide smoothing delta at mu_s,
-and from there to the targets of both by pseudo-transient continuation (solvers.pseudo_transient), or where
-that fails by continuations in eps, then in delta.
+(Omega, g) by two linear solves and a scaling. Then (``converge``) pseudo-transient continuation
+(solvers.pseudo_transient) at a regularisation eps of 1e-2 of the drive (the plugs' fluidity floor
+g_min = eps / mu_s is the local law's regularisation in the same units, so that both models' plugs creep
+alike) and a wide smoothing delta at mu_s, and from there to the targets of both, or where that fails by
+continuations in eps, then in delta; where the first stage fails, Newton at a large eps (a large floor makes
+the first stage easy) and the same path.
 A slow or fast drive is solved at the reference drive first and continued in the drive (``reference_drive``,
 ``change_drive``); a converged neighbour goes straight to the target (``warm_start``).
 """
@@ -217,19 +218,39 @@ def hint(scene: Scene) -> str:
 def converge(problem: FluidityProblem, newton: Newton, log=None) -> ContinuationResult:
     """From the start to the target regularisation eps and smoothing delta.
 
-    First Newton at solver.regularisation_start (times the drive) with the smoothing delta held at
-    SMOOTHING_START b I_drive: with a large floor (eps / mu_s) the plugs are a viscous fluid and
-    mu = |gamma_dot| / g+ is well conditioned everywhere; with a wide smoothing Newton does not meet the kinks
-    of |mu - mu_s| and (mu - mu_s)^+ (measured: paper/NONLOCAL.md, section 6). Then the short path
-    (``pseudo_transient_path``); where it fails, the continuations from the first stage's flow
-    (``continuation_path``)."""
+    First pseudo-time steps from the linear start at eps = PSEUDO_TRANSIENT_START (times the drive; at most
+    solver.regularisation_start, at least the target) with the smoothing delta held at SMOOTHING_START
+    b I_drive: with a wide smoothing the steps do not meet the kinks of |mu - mu_s| and (mu - mu_s)^+
+    (measured: paper/NONLOCAL.md, section 6). From there the short path (``pseudo_transient_path``); where it
+    fails, the continuations from its last converged stage (``continuation_path``). Where the first steps fail,
+    the former start: Newton at solver.regularisation_start, whose large floor (eps / mu_s) makes the plugs a
+    viscous fluid and mu = |gamma_dot| / g+ well conditioned everywhere, then the same path."""
     scene = problem.scene
     s, scale = scene.solver, drive_scale(scene)
     result = ContinuationResult()
-    start = s.regularisation_start * scale
     smoothing = problem.model.smoothing
     wide = SMOOTHING_START * problem.smoothing_target / scene.physics.fluidity_smoothing
     smoothing.value = max(wide, problem.smoothing_target)
+    target = scene.physics.regularisation_size * scale
+    if PSEUDO_TRANSIENT:
+        linear_start = problem.state.x.array.copy()
+        first = max(min(s.regularisation_start, PSEUDO_TRANSIENT_START) * scale, target)
+        problem.eps.value = first
+        stage = pseudo_transient.solve(newton, PSEUDO_TRANSIENT_TAU, PSEUDO_TRANSIENT_BUDGET, first)
+        result.stages.append(stage)
+        if log:
+            log(f"non-local, pseudo-transient, regularisation {first:.3e} 1/s: {stage.reason} in {stage.iterations} "
+                "steps")
+        if stage.converged:
+            if not pseudo_transient_path(problem, newton, result, log):
+                continuation_path(problem, newton, result, log)
+            problem.split()
+            return result
+        if log:
+            log("non-local: the pseudo-transient start failed; Newton from the linear start")
+        problem.state.x.array[:] = linear_start
+        problem.state.x.scatter_forward()
+    start = s.regularisation_start * scale
     problem.eps.value = start
     with newton.iteration_budget(2 * s.max_iterations):  # from the linear start: the longest stage
         stage = newton.solve(start)
@@ -247,6 +268,13 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
 
 PSEUDO_TRANSIENT = True  # False: the continuations alone (benchmarks/nonlocal_cost.py compares both)
 PSEUDO_TRANSIENT_DECADES = 2.0  # decades of eps per pseudo-transient stage
+# eps of the first pseudo-transient stage, from the linear start, in the drive. Measured on 11 cases of
+# benchmarks/nonlocal_cost.py against the former start (Newton at eps = Omega_0, then stages of 2 decades):
+# median 96 steps against 127, fewer in 10 of 11 (96 against 125 at H/R_s = 0.5, 83 against 136 at 0.65); at
+# 0.0016 rad/s the reference drive took 103 against 151, but a drive stage then failed at its budget of 60 where
+# it had converged in 53 (268 against 212 in all). From eps = 1e-4 directly the steps failed (200) in the
+# two-band regime (H/R_s = 0.65 and 0.7)
+PSEUDO_TRANSIENT_START = 1e-2
 PSEUDO_TRANSIENT_BUDGET = 100  # steps per stage, then the continuations take over
 PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
 SMOOTHING_DECADES = 1.0  # decades of delta per stage (one stage from SMOOTHING_START failed at A = 0.1)
