@@ -236,7 +236,7 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
         linear_start = problem.state.x.array.copy()
         first = max(min(s.regularisation_start, PSEUDO_TRANSIENT_START) * scale, target)
         problem.eps.value = first
-        stage = pseudo_transient.solve(newton, PSEUDO_TRANSIENT_TAU, PSEUDO_TRANSIENT_BUDGET, first)
+        stage = pseudo_transient.solve(newton, PSEUDO_TRANSIENT_TAU, PSEUDO_TRANSIENT_START_BUDGET, first)
         result.stages.append(stage)
         if log:
             log(f"non-local, pseudo-transient, regularisation {first:.3e} 1/s: {stage.reason} in {stage.iterations} "
@@ -275,6 +275,9 @@ PSEUDO_TRANSIENT_DECADES = 2.0  # decades of eps per pseudo-transient stage
 # it had converged in 53 (268 against 212 in all). From eps = 1e-4 directly the steps failed (200) in the
 # two-band regime (H/R_s = 0.65 and 0.7)
 PSEUDO_TRANSIENT_START = 1e-2
+# its steps: it took 16-26 in those 11 cases; paper_closed on its default mesh (P2, 3 d along the band) failed
+# in 100, then converged from the former start (148 iterations): the budget is what a failure costs
+PSEUDO_TRANSIENT_START_BUDGET = 50
 PSEUDO_TRANSIENT_BUDGET = 100  # steps per stage, then the continuations take over
 PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
 SMOOTHING_DECADES = 1.0  # decades of delta per stage (one stage from SMOOTHING_START failed at A = 0.1)
