@@ -231,39 +231,45 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
     smoothing = problem.model.smoothing
     wide = SMOOTHING_START * problem.smoothing_target / scene.physics.fluidity_smoothing
     smoothing.value = max(wide, problem.smoothing_target)
-    target = scene.physics.regularisation_size * scale
-    if PSEUDO_TRANSIENT:
-        linear_start = problem.state.x.array.copy()
-        first = max(min(s.regularisation_start, PSEUDO_TRANSIENT_START) * scale, target)
-        problem.eps.value = first
-        stage = pseudo_transient.solve(newton, PSEUDO_TRANSIENT_TAU, PSEUDO_TRANSIENT_START_BUDGET, first)
+    if not (PSEUDO_TRANSIENT and _pseudo_transient_start(problem, newton, result, log)):
+        start = s.regularisation_start * scale
+        problem.eps.value = start
+        with newton.iteration_budget(2 * s.max_iterations):  # from the linear start: the longest stage
+            stage = newton.solve(start)
         result.stages.append(stage)
         if log:
-            log(f"non-local, pseudo-transient, regularisation {first:.3e} 1/s: {stage.reason} in {stage.iterations} "
-                "steps")
-        if stage.converged:
-            if not pseudo_transient_path(problem, newton, result, log):
-                continuation_path(problem, newton, result, log)
-            problem.split()
-            return result
-        if log:
-            log("non-local: the pseudo-transient start failed; Newton from the linear start")
-        problem.state.x.array[:] = linear_start
-        problem.state.x.scatter_forward()
-    start = s.regularisation_start * scale
-    problem.eps.value = start
-    with newton.iteration_budget(2 * s.max_iterations):  # from the linear start: the longest stage
-        stage = newton.solve(start)
-    result.stages.append(stage)
-    if log:
-        log(f"non-local, regularisation {start:.3e} 1/s: {stage.reason} in {stage.iterations} Newton iterations")
-    if not stage.converged:
-        raise ConvergenceError(f"the non-local model did not converge from its start (regularisation {start:.3e} "
-                               f"1/s): {stage.reason} after {stage.iterations} Newton iterations. {hint(scene)}")
+            log(f"non-local, regularisation {start:.3e} 1/s: {stage.reason} in {stage.iterations} Newton iterations")
+        if not stage.converged:
+            raise ConvergenceError(f"the non-local model did not converge from its start (regularisation "
+                                   f"{start:.3e} 1/s): {stage.reason} after {stage.iterations} Newton iterations. "
+                                   f"{hint(scene)}")
     if not (PSEUDO_TRANSIENT and pseudo_transient_path(problem, newton, result, log)):
         continuation_path(problem, newton, result, log)
     problem.split()
     return result
+
+
+def _pseudo_transient_start(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log=None) -> bool:
+    """The first stage by pseudo-time steps from the linear start, at eps = PSEUDO_TRANSIENT_START x the drive
+    (at most solver.regularisation_start, at least the target). Whether it converged; if not, the state is
+    the linear start again."""
+    scene = problem.scene
+    scale = drive_scale(scene)
+    linear_start = problem.state.x.array.copy()
+    first = max(min(scene.solver.regularisation_start, PSEUDO_TRANSIENT_START) * scale,
+                scene.physics.regularisation_size * scale)
+    problem.eps.value = first
+    stage = pseudo_transient.solve(newton, PSEUDO_TRANSIENT_TAU, PSEUDO_TRANSIENT_START_BUDGET, first)
+    result.stages.append(stage)
+    if log:
+        log(f"non-local, pseudo-transient, regularisation {first:.3e} 1/s: {stage.reason} in {stage.iterations} "
+            "steps")
+    if not stage.converged:
+        if log:
+            log("non-local: the pseudo-transient start failed; Newton from the linear start")
+        problem.state.x.array[:] = linear_start
+        problem.state.x.scatter_forward()
+    return stage.converged
 
 
 PSEUDO_TRANSIENT = True  # False: the continuations alone (benchmarks/nonlocal_cost.py compares both)

@@ -14,8 +14,8 @@ apart because they have different cures:
   linear in eps, e_eps ~ |q_H(k eps) - q_H(eps)| / (k - 1); for the non-local model plus that of its
   smoothing delta of |mu - mu_s| and (mu - mu_s)^+, whose effect goes as delta^2 (SMOOTHING_ORDER), a third
   warm solve at k delta: |q_H(k delta) - q_H(delta)| / (k^2 - 1);
-- algebraic: one more Newton correction of the fine field (the last Jacobian's factorisation, one residual):
-  e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
+- algebraic: one more Newton correction of the fine field (the last Jacobian's factorisation, one residual;
+  for the non-local model the Jacobian at the converged state): e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
 
 ``error`` is their sum. benchmarks/error_estimates.py measures the effectivity (estimate / true error against
 a converged Richardson reference) over many scenes; docs/convergence.md says how to read the bars.
