@@ -33,5 +33,15 @@ __all__ = ["JIT_OPTIONS", "MPI", "PETSc", "dolfinx", "ufl"]
 # ~/.cache/fem-couette/jit). FFCx looks a compiled form up by listing its cache directory on every form() and
 # Expression(): in a shared ~/.cache/fenics of 5000 files that listing took 4.4 ms per form, here 0.5 ms,
 # with five forms per solve (benchmarks/work_precision.md).
+#
+# The kernels are compiled with -O3 -ffast-math (DOLFINx's default: -O2): the forms of the mu(I) law and of the
+# fluidity are dominated by exp, log, sqrt and pow at each quadrature point, which GCC then vectorises through
+# glibc's vector maths library (libmvec), and vectorises nothing at -O2. benchmarks/compiler_flags.md measures
+# assembly and whole solves with both, in one run, and how far their quantities differ. No -march=native: a
+# cache on a home shared by machines of different CPUs would hand one machine's instructions to another.
+# Compile flags only: the kernels' shared objects are linked without -ffast-math, so they do not carry GCC's
+# crtfastmath (which would set flush-to-zero for the whole process, PETSc and MUMPS included).
+COMPILE_ARGS = ["-O3", "-ffast-math", "-g0"]
 JIT_OPTIONS = {"cache_dir": os.environ.get("FEM_COUETTE_JIT_CACHE",
-                                           str(Path("~/.cache/fem-couette/jit").expanduser()))}
+                                           str(Path("~/.cache/fem-couette/jit").expanduser())),
+               "cffi_extra_compile_args": COMPILE_ARGS}
