@@ -2,6 +2,7 @@
 
     python benchmarks/error_estimates.py [--processes 2]   # solve what is missing -> benchmarks/error_estimates/
     python benchmarks/error_estimates.py --report          # benchmarks/error_estimates.{md,png}
+    python benchmarks/error_estimates.py --enriched        # the enriched estimate added to the stored scenes
 
 Scenes (40): Jop's cell (demos/scenes/paper_open.toml with its graded P2 mesh as shipped, the computed band guide
 included, its tolerances off so that each solve is scored on its own mesh) at H/R_s from 0.3 to 0.9 at 0.16 and
@@ -14,7 +15,8 @@ each scene:
 - at levels 0 (the default mesh) and -1: the solve, its error bars (the shipped two-level estimate: a warm
   solve on a mesh twice as coarse that follows the fine solve's bands), and one more level twice as coarse
   again (following the coarse solve's bands), so that the report can also score the three-level alternative
-  (observed order) on the same solves.
+  (observed order) on the same solves; and the enriched estimate (solver.error_estimate = "enriched": a warm
+  solve of degree 3 on the same mesh), with its time and whether it failed.
 
 Resumable: one JSON per scene (benchmarks/error_estimates/NAME.json, atomic), written as soon as it is done.
 Centripetal pressure off (the reference's meshes would each need the fixed point).
@@ -108,11 +110,56 @@ def solve_scene(spec: dict) -> dict:
             row["levels"][str(level)] = {
                 "dofs": sol.dofs, "solve_s": solve_s, "estimate_s": estimate_s, "values": _values(sol),
                 "bars": bars.row(), "coarse": _values(coarse), "coarser": _values(coarser),
-                "ratios": [error_bars.mesh_ratio(sol, coarse), error_bars.mesh_ratio(coarse, coarser)]}
+                "ratios": [error_bars.mesh_ratio(sol, coarse), error_bars.mesh_ratio(coarse, coarser)],
+                "enriched": enriched_record(sol)}
         row["ok"] = True
     except ConvergenceError as err:
         row.update(ok=False, diagnosis=" ".join(str(err).splitlines()))
     return row
+
+
+def enriched_record(sol) -> dict:
+    """The enriched estimate of ``sol`` (solver.error_estimate = "enriched": a warm solve of degree p + 1 on the
+    same mesh), its parts and time, or why it failed (a solve that uses it falls back to the two-level one)."""
+    from fem_couette.errors import ConvergenceError
+    from fem_couette.studies import error_bars
+
+    t0 = time.perf_counter()
+    try:
+        discretisation, regularisation = error_bars.enriched_errors(sol)
+    except ConvergenceError as err:
+        return {"failed": str(err).splitlines()[0][:200], "wall_s": time.perf_counter() - t0}
+    return {"discretisation": discretisation, "regularisation": regularisation, "wall_s": time.perf_counter() - t0}
+
+
+def add_enriched(spec: dict) -> str:
+    """The enriched estimate added to a stored scene's levels (the same solves again: their values must agree
+    with the stored ones), for records stored before it existed or where it failed; the record is written
+    again, atomically."""
+    import fem_couette
+    from fem_couette.output.folders import write_json
+
+    path = CASES_DIR / f"{spec['name']}.json"
+    row = json.loads(path.read_text())
+    def done(data):  # a failed enriched solve is tried again
+        return "enriched" in data and "failed" not in data["enriched"]
+
+    if not row.get("ok") or all(done(data) for data in row["levels"].values()):
+        return f"{spec['name']}: nothing to add"
+    for level, data in row["levels"].items():
+        if done(data):
+            continue
+        t0 = time.perf_counter()
+        sol = fem_couette.solve(_scene(spec, float(level)))
+        solve_s = time.perf_counter() - t0
+        for name, value in _values(sol).items():
+            stored = data["values"][name]
+            if (value is None) != (stored is None) or (value is not None and
+                                                       abs(value - stored) > 1e-6 * max(abs(stored), 1e-3)):
+                raise RuntimeError(f"{spec['name']} level {level}: {name} {value} against the stored {stored}")
+        data["enriched"] = {**enriched_record(sol), "solve_s": solve_s}
+    write_json(path, row)
+    return f"{spec['name']}: enriched estimate added"
 
 
 # --tolerance against fixed meshes: the oracle (the fastest graded level that meets the tolerance, known only
@@ -122,6 +169,8 @@ TOLERANCE_CASES = (("jop_H0.5_w0.16", ("precession", "surface_centre"), (1e-2, 1
                    ("jop_H0.9_w0.16", ("precession", "axis_centre"), (1e-2, 3e-3)))
 LADDER = (-2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0)  # graded levels
 UNIFORM = (12, 24, 48, 96)  # cells per side, P2
+# the error bars that --tolerance trusts (solver.error_estimate), and the record key of each one's runs
+ESTIMATES = (("two-level", "tolerance"), ("enriched", "tolerance_enriched"))
 
 
 def tolerance_runs(spec: dict, names: tuple, tolerances: tuple) -> dict:
@@ -144,16 +193,19 @@ def tolerance_runs(spec: dict, names: tuple, tolerances: tuple) -> dict:
             out["uniform"].append({"cells": n, "wall_s": time.perf_counter() - t0, "dofs": sol.dofs, **_values(sol)})
         except ConvergenceError as err:
             out["uniform"].append({"cells": n, "wall_s": time.perf_counter() - t0, "failed": str(err)[:200]})
-    for tolerance in tolerances:
-        t0 = time.perf_counter()
-        try:
-            sol = error_bars.solve_to_tolerance(_scene(spec, 0), dict.fromkeys(names, tolerance))
-            out["tolerance"].append({"tolerance": tolerance, "wall_s": time.perf_counter() - t0, "dofs": sol.dofs,
-                                     "steps": sol.tolerance_steps, **_values(sol),
-                                     "errors": {n: getattr(sol.error_bars, n).error for n in names}})
-        except ConvergenceError as err:
-            out["tolerance"].append({"tolerance": tolerance, "wall_s": time.perf_counter() - t0,
-                                     "failed": " ".join(str(err).splitlines())[:300]})
+    for estimate, key in ESTIMATES:
+        out[key] = []
+        for tolerance in tolerances:
+            scene = replace(_scene(spec, 0), **{"solver.error_estimate": estimate})
+            t0 = time.perf_counter()
+            try:
+                sol = error_bars.solve_to_tolerance(scene, dict.fromkeys(names, tolerance))
+                out[key].append({"tolerance": tolerance, "wall_s": time.perf_counter() - t0, "dofs": sol.dofs,
+                                 "steps": sol.tolerance_steps, **_values(sol),
+                                 "errors": {n: getattr(sol.error_bars, n).error for n in names}})
+            except ConvergenceError as err:
+                out[key].append({"tolerance": tolerance, "wall_s": time.perf_counter() - t0,
+                                 "failed": " ".join(str(err).splitlines())[:300]})
     return out
 
 
@@ -168,20 +220,24 @@ def transition_runs() -> dict:
     """solve_to_tolerance on omega_p at each height of TRANSITION (0.16 rad/s): what a sweep case with
     --tolerance precession=TRANSITION_TOLERANCE runs (from rest here, so that each point stands alone)."""
     from fem_couette.errors import ConvergenceError
+    from fem_couette.model.scene import replace
     from fem_couette.studies import error_bars
 
-    out = {"tolerance": TRANSITION_TOLERANCE, "points": []}
-    for ratio in TRANSITION:
-        spec = {"height_ratio": ratio, "rate": 0.16}
-        t0 = time.perf_counter()
-        try:
-            sol = error_bars.solve_to_tolerance(_scene(spec, 0), {"precession": TRANSITION_TOLERANCE})
-            bar = sol.error_bars.precession
-            out["points"].append({"height_ratio": ratio, "value": bar.value, "error": bar.error,
-                                  "steps": sol.tolerance_steps, "dofs": sol.dofs, "wall_s": time.perf_counter() - t0})
-        except ConvergenceError as err:
-            out["points"].append({"height_ratio": ratio, "failed": " ".join(str(err).splitlines())[:300],
-                                  "wall_s": time.perf_counter() - t0})
+    out = {"tolerance": TRANSITION_TOLERANCE}
+    for estimate, key in ESTIMATES:
+        points = out["points" if key == "tolerance" else "points_enriched"] = []
+        for ratio in TRANSITION:
+            spec = {"height_ratio": ratio, "rate": 0.16}
+            scene = replace(_scene(spec, 0), **{"solver.error_estimate": estimate})
+            t0 = time.perf_counter()
+            try:
+                sol = error_bars.solve_to_tolerance(scene, {"precession": TRANSITION_TOLERANCE})
+                bar = sol.error_bars.precession
+                points.append({"height_ratio": ratio, "value": bar.value, "error": bar.error,
+                               "steps": sol.tolerance_steps, "dofs": sol.dofs, "wall_s": time.perf_counter() - t0})
+            except ConvergenceError as err:
+                points.append({"height_ratio": ratio, "failed": " ".join(str(err).splitlines())[:300],
+                               "wall_s": time.perf_counter() - t0})
     return out
 
 
@@ -251,7 +307,7 @@ def scores(rows: list[dict]) -> list[dict]:
                 out.append({
                     "scene": row["name"], "level": int(level), "quantity": name, "rate": row["rate"],
                     "height_ratio": row["height_ratio"], "regime": regime(row["levels"]["0"]["values"]["precession"]),
-                    "true": true, "reference_error": ref_error, "resolved": true > 3 * ref_error,
+                    "value": value, "true": true, "reference_error": ref_error, "resolved": true > 3 * ref_error,
                     # the shipped estimate (its coarse solve is the stored "coarse": the same mesh and start)
                     "two_level": bar["discretisation"],
                     "two_level_p2": discretisation_errors(data["values"], data["coarse"], data["ratios"][0],
@@ -259,8 +315,20 @@ def scores(rows: list[dict]) -> list[dict]:
                     "total": bar["error"],
                     "three_level": three_level([value, data["coarse"][name], data["coarser"][name]], data["ratios"]),
                     **_exact_order(value, data["coarse"][name], data["ratios"][0], true),
-                    "cost": data["estimate_s"] / data["solve_s"]})
+                    "cost": data["estimate_s"] / data["solve_s"],
+                    **_enriched_entry(data, name)})
     return out
+
+
+def _enriched_entry(data: dict, name: str) -> dict:
+    """The enriched estimate of one quantity: its discretisation part (None where it failed or is missing),
+    whether it failed, and its cost over the solve."""
+    rich = data.get("enriched")
+    if rich is None:
+        return {"enriched": None, "enriched_failed": None, "enriched_cost": None}
+    failed = "failed" in rich
+    return {"enriched": None if failed else rich["discretisation"][name], "enriched_failed": failed,
+            "enriched_cost": rich["wall_s"] / rich.get("solve_s", data["solve_s"])}
 
 
 def _fraction(entries, key):
@@ -301,6 +369,7 @@ def write_report(rows: list[dict]) -> None:
         lines.append(f"| {name} | {n} | {a}/{n} = {a / max(n, 1):.0%} | {sum(x < 1 / 3 for x in eff)} | "
                      f"{np.median(eff):.2f} | {c}/{k} = {c / max(k, 1):.0%} | {sum(x < 1 / 3 for x in eff2)} | "
                      f"{b}/{m} = {b / max(m, 1):.0%} |")
+    lines += enriched_report(rows, resolved)
     orders = [row["reference"][q]["order"] for row in rows if row.get("ok") for q in QUANTITIES
               if row["reference"][q]["order"] is not None]
     if orders:
@@ -364,6 +433,45 @@ def write_report(rows: list[dict]) -> None:
     _plot(resolved)
 
 
+def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
+    """The enriched estimate against the shipped two-level one on the same scored cases, its failures (where a
+    solve falls back to the two-level estimate) and its cost."""
+    import numpy as np
+
+    levels = [data for row in rows if row.get("ok") for data in row["levels"].values() if "enriched" in data]
+    if not levels:
+        return []
+    failed = [data for data in levels if "failed" in data["enriched"]]
+    costs = [data["enriched"]["wall_s"] / data["enriched"].get("solve_s", data["solve_s"]) for data in levels
+             if "failed" not in data["enriched"]]
+    lines = ["", "The enriched estimate (solver.error_estimate = \"enriched\": |q_h - q_h^(p+1)|, a warm solve of "
+             "degree p + 1 = 3 on the same mesh, at 10 eps and then at eps; no assumed order), on the same scored "
+             f"cases. Its solve failed on {len(failed)} of {len(levels)} meshes (a solve then falls back to the "
+             "two-level estimate, and so is it scored here). Its cost over the solve: median "
+             f"{np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f}, where it converged (target: 1.5).", "",
+             "| quantity | cases | enriched (fallback included) in [1/3, 3] | under (< 1/3) | median effectivity | "
+             "two-level (shipped) in [1/3, 3] |", "|---|---|---|---|---|---|"]
+    for name in QUANTITIES:
+        group = [e for e in resolved if e["quantity"] == name and e["enriched_failed"] is not None]
+        if not group:
+            continue
+        # where the enriched solve failed, the bars are the two-level ones
+        eff = [(e["two_level"] if e["enriched_failed"] else e["enriched"]) / e["true"] for e in group
+               if (e["two_level"] if e["enriched_failed"] else e["enriched"]) is not None]
+        inside = sum(1 / 3 <= x <= 3 for x in eff)
+        a, n = _fraction(group, "two_level")
+        lines.append(f"| {name} | {len(eff)} | {inside}/{len(eff)} = {inside / max(len(eff), 1):.0%} | "
+                     f"{sum(x < 1 / 3 for x in eff)} | {np.median(eff):.2f} | {a}/{n} = {a / max(n, 1):.0%} |")
+    lines += ["", "![effectivity of the enriched estimate](error_estimates_enriched.png)"]
+    under = sorted((e["scene"], e["level"], e["value"], e["true"]) for e in resolved if e["quantity"] == "precession"
+                   and e["enriched"] is not None and e["enriched"] / e["true"] < 1 / 3)
+    if under:
+        lines += ["", "Where the enriched precession is under 1/3 of the true error (scene, level: omega_p, its true "
+                  "error): " + "; ".join(f"{scene}, {level}: {value:.1e}, {true:.1e}" for scene, level, value, true
+                                          in under) + "."]
+    return lines
+
+
 def _true_errors(row: dict, ref: dict) -> dict:
     return {n: abs(row[n] - v) if row.get(n) is not None and v is not None else math.inf for n, v in ref.items()}
 
@@ -378,18 +486,18 @@ def tolerance_report(by_name: dict) -> list[str]:
              "The oracle is the fastest of the graded levels " + ", ".join(f"{v:g}" for v in LADDER) + " whose true "
              "errors (against the scene's reference above) are all within the tolerance, known only afterwards; "
              "uniform: P2 on " + ", ".join(f"{n} x {n}" for n in UNIFORM) + " cells, the fastest that meets it.", "",
-             "| scene | quantities | tolerance | --tolerance wall s | meshes | true errors | met | oracle s | ratio "
-             "| uniform s | ratio |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| scene | quantities | tolerance | estimate | --tolerance wall s | meshes | true errors | met | oracle s "
+             "| ratio | uniform s | ratio |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, names, _ in TOLERANCE_CASES:
         path = CASES_DIR / f"tolerance_{name}.json"
         if not path.exists() or name not in by_name or not by_name[name].get("ok"):
             continue
         data = json.loads(path.read_text())
         ref = {n: by_name[name]["reference"][n]["extrapolated"] for n in names}
-        for run in data["tolerance"]:
+        for estimate, run in ((e, r) for e, key in ESTIMATES for r in data.get(key, [])):
             tol = run["tolerance"]
             oracle, uniform = _fastest(data["ladder"], ref, tol), _fastest(data["uniform"], ref, tol)
-            cells = [f"{name}", ", ".join(names), f"{tol:g}", f"{run['wall_s']:.2f}"]
+            cells = [f"{name}", ", ".join(names), f"{tol:g}", estimate, f"{run['wall_s']:.2f}"]
             if "failed" in run:
                 cells += ["-", f"failed: {run['failed'][:120]}", "no"]
             else:
@@ -411,30 +519,38 @@ def transition_report(by_name: dict) -> list[str]:
     tol = data["tolerance"]
     lines = ["## A --tolerance sweep through the transition (0.16 rad/s)", "",
              f"omega_p with --tolerance precession={tol:g} at each height, against the reference of that scene "
-             "(its own error beside it): within means |omega_p - reference| <= tolerance + the reference's error.",
-             "", "| H/R_s | omega_p | estimated error | reference | reference error | true error | within | meshes | "
-             "wall s |", "|---|---|---|---|---|---|---|---|---|"]
-    points = []
-    for p in data["points"]:
-        ref = by_name.get(f"jop_H{p['height_ratio']:g}_w0.16", {}).get("reference", {}).get("precession")
-        if "failed" in p:
-            lines.append(f"| {p['height_ratio']:g} | failed: {p['failed'][:120]} | - | - | - | - | no | - | "
-                         f"{p['wall_s']:.1f} |")
-            continue
-        if ref is None or ref["extrapolated"] is None:
-            continue
-        true = abs(p["value"] - ref["extrapolated"])
-        within = true <= tol + (ref["error_finest"] or 0.0)
-        points.append((p, ref))
-        lines.append(f"| {p['height_ratio']:g} | {p['value']:.4f} | {p['error']:.1e} | {ref['extrapolated']:.4f} | "
-                     f"{ref['error_finest']:.1e} | {true:.1e} | {'yes' if within else 'NO'} | {p['steps']} | "
-                     f"{p['wall_s']:.1f} |")
-    if points:
+             "(its own error beside it): within means |omega_p - reference| <= tolerance + the reference's error. "
+             "Each height with either error estimate (solver.error_estimate), in the same run.",
+             "", "| H/R_s | estimate | omega_p | estimated error | reference | reference error | true error | within | "
+             "meshes | wall s |", "|---|---|---|---|---|---|---|---|---|---|"]
+    series = {}
+    for estimate, key in ESTIMATES:
+        points = series[estimate] = []
+        for p in data.get("points" if key == "tolerance" else "points_enriched", []):
+            ref = by_name.get(f"jop_H{p['height_ratio']:g}_w0.16", {}).get("reference", {}).get("precession")
+            if "failed" in p:
+                lines.append(f"| {p['height_ratio']:g} | {estimate} | failed: {p['failed'][:120]} | - | - | - | - | "
+                             f"no | - | {p['wall_s']:.1f} |")
+                continue
+            if ref is None or ref["extrapolated"] is None:
+                continue
+            true = abs(p["value"] - ref["extrapolated"])
+            within = true <= tol + (ref["error_finest"] or 0.0)
+            points.append((p, ref))
+            lines.append(f"| {p['height_ratio']:g} | {estimate} | {p['value']:.4f} | {p['error']:.1e} | "
+                         f"{ref['extrapolated']:.4f} | {ref['error_finest']:.1e} | {true:.1e} | "
+                         f"{'yes' if within else 'NO'} | {p['steps']} | {p['wall_s']:.1f} |")
+    for estimate, points in series.items():
+        if points:
+            lines.append(f"\n{estimate}: {sum(p['wall_s'] for p, _ in points):.1f} s over the sweep.")
+    if any(series.values()):
         def draw(ax):
-            ax.errorbar([p["height_ratio"] for p, _ in points], [p["value"] for p, _ in points],
-                        yerr=[p["error"] for p, _ in points], fmt="o", capsize=4,
-                        label=f"--tolerance precession={tol:g}")
-            ax.errorbar([p["height_ratio"] + 0.002 for p, _ in points], [r["extrapolated"] for _, r in points],
+            for k, (estimate, points) in enumerate(series.items()):
+                ax.errorbar([p["height_ratio"] + 0.002 * k for p, _ in points], [p["value"] for p, _ in points],
+                            yerr=[p["error"] for p, _ in points], fmt="o^"[k], capsize=4,
+                            label=f"--tolerance precession={tol:g}, {estimate}")
+            points = next(points for points in series.values() if points)
+            ax.errorbar([p["height_ratio"] + 0.004 for p, _ in points], [r["extrapolated"] for _, r in points],
                         yerr=[r["error_finest"] or 0 for _, r in points], fmt="s", capsize=4, mfc="none",
                         label="reference (graded P2, levels 0-2)")
             ax.set_xlabel("H / R_s")
@@ -444,34 +560,41 @@ def transition_report(by_name: dict) -> list[str]:
 
         resumable.savefig(HERE / "error_estimates_transition.png", draw)
         lines += ["", "![omega_p through the transition](error_estimates_transition.png)"]
-    return lines + [""]
+    return lines
 
 
 def _plot(entries):
-    resumable.savefig(HERE / "error_estimates.png", lambda ax: _draw_effectivity(ax, entries), (7, 4.5))
+    resumable.savefig(HERE / "error_estimates.png", lambda ax: _draw_effectivity(ax, entries, "two_level"), (7, 4.5))
+    resumable.savefig(HERE / "error_estimates_enriched.png", lambda ax: _draw_effectivity(ax, entries, "enriched"),
+                      (7, 4.5))
 
 
-def _draw_effectivity(ax, entries):
+def _draw_effectivity(ax, entries, key: str):
     markers = {"precession": "o", "surface_centre": "s", "surface_width": "^", "axis_centre": "v",
                "axis_width": "<", "torque": "D"}
     for name, marker in markers.items():
-        group = [e for e in entries if e["quantity"] == name and e["two_level"] is not None and e["true"] > 0]
+        group = [e for e in entries if e["quantity"] == name and e.get(key) is not None and e["true"] > 0]
         if group:
-            ax.scatter([e["true"] for e in group], [e["two_level"] / e["true"] for e in group], marker=marker,
+            ax.scatter([e["true"] for e in group], [e[key] / e["true"] for e in group], marker=marker,
                        label=name, alpha=0.7)
     ax.axhspan(1 / 3, 3, color="0.9", zorder=0)
     ax.axhline(1, color="0.5", lw=0.8)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("true error (against the Richardson reference)")
-    ax.set_ylabel("effectivity (two-level estimate / true)")
+    what = {"two_level": "two-level estimate (shipped default)", "enriched": "enriched estimate (degree + 1)"}[key]
+    ax.set_ylabel(f"effectivity ({what.split(' (')[0]} / true)")
     ax.legend(fontsize=7)
-    ax.set_title("error bars of the default and twice-coarser meshes")
+    ax.set_title(f"{what}: the default and twice-coarser meshes")
 
 
 def main() -> None:
     if "--report" in sys.argv:
         write_report(load())
+        return
+    if "--enriched" in sys.argv:  # the enriched estimate added to the stored scenes, one at a time
+        for spec in scenes():
+            print(add_enriched(spec), flush=True)
         return
     processes = int(sys.argv[sys.argv.index("--processes") + 1]) if "--processes" in sys.argv else 1
     CASES_DIR.mkdir(exist_ok=True)

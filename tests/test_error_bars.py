@@ -10,6 +10,7 @@ import math
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from scipy.optimize import brentq
@@ -17,8 +18,10 @@ from test_cells import ANNULAR, ANNULUS
 
 import fem_couette
 from fem_couette import cli
-from fem_couette.model.scene import SceneError, replace
+from fem_couette.model.scene import SceneError, replace, scale_mesh_sizes
 from fem_couette.studies import error_bars
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_two_level_formula_recovers_a_known_limit():
@@ -59,6 +62,64 @@ def test_annulus_torque_bar_covers_the_closed_form(annulus_bars):
     assert annulus_bars[32].error_bars.torque.error < annulus_bars[16].error_bars.torque.error
     # a quantity the flow does not have (no axis in an annulus) has no bar
     assert annulus_bars[32].error_bars.precession.error is None
+
+
+@pytest.mark.parametrize("cells", [16, 32])
+def test_enriched_torque_bar_matches_the_closed_form(cells):
+    """solver.error_estimate = "enriched" (a warm P3 solve on the same mesh): its discretisation part of the
+    torque is within [1/3, 3] of the true error against the closed form (measured 0.89 and 0.79 on 16 and 32
+    cells), without a coarse solve, and says which method it is."""
+    scene = replace(ANNULUS["scene"], **{"mesh.cells": [cells, 2], "solver.error_estimate": "enriched"})
+    sol = error_bars.attach(fem_couette.solve(scene))
+    bar = sol.error_bars.torque
+    true = abs(bar.value - ANNULUS["torque"])
+    assert 1 / 3 <= bar.discretisation / true <= 3, (bar, true)
+    assert bar.error >= bar.discretisation and bar.method == error_bars.ENRICHED_METHOD
+    assert sol.error_bars.coarse_dofs == 0 and sol.error_bars.note == ""
+
+
+def test_enriched_and_two_level_regularisation_parts_agree():
+    """The two estimates of the regularisation error are independent (P3 at 10 eps and eps on the fine mesh;
+    P2 at 4 eps and eps on a mesh twice as coarse): on Jop's cell (the paper scene twice as coarse, two-band
+    flow at H/R_s = 0.72) they agree within a factor of 2 for omega_p, the surface band's centre and the torque
+    (two-level / enriched measured 0.64, 0.81 and 0.89)."""
+    scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {
+        "solver.tolerances": {}, "physics.centripetal_pressure": False, "geometry.fill_height": 0.72 * 0.09})
+    sol = fem_couette.solve(scale_mesh_sizes(scene, 2.0))
+    two_level = error_bars.estimate(sol)
+    rich = error_bars.estimate(replace_solution_scene(sol, {"solver.error_estimate": "enriched"}))
+    assert rich.precession.method == error_bars.ENRICHED_METHOD and two_level.precession.method == error_bars.METHOD
+    for name in ("precession", "surface_centre", "torque"):
+        a, b = getattr(two_level, name).regularisation, getattr(rich, name).regularisation
+        assert 0.5 <= a / b <= 2, (name, a, b)
+
+
+def replace_solution_scene(sol, changes: dict):
+    """``sol`` with its scene's keys changed (what the error bars read from it), the solve itself unchanged."""
+    sol.scene = replace(sol.scene, **changes)
+    return sol
+
+
+def test_enriched_falls_back_to_two_level_where_its_solve_fails(monkeypatch):
+    """Where the solve of degree p + 1 fails, the bars are the two-level ones, and the note says why."""
+    from fem_couette.errors import ConvergenceError
+
+    def fails(*args, **kwargs):
+        raise ConvergenceError("Newton failed at continuation stage 1 (regularisation 1e-3 1/s): DIVERGED_MAX_IT")
+
+    monkeypatch.setattr(error_bars, "enriched", fails)
+    scene = replace(ANNULUS["scene"], **{"mesh.cells": [16, 2], "solver.error_estimate": "enriched"})
+    bars = error_bars.estimate(fem_couette.solve(scene))
+    assert bars.torque.method == error_bars.METHOD and bars.coarse_dofs > 0
+    assert "the enriched solve failed (Newton failed at continuation stage 1" in bars.note
+    true = abs(bars.torque.value - ANNULUS["torque"])
+    assert true <= bars.torque.error
+
+
+def test_enriched_needs_a_local_law_of_degree_1_or_2():
+    for changes in ({"solver.degree": 3}, {"material.rheology": "nonlocal"}):
+        with pytest.raises(SceneError, match="solver.error_estimate = 'enriched'"):
+            replace(ANNULUS["scene"], **{"solver.error_estimate": "enriched", **changes})
 
 
 @pytest.mark.parametrize("tolerance", [1e-3, 1e-4, 1e-5])

@@ -36,6 +36,7 @@ def _leaves(tree, prefix=""):
     ("demos/scenes/paper_open.toml", []),
     ("demos/scenes/paper_transition.toml", ["solver.degree=2", "geometry.fill_height=0.0756"]),
     ("demos/scenes/paper_open.toml", ["mesh.band_guide=computed", "mesh.guide_coarsening=1.5"]),
+    ("demos/scenes/paper_open.toml", ["solver.error_estimate=enriched"]),
 ])
 def test_two_processes_match_serial(tmp_path, scene, extra):
     serial = _cli(tmp_path / "serial", 1, scene, extra)
@@ -62,7 +63,7 @@ def test_two_processes_match_serial(tmp_path, scene, extra):
     assert bars[0]["coarse_dofs"] == bars[1]["coarse_dofs"]
     for name in ("precession", "surface_centre", "surface_width", "axis_centre", "torque"):
         a, b = bars[0][name], bars[1][name]
-        assert (a["error"] is None) == (b["error"] is None), name
+        assert (a["error"] is None) == (b["error"] is None) and a["method"] == b["method"], name
         if a["error"] is not None:
             scale = max(abs(a["value"]), 1e-12)
             for part in ("discretisation", "regularisation", "algebraic", "error"):

@@ -146,6 +146,7 @@ class Physics:
 MESH_KINDS = ("graded", "uniform")
 BAND_GUIDES = ("expected", "computed")
 NEWTON_KINDS = ("auto", "primal", "primal-dual")
+ERROR_ESTIMATES = ("two-level", "enriched")  # studies.error_bars
 CELLS = Check(lambda v: len(v) == 2 and min(v) >= 1, "must be two positive integers [n_r, n_z]")
 
 
@@ -206,6 +207,11 @@ class Solver:
                                         "an unknown one is refused by name")
     error_bars: bool = key(True, "", "estimate each quantity's error (studies.error_bars: a warm solve on a mesh "
                            "twice as coarse, one at 4 eps, one Newton correction) and report it beside the value")
+    error_estimate: str = key("two-level", "", "how the error bars estimate the mesh and regularisation errors: "
+                              "two-level (warm solves on a mesh twice as coarse, at eps and at 4 eps) or enriched "
+                              "(a warm solve of degree + 1 on the same mesh, at 4 eps and then at eps: right more "
+                              "often, about 2x the solve's time; local law, degree 1 or 2)",
+                              one_of(*ERROR_ESTIMATES))
     tolerances: dict[str, float] = key({}, "each quantity's unit", "refine the mesh until each named quantity's estimated error "
                                        "is within its value, e.g. {precession = 1e-3} (--tolerance); names: "
                                        + ", ".join(ERROR_BAR_QUANTITIES), TOLERANCES)
@@ -407,6 +413,11 @@ RELATIONS = (  # checks that relate two keys, after every key's own checks
     _relation(lambda s: s.solver.newton != "primal-dual" or s.physics.regularisation == "sqrt",
               lambda s: f"solver.newton = 'primal-dual': needs physics.regularisation = 'sqrt', "
                         f"not {_fmt(s.physics.regularisation)}"),
+    _relation(lambda s: s.solver.error_estimate != "enriched" or (s.solver.degree <= 2
+                                                                  and s.material.rheology == "local"),
+              lambda s: f"solver.error_estimate = 'enriched': needs solver.degree 1 or 2 and material.rheology = "
+                        f"'local' (the non-local model's bars are two-level), not degree {s.solver.degree} and "
+                        f"{_fmt(s.material.rheology)}"),
     _relation(lambda s: s.spinup.initial_step <= s.spinup.max_step,
               lambda s: f"spinup.initial_step = {_fmt(s.spinup.initial_step)}: must not exceed spinup.max_step = "
                         f"{_fmt(s.spinup.max_step)}"),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +20,7 @@ from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, drive_scale, re
 from fem_couette.solvers import fluidity
 from fem_couette.solvers.boundary import torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
-from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
+from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, Stage, continuation
 from fem_couette.solvers.primal_dual import DualDirection
 
 
@@ -420,9 +421,13 @@ def starts(newton: Newton, scene: Scene, warm: bool) -> list[tuple[str, bool]]:
     return [("start at the target", False)] if scene.solver.start_at_target and newton.dual is not None else []
 
 
-def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=None) -> ContinuationResult:
+def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=None, at_target: bool = True,
+             converged: Callable[[Stage], None] | None = None, resume: bool = False) -> ContinuationResult:
     """Newton from ``initial`` (or rest) at the target regularisation, then, if that fails, the continuation
-    from the same start; with the centripetal pressure converged after each stage by its fixed point."""
+    from the same start; with the centripetal pressure converged after each stage by its fixed point.
+    ``at_target`` False: the continuation from solver.regularisation_start only, its first stage started as
+    Newton.solve(resume=``resume``) does. ``converged(stage)`` is called after each converged stage of the
+    continuation (its pressure converged too)."""
     scene = problem.scene
     s, ph = scene.solver, scene.physics
     centripetal = problem.centripetal
@@ -436,13 +441,19 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
                                                                     counts.centripetal_fixed_point, stage.eps,
                                                                     final)
 
+    def after_stage(stage):
+        if centripetal is not None:
+            converge_pressure(stage)
+        if converged is not None and stage.eps > target:  # the target's own stage: after its final pressure
+            converged(stage)
+
     schedule = dict(factor=s.continuation_factor, easy_iterations=s.easy_iterations, max_cuts=s.max_cuts,
-                    after_stage=converge_pressure if centripetal else None, log=log, result=result)
+                    after_stage=after_stage if centripetal or converged else None, log=log, result=result)
     start = s.regularisation_start * omega_scale
     if initial is not None:
         transfer(initial, problem.omega)
         problem.bc.set(problem.omega.x.array)
-    tries = starts(newton, scene, warm=initial is not None)
+    tries = starts(newton, scene, warm=initial is not None) if at_target else []
     guess = problem.omega.x.array.copy()
     # From rest, the one Newton solve does the work of the continuation's two stages, and gets their budget
     # (benchmarks/hard_cases.md: with one stage's budget some cold solves ran out while still converging).
@@ -466,10 +477,51 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
         if log:
             log("continuation from the same start")
     if start is not None:
-        result = continuation(newton, problem.eps, start, target, **schedule)
+        result = continuation(newton, problem.eps, start, target, resume=resume and not tries, **schedule)
     if centripetal is not None:
         converge_pressure(result.stages[-1], final=True)
+    if converged is not None:
+        converged(result.stages[-1])
     return result
+
+
+def enriched(sol: Solution, looser: float, log=None) -> tuple[Quantities, Quantities]:
+    """The quantities of ``sol``'s scene on the same cells at degree p + 1, Newton from sol's field: at
+    ``looser`` x eps, then at eps (a continuation of one step). Returns the quantities at eps and at ``looser``
+    x eps; raises ConvergenceError. What the enriched
+    error bars (studies.error_bars) compare sol with: the richer space on the same mesh is far more accurate
+    where the flow is resolved, and its difference from sol measures sol's error.
+
+    Not straight at eps: from the degree-p field, Newton at the target cycled (residuals 6e-5 - 3e-4 of the
+    torque scale for 30 iterations, Jop's cell at H/R_s = 0.72), and the continuation from the scene's
+    regularisation_start then took 174 iterations. At ``looser`` x eps primal-dual Newton from lambda = 0 can
+    cycle too (period 3, residuals ~1e-5 of the torque scale: 4 of benchmarks/error_estimates' 80 meshes, and
+    the annulus of tests/test_error_bars.py), with 30 or 60 iterations alike; started from lambda = g / s
+    instead (the degree-p flow's own direction) it converged in 4 of 5 such cases, but took 27 iterations where
+    lambda = 0 took 14. So lambda = 0 first, then lambda = g / s from the same start."""
+    s = sol.scene.solver
+    scene = replace(sol.scene, **{"solver.degree": s.degree + 1, "solver.error_bars": False,
+                                  "solver.error_estimate": "two-level",
+                                  "solver.regularisation_start": looser * sol.scene.physics.regularisation_size,
+                                  "solver.continuation_factor": 1.0 / looser})
+    target = scene.physics.regularisation_size * drive_scale(scene)
+    for resume in (False, True):
+        problem, newton = build(scene, sol.section)  # afresh: a failed try may leave its pressure behind
+        loose: dict = {}
+
+        def converged(stage: Stage, problem=problem, newton=newton, loose=loose) -> None:
+            if stage.eps > target:
+                loose.update(measure(problem, newton))
+
+        try:
+            converge(problem, newton, sol.omega, Counts(), log, at_target=False, converged=converged, resume=resume)
+            break
+        except ConvergenceError:
+            if resume:
+                raise
+            if log:
+                log("degree + 1: Newton from lambda = 0 failed; from lambda = g / s")
+    return Quantities.from_qoi(measure(problem, newton), scene), Quantities.from_qoi(loose, scene)
 
 
 def measure(problem: FlowProblem, newton: Newton | None = None) -> dict:

@@ -17,6 +17,14 @@ apart because they have different cures:
 - algebraic: one more Newton correction of the fine field (the last Jacobian's factorisation, one residual;
   for the non-local model the Jacobian at the converged state): e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
 
+With solver.error_estimate = "enriched" (local law, degree p <= 2) the first two parts come instead from a warm
+solve of degree p + 1 on the same mesh (steady.enriched), at ``ENRICHED_FACTOR`` eps and then at eps:
+
+- discretisation: e_h ~ |q_h - q_h^(p+1)|, the richer solution taken as the reference (no assumed order);
+- regularisation: |q^(p+1)(k eps) - q^(p+1)(eps)| / (k - 1), k = ENRICHED_FACTOR, from the same two solves.
+
+Where that solve fails, the two-level estimate is used (the note says so).
+
 ``error`` is their sum. benchmarks/error_estimates.py measures the effectivity (estimate / true error against
 a converged Richardson reference) over many scenes; docs/convergence.md says how to read the bars.
 """
@@ -32,7 +40,7 @@ from fem_couette._backend import MPI
 from fem_couette.analysis.quantities import Quantities
 from fem_couette.errors import ConvergenceError
 from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, replace, scale_mesh_sizes
-from fem_couette.solvers.steady import Solution, solve
+from fem_couette.solvers.steady import Solution, enriched, solve
 
 COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the estimate costs ~1/4 of the solve
 # The order assumed where the bottom is no-slip: the velocity jumps where the disc meets the ring (or a moving wall
@@ -43,6 +51,9 @@ COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the 
 # error, and a --tolerance solve would stop short of its accuracy. A frictionless bottom has no corner: p.
 SINGULAR_ORDER = 1.5
 REGULARISATION_FACTOR = 4.0
+# The enriched estimate's first solve is at this many eps: from the degree-p field, Newton at 4 eps failed in 30
+# iterations on Jop's cell at H/R_s = 0.72, 0.16 rad/s, where at 10 eps it converged in 14 (one run each)
+ENRICHED_FACTOR = 10.0
 # The non-local smoothing delta's effect goes as delta^2: |x| and x^+ are changed by O(delta) only within
 # |mu - mu_s| < delta, a layer of width O(delta). Measured on Jop's cell (P1, h = 2 d, 0.16 rad/s): the changes
 # from delta to 4 delta are 20-26 times those from delta / 4 to delta (4^2 = 16), in omega_p, R_c, W and the
@@ -54,6 +65,11 @@ METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (wa
           f"|q_H({REGULARISATION_FACTOR:g} eps) - q_H(eps)| / {REGULARISATION_FACTOR - 1:g} (non-local: plus "
           f"|q_H({REGULARISATION_FACTOR:g} delta) - q_H(delta)| / {REGULARISATION_FACTOR**SMOOTHING_ORDER - 1:g} of the "
           f"smoothing delta); algebraic: one more Newton correction")
+
+
+ENRICHED_METHOD = (f"enriched: |q_h - q_h^(p+1)| with q^(p+1) a warm solve of degree p + 1 on the same mesh; "
+                   f"regularisation |q^(p+1)({ENRICHED_FACTOR:g} eps) - q^(p+1)(eps)| / "
+                   f"{ENRICHED_FACTOR - 1:g}; algebraic: one more Newton correction")
 
 
 class ToleranceError(ConvergenceError):
@@ -138,13 +154,29 @@ def discretisation_errors(fine: dict, coarse: dict, ratio: float, order: float) 
     return {name: (None if (d := _difference(fine, coarse, name)) is None else d / scale) for name in QUANTITIES}
 
 
-def regularisation_errors(reference: Solution, loose: Solution, order: float = 1.0) -> dict[str, float | None]:
+def regularisation_errors(reference: Solution | dict, loose: Solution | dict, order: float = 1.0
+                          ) -> dict[str, float | None]:
     """|q(k x) - q(x)| / (k^order - 1), k = REGULARISATION_FACTOR, for each quantity: the error of a
     regularisation x whose effect goes as x^order, from ``reference`` (at x) and ``loose`` (the same mesh at
-    k x)."""
-    changes = {name: _difference(_values(reference), _values(loose), name) for name in QUANTITIES}
+    k x), Solutions or their values."""
+    a, b = (v if isinstance(v, dict) else _values(v) for v in (reference, loose))
+    changes = {name: _difference(a, b, name) for name in QUANTITIES}
     scale = REGULARISATION_FACTOR**order - 1
     return {k: (None if v is None else v / scale) for k, v in changes.items()}
+
+
+def enriched_errors(sol: Solution, log=None) -> tuple[dict, dict]:
+    """The enriched estimate's discretisation and regularisation parts (the module's docstring); raises
+    ConvergenceError where the solve of degree p + 1 fails."""
+    richer, loose = (_record_values(q) for q in enriched(sol, ENRICHED_FACTOR, log))
+    fine = _values(sol)
+    scale = ENRICHED_FACTOR - 1.0
+    return ({name: _difference(fine, richer, name) for name in QUANTITIES},
+            {name: (None if (d := _difference(richer, loose, name)) is None else d / scale) for name in QUANTITIES})
+
+
+def _record_values(record: Quantities) -> dict[str, float | None]:
+    return {name: getattr(record, name) for name in QUANTITIES}
 
 
 def _sum(a: float | None, b: float | None) -> float | None:
@@ -154,11 +186,33 @@ def _sum(a: float | None, b: float | None) -> float | None:
 
 def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorBars:
     """The error bars of ``sol`` (the module's docstring). ``coarse``: a converged solve of the same scene on a
-    coarser mesh, if one exists (the previous step of solve_to_tolerance), used instead of a new one."""
+    coarser mesh, if one exists (the previous step of solve_to_tolerance), used instead of a new one by the
+    two-level estimate."""
     t0 = time.perf_counter()
     comm = comm or sol.omega.function_space.mesh.comm
     fine = _values(sol)
-    note = []
+    note: list[str] = []
+    parts, method, coarse_dofs = None, METHOD, 0
+    if sol.scene.solver.error_estimate == "enriched":
+        try:
+            parts, method = enriched_errors(sol), ENRICHED_METHOD
+        except ConvergenceError as err:
+            note.append(f"the enriched solve failed ({err.args[0].splitlines()[0]}): two-level instead")
+    if parts is None:
+        parts, coarse_dofs = _two_level_errors(sol, comm, coarse, note)
+    discretisation, regularisation = parts
+    algebraic = sol.qoi.get("_algebraic") or dict.fromkeys(QUANTITIES)
+    estimates = {}
+    for name in QUANTITIES:
+        each = (discretisation.get(name), regularisation.get(name), algebraic.get(name))
+        total = None if fine[name] is None or each[0] is None else sum(p for p in each if p is not None)
+        estimates[name] = Estimate(fine[name], total, *each, method=method)
+    return ErrorBars(**estimates, coarse_dofs=coarse_dofs, wall_s=time.perf_counter() - t0, note="; ".join(note))
+
+
+def _two_level_errors(sol: Solution, comm, coarse: Solution | None, note: list[str]) -> tuple[tuple[dict, dict], int]:
+    """The two-level estimate's discretisation and regularisation parts (the module's docstring) and the coarse
+    solve's dofs; what could not be estimated is None, and ``note`` says why."""
     discretisation = dict.fromkeys(QUANTITIES)
     regularisation = dict.fromkeys(QUANTITIES)
     coarse_dofs = 0
@@ -169,7 +223,8 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
             # a computed guide follows sol's bands, so that the two levels differ in their sizes only
             coarse = solve(scene, comm, initial=sol, guide=sol)
         coarse_dofs = coarse.dofs
-        discretisation = discretisation_errors(fine, _values(coarse), mesh_ratio(sol, coarse), assumed_order(sol.scene))
+        discretisation = discretisation_errors(_values(sol), _values(coarse), mesh_ratio(sol, coarse),
+                                               assumed_order(sol.scene))
     except ConvergenceError as err:
         note.append(f"no discretisation estimate: the coarse solve failed ({err})")
     if coarse is not None:
@@ -193,13 +248,7 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
                 regularisation = {name: _sum(regularisation.get(name), smoothing[name]) for name in QUANTITIES}
             except ConvergenceError as err:
                 note.append(f"no smoothing estimate: the solve at {REGULARISATION_FACTOR:g} delta failed ({err})")
-    algebraic = sol.qoi.get("_algebraic") or dict.fromkeys(QUANTITIES)
-    estimates = {}
-    for name in QUANTITIES:
-        parts = (discretisation.get(name), regularisation.get(name), algebraic.get(name))
-        total = None if fine[name] is None or parts[0] is None else sum(p for p in parts if p is not None)
-        estimates[name] = Estimate(fine[name], total, *parts)
-    return ErrorBars(**estimates, coarse_dofs=coarse_dofs, wall_s=time.perf_counter() - t0, note="; ".join(note))
+    return (discretisation, regularisation), coarse_dofs
 
 
 def attach(sol: Solution, comm=None, coarse: Solution | None = None) -> Solution:
