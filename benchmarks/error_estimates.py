@@ -559,7 +559,7 @@ def transition_report(by_name: dict) -> list[str]:
             ax.set_title("the transition at 0.16 rad/s, with error bars")
 
         resumable.savefig(HERE / "error_estimates_transition.png", draw)
-        lines += ["", "![omega_p through the transition](error_estimates_transition.png)"]
+        lines += ["", "![omega_p through the transition](error_estimates_transition.png)", ""]
     return lines
 
 

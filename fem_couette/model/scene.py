@@ -209,8 +209,8 @@ class Solver:
                            "twice as coarse, one at 4 eps, one Newton correction) and report it beside the value")
     error_estimate: str = key("two-level", "", "how the error bars estimate the mesh and regularisation errors: "
                               "two-level (warm solves on a mesh twice as coarse, at eps and at 4 eps) or enriched "
-                              "(a warm solve of degree + 1 on the same mesh, at 4 eps and then at eps: right more "
-                              "often, about 2x the solve's time; local law, degree 1 or 2)",
+                              "(a warm solve of degree + 1 on the same mesh, at 10 eps and then at eps: right more "
+                              "often, mostly a little narrow, about 2x the solve's time; local law, degree 1 or 2)",
                               one_of(*ERROR_ESTIMATES))
     tolerances: dict[str, float] = key({}, "each quantity's unit", "refine the mesh until each named quantity's estimated error "
                                        "is within its value, e.g. {precession = 1e-3} (--tolerance); names: "
