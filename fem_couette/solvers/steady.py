@@ -487,10 +487,10 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
 
 def enriched(sol: Solution, looser: float, log=None) -> tuple[Quantities, Quantities]:
     """The quantities of ``sol``'s scene on the same cells at degree p + 1, Newton from sol's field: at
-    ``looser`` x eps, then at eps (a continuation of one step). Returns the quantities at eps and at ``looser``
-    x eps; raises ConvergenceError. What the enriched
-    error bars (studies.error_bars) compare sol with: the richer space on the same mesh is far more accurate
-    where the flow is resolved, and its difference from sol measures sol's error.
+    ``looser`` x eps, then at eps (a continuation of one step, cut where it fails). Returns the quantities at eps
+    and at ``looser`` x eps; raises ConvergenceError. What the enriched error bars (studies.error_bars) compare
+    sol with: the richer space on the same mesh is far more accurate where the flow is resolved, and its
+    difference from sol measures sol's error.
 
     Not straight at eps: from the degree-p field, Newton at the target cycled (residuals 6e-5 - 3e-4 of the
     torque scale for 30 iterations, Jop's cell at H/R_s = 0.72), and the continuation from the scene's
@@ -510,7 +510,7 @@ def enriched(sol: Solution, looser: float, log=None) -> tuple[Quantities, Quanti
         loose: dict = {}
 
         def converged(stage: Stage, problem=problem, newton=newton, loose=loose) -> None:
-            if stage.eps > target:
+            if not loose and stage.eps > target:  # the first stage, at looser x eps (not a cut step's)
                 loose.update(measure(problem, newton))
 
         try:
