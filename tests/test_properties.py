@@ -157,6 +157,7 @@ VALID = {
     "solver.newton": st.sampled_from(scene.NEWTON_KINDS),
     "solver.petsc_options": st.dictionaries(bare_keys, petsc_values, max_size=3),
     "solver.error_bars": st.booleans(),
+    "solver.error_estimate": st.sampled_from(scene.ERROR_ESTIMATES),
     "solver.tolerances": st.dictionaries(st.sampled_from(scene.ERROR_BAR_QUANTITIES), positive, max_size=3),
     "solver.max_cells": st.integers(1, MAX_INT),
     "solver.time_budget": positive,
@@ -539,6 +540,9 @@ invalid_changes = st.one_of(
             lambda t: [t[0], t[1]] if t[2] else [t[1], t[0]]))),
     _one("solver.degree", any_int.filter(lambda d: d not in (1, 2, 3))),
     _one("solver.newton", _text(max_size=12).filter(lambda s: s not in scene.NEWTON_KINDS)),
+    _one("solver.error_estimate", _text(max_size=12).filter(lambda s: s not in scene.ERROR_ESTIMATES)),
+    st.sampled_from([{"solver.degree": 3}, {"material.rheology": "nonlocal"}]).map(
+        lambda c: ({"solver.error_estimate": "enriched", **c}, "solver.error_estimate")),
     _one("solver.quadrature_degree", st.integers(-(2**63), -1)),
     _one("solver.continuation_factor", st.one_of(num(None, 0), num(1, None), non_finite)),
     st.sampled_from(["solver.easy_iterations", "solver.max_iterations", "spinup.max_steps", "spinup.output_every"])
