@@ -27,6 +27,8 @@ import ufl  # noqa: E402
 from mpi4py import MPI  # noqa: E402
 from petsc4py import PETSc  # noqa: E402
 
+from fem_couette import _jit_cache  # noqa: E402
+
 __all__ = ["JIT_OPTIONS", "MPI", "PETSc", "dolfinx", "ufl"]
 
 # The compiled kernels of fem-couette live in a cache of their own (FEM_COUETTE_JIT_CACHE, default
@@ -45,3 +47,6 @@ COMPILE_ARGS = ["-O3", "-ffast-math", "-g0"]
 JIT_OPTIONS = {"cache_dir": os.environ.get("FEM_COUETTE_JIT_CACHE",
                                            str(Path("~/.cache/fem-couette/jit").expanduser())),
                "cffi_extra_compile_args": COMPILE_ARGS}
+
+# a run killed while it compiles must not break the later runs' compiles of that kernel (_jit_cache says how)
+_jit_cache.install(lambda: JIT_OPTIONS["cache_dir"])

@@ -685,3 +685,33 @@ def test_no_foreign_file_is_ever_touched(tmp_path_factory, steps):
         assert code in allowed, (scene, out, force, ending, code, stderr)
         if out in ("cwd", "foreign") and not force:
             assert code == 2 or code == 128 + getattr(signal, ending, 0), stderr
+
+
+COMPILE_ONE_KERNEL = """
+from fem_couette._backend import JIT_OPTIONS, MPI, dolfinx, ufl
+mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, 2, 2)
+V = dolfinx.fem.functionspace(mesh, ("Lagrange", 1))
+u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+dolfinx.fem.form(ufl.exp(ufl.SpatialCoordinate(mesh)[0]) * u * v * ufl.dx, jit_options=JIT_OPTIONS)
+print("compiled")
+"""
+
+
+def test_a_run_killed_while_compiling_does_not_break_the_next(tmp_path):
+    """A compile killed before it finished leaves its C file without FFCx's .c.cached sign (simulated here:
+    both removed after a compile, the C file kept). The next run compiling that kernel must not wait for it and
+    fail ("JIT compilation timed out"): under fem_couette._jit_cache's lock the file is known to be a killed
+    run's, and is set aside as .c.failed, never deleted."""
+    env = {**os.environ, "FEM_COUETTE_JIT_CACHE": str(tmp_path / "jit")}
+    first = subprocess.run([sys.executable, "-c", COMPILE_ONE_KERNEL], env=env, capture_output=True, text=True,
+                           timeout=300)
+    assert first.returncode == 0 and "compiled" in first.stdout, first.stderr
+    sources = sorted((tmp_path / "jit").glob("libffcx_forms_*.c"))
+    assert len(sources) == 1
+    source = sources[0]
+    for done in (source.with_suffix(".c.cached"), *source.parent.glob(source.stem + "*.so")):
+        done.unlink()
+    again = subprocess.run([sys.executable, "-c", COMPILE_ONE_KERNEL], env=env, capture_output=True, text=True,
+                           timeout=300)
+    assert again.returncode == 0 and "compiled" in again.stdout, again.stderr
+    assert source.with_suffix(".c.cached").exists() and source.with_suffix(".c.failed").exists()
