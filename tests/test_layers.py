@@ -1,6 +1,6 @@
 """The package's layers: a module never imports from a layer above its own.
 
-    base (errors, interrupts, clock, _backend, _version) < model < discretisation < analysis < solvers < output
+    base (errors, interrupts, clock, _backend, _jit_cache, _version) < model < discretisation < analysis < solvers < output
     < studies < the command line (cli, entry) and the package's front door (fem_couette/__init__.py)
 
 Every import statement of every module is read from its source (ast), those inside functions included, so a
@@ -19,7 +19,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "fem_couette"
 LAYERS = ["base", "model", "discretisation", "analysis", "solvers", "output", "studies", "top"]
-BASE = {"errors", "interrupts", "clock", "_backend", "_version"}
+BASE = {"errors", "interrupts", "clock", "_backend", "_jit_cache", "_version"}
 TOP = {"cli", "entry", "__main__", "__init__"}
 LAZY = {"matplotlib", "gmsh"}  # heavy and optional: imported where they are used
 
