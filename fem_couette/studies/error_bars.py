@@ -154,14 +154,14 @@ def discretisation_errors(fine: dict, coarse: dict, ratio: float, order: float) 
     return {name: (None if (d := _difference(fine, coarse, name)) is None else d / scale) for name in QUANTITIES}
 
 
-def regularisation_errors(reference: Solution | dict, loose: Solution | dict, order: float = 1.0
-                          ) -> dict[str, float | None]:
-    """|q(k x) - q(x)| / (k^order - 1), k = REGULARISATION_FACTOR, for each quantity: the error of a
-    regularisation x whose effect goes as x^order, from ``reference`` (at x) and ``loose`` (the same mesh at
-    k x), Solutions or their values."""
+def regularisation_errors(reference: Solution | dict, loose: Solution | dict, order: float = 1.0,
+                          factor: float = REGULARISATION_FACTOR) -> dict[str, float | None]:
+    """|q(k x) - q(x)| / (k^order - 1), k = ``factor``, for each quantity: the error of a regularisation x
+    whose effect goes as x^order, from ``reference`` (at x) and ``loose`` (the same mesh at k x), Solutions or
+    their values."""
     a, b = (v if isinstance(v, dict) else _values(v) for v in (reference, loose))
     changes = {name: _difference(a, b, name) for name in QUANTITIES}
-    scale = REGULARISATION_FACTOR**order - 1
+    scale = factor**order - 1
     return {k: (None if v is None else v / scale) for k, v in changes.items()}
 
 
@@ -170,9 +170,8 @@ def enriched_errors(sol: Solution, log=None) -> tuple[dict, dict]:
     ConvergenceError where the solve of degree p + 1 fails."""
     richer, loose = (_record_values(q) for q in enriched(sol, ENRICHED_FACTOR, log))
     fine = _values(sol)
-    scale = ENRICHED_FACTOR - 1.0
     return ({name: _difference(fine, richer, name) for name in QUANTITIES},
-            {name: (None if (d := _difference(richer, loose, name)) is None else d / scale) for name in QUANTITIES})
+            regularisation_errors(richer, loose, factor=ENRICHED_FACTOR))
 
 
 def _record_values(record: Quantities) -> dict[str, float | None]:
