@@ -321,14 +321,15 @@ def scores(rows: list[dict]) -> list[dict]:
 
 
 def _enriched_entry(data: dict, name: str) -> dict:
-    """The enriched estimate of one quantity: its discretisation part (None where it failed or is missing),
-    whether it failed, and its cost over the solve."""
+    """The discretisation part of one quantity's bar under solver.error_estimate = "enriched": the enriched
+    estimate, or the two-level one where its solve failed (as a solve falls back), and whether it failed
+    (None: no enriched estimate stored)."""
     rich = data.get("enriched")
     if rich is None:
-        return {"enriched": None, "enriched_failed": None, "enriched_cost": None}
+        return {"enriched": None, "enriched_failed": None}
     failed = "failed" in rich
-    return {"enriched": None if failed else rich["discretisation"][name], "enriched_failed": failed,
-            "enriched_cost": rich["wall_s"] / rich.get("solve_s", data["solve_s"])}
+    return {"enriched": data["bars"][name]["discretisation"] if failed else rich["discretisation"][name],
+            "enriched_failed": failed}
 
 
 def _fraction(entries, key):
@@ -455,16 +456,14 @@ def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
         group = [e for e in resolved if e["quantity"] == name and e["enriched_failed"] is not None]
         if not group:
             continue
-        # where the enriched solve failed, the bars are the two-level ones
-        eff = [(e["two_level"] if e["enriched_failed"] else e["enriched"]) / e["true"] for e in group
-               if (e["two_level"] if e["enriched_failed"] else e["enriched"]) is not None]
+        eff = [e["enriched"] / e["true"] for e in group if e["enriched"] is not None]
         inside = sum(1 / 3 <= x <= 3 for x in eff)
         a, n = _fraction(group, "two_level")
         lines.append(f"| {name} | {len(eff)} | {inside}/{len(eff)} = {inside / max(len(eff), 1):.0%} | "
                      f"{sum(x < 1 / 3 for x in eff)} | {np.median(eff):.2f} | {a}/{n} = {a / max(n, 1):.0%} |")
     lines += ["", "![effectivity of the enriched estimate](error_estimates_enriched.png)"]
     under = sorted((e["scene"], e["level"], e["value"], e["true"]) for e in resolved if e["quantity"] == "precession"
-                   and e["enriched"] is not None and e["enriched"] / e["true"] < 1 / 3)
+                   and not e["enriched_failed"] and e["enriched"] is not None and e["enriched"] / e["true"] < 1 / 3)
     if under:
         lines += ["", "Where the enriched precession is under 1/3 of the true error (scene, level: omega_p, its true "
                   "error): " + "; ".join(f"{scene}, {level}: {value:.1e}, {true:.1e}" for scene, level, value, true

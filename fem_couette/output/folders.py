@@ -24,7 +24,9 @@ The rule
    into the folder. That run holds the lock, so no live run can own them. The same goes for the
    ``.NAME.partial-*`` / ``.NAME.old-*`` folders of fem-couette 0.1.0, which wrote whole folders.
 
-Every ``os.replace``, ``unlink`` and ``rmtree`` of the package is in this module.
+Every ``os.replace``, ``unlink`` and ``rmtree`` of the package is in this module, but one: fem_couette._jit_cache
+renames (never deletes) the C file a killed compile left in fem-couette's own kernel cache, while it holds
+that cache's lock.
 """
 
 from __future__ import annotations

@@ -426,8 +426,8 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
     """Newton from ``initial`` (or rest) at the target regularisation, then, if that fails, the continuation
     from the same start; with the centripetal pressure converged after each stage by its fixed point.
     ``at_target`` False: the continuation from solver.regularisation_start only, its first stage started as
-    Newton.solve(resume=``resume``) does. ``converged(stage)`` is called after each converged stage of the
-    continuation (its pressure converged too)."""
+    Newton.solve(resume=``resume``) does. ``converged(stage)`` is called after each converged stage above the
+    target regularisation (its pressure converged too)."""
     scene = problem.scene
     s, ph = scene.solver, scene.physics
     centripetal = problem.centripetal
@@ -444,7 +444,7 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
     def after_stage(stage):
         if centripetal is not None:
             converge_pressure(stage)
-        if converged is not None and stage.eps > target:  # the target's own stage: after its final pressure
+        if converged is not None and stage.eps > target:
             converged(stage)
 
     schedule = dict(factor=s.continuation_factor, easy_iterations=s.easy_iterations, max_cuts=s.max_cuts,
@@ -480,8 +480,6 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
         result = continuation(newton, problem.eps, start, target, resume=resume and not tries, **schedule)
     if centripetal is not None:
         converge_pressure(result.stages[-1], final=True)
-    if converged is not None:
-        converged(result.stages[-1])
     return result
 
 
@@ -504,13 +502,12 @@ def enriched(sol: Solution, looser: float, log=None) -> tuple[Quantities, Quanti
                                   "solver.error_estimate": "two-level",
                                   "solver.regularisation_start": looser * sol.scene.physics.regularisation_size,
                                   "solver.continuation_factor": 1.0 / looser})
-    target = scene.physics.regularisation_size * drive_scale(scene)
     for resume in (False, True):
         problem, newton = build(scene, sol.section)  # afresh: a failed try may leave its pressure behind
         loose: dict = {}
 
         def converged(stage: Stage, problem=problem, newton=newton, loose=loose) -> None:
-            if not loose and stage.eps > target:  # the first stage, at looser x eps (not a cut step's)
+            if not loose:  # the first stage, at looser x eps (not a cut step's)
                 loose.update(measure(problem, newton))
 
         try:

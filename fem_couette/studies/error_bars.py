@@ -130,8 +130,9 @@ def mesh_ratio(fine: Solution, coarse: Solution) -> float:
     return math.sqrt(cells[0] / cells[1])
 
 
-def _values(sol: Solution) -> dict[str, float | None]:
-    record = sol.quantities
+def _values(source: Solution | Quantities) -> dict[str, float | None]:
+    """The studied quantities of a Solution, or of its record of quantities."""
+    record = source.quantities if isinstance(source, Solution) else source
     return {name: getattr(record, name) for name in QUANTITIES}
 
 
@@ -168,14 +169,10 @@ def regularisation_errors(reference: Solution | dict, loose: Solution | dict, or
 def enriched_errors(sol: Solution, log=None) -> tuple[dict, dict]:
     """The enriched estimate's discretisation and regularisation parts (the module's docstring); raises
     ConvergenceError where the solve of degree p + 1 fails."""
-    richer, loose = (_record_values(q) for q in enriched(sol, ENRICHED_FACTOR, log))
+    richer, loose = (_values(q) for q in enriched(sol, ENRICHED_FACTOR, log))
     fine = _values(sol)
     return ({name: _difference(fine, richer, name) for name in QUANTITIES},
             regularisation_errors(richer, loose, factor=ENRICHED_FACTOR))
-
-
-def _record_values(record: Quantities) -> dict[str, float | None]:
-    return {name: getattr(record, name) for name in QUANTITIES}
 
 
 def _sum(a: float | None, b: float | None) -> float | None:
