@@ -125,24 +125,29 @@ def enriched_record(sol) -> dict:
     from fem_couette.studies import error_bars
 
     t0 = time.perf_counter()
+    method = error_bars.ENRICHED_METHOD
     try:
         discretisation, regularisation = error_bars.enriched_errors(sol)
     except ConvergenceError as err:
-        return {"failed": str(err).splitlines()[0][:200], "wall_s": time.perf_counter() - t0}
-    return {"discretisation": discretisation, "regularisation": regularisation, "wall_s": time.perf_counter() - t0}
+        return {"failed": str(err).splitlines()[0][:200], "wall_s": time.perf_counter() - t0, "method": method}
+    return {"discretisation": discretisation, "regularisation": regularisation, "wall_s": time.perf_counter() - t0,
+            "method": method}
 
 
 def add_enriched(spec: dict) -> str:
     """The enriched estimate added to a stored scene's levels (the same solves again: their values must agree
-    with the stored ones), for records stored before it existed or where it failed; the record is written
-    again, atomically."""
+    with the stored ones), for records stored before it existed, by another version of it (its method text
+    differs) or where it failed; the record is written again, atomically."""
     import fem_couette
     from fem_couette.output.folders import write_json
+    from fem_couette.studies import error_bars
 
     path = CASES_DIR / f"{spec['name']}.json"
     row = json.loads(path.read_text())
+
     def done(data):  # a failed enriched solve is tried again
-        return "enriched" in data and "failed" not in data["enriched"]
+        rich = data.get("enriched", {})
+        return rich and "failed" not in rich and rich.get("method") == error_bars.ENRICHED_METHOD
 
     if not row.get("ok") or all(done(data) for data in row["levels"].values()):
         return f"{spec['name']}: nothing to add"

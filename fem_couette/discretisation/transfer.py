@@ -20,9 +20,14 @@ def _extent(mesh) -> np.ndarray:
 
 def transfer(source: dolfinx.fem.Function, target: dolfinx.fem.Function) -> None:
     """target <- source interpolated across non-matching meshes (parallel-safe), the source section stretched
-    onto the target's (both start at r = z = 0)."""
+    onto the target's (both start at r = z = 0). On the same mesh (another degree: the enriched estimate),
+    cell by cell: no point search (which cost ~0.2 s of a ~2 s P3 solve on a paper scene's mesh)."""
     V = target.function_space
     mesh = V.mesh
+    if mesh is source.function_space.mesh:
+        target.interpolate(source)
+        target.x.scatter_forward()
+        return
     stretch = _extent(mesh) / _extent(source.function_space.mesh)
     source_x = source.function_space.mesh.geometry.x
     original = source_x[:, :2].copy()

@@ -191,6 +191,8 @@ class Newton:
         J = dual.jacobian(F, ufl.TestFunction(u.function_space)) if dual is not None else ufl.derivative(F, u)
         self._args = (F, u, bcs, J, prefix, options, jit_options, max_iterations)
         self._budget = max_iterations
+        # ||F|| <= rtol x the solve's first residual also converges (continuation's stepping_rtol; 0: never)
+        self.rtol = 0.0
         self.reset()
 
     @contextmanager
@@ -238,6 +240,7 @@ class Newton:
         self._roundoff = False
         self._resume = False
         self._interrupts = []
+        self._first_norm = math.inf
         if self.dual is not None:
             self.snes.setUpdate(lambda snes, it: this()._update_dual(snes, it))
 
@@ -252,6 +255,10 @@ class Newton:
             return reasons.DIVERGED_FNORM_NAN
         if fnorm <= self.atol:
             return reasons.CONVERGED_FNORM_ABS
+        if iteration == 0:
+            self._first_norm = fnorm
+        elif fnorm <= self.rtol * self._first_norm:
+            return reasons.CONVERGED_FNORM_RELATIVE
         if iteration > 0 and fnorm <= self.roundoff_floor():
             self._roundoff = True
             return reasons.CONVERGED_FNORM_ABS
@@ -358,7 +365,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
                  log: Callable[[str], None] | None = None,
                  result: ContinuationResult | None = None, resume: bool = False,
                  label: str = "regularisation {:.3e} 1/s", recover_iterations: int = 0,
-                 predictor: bool = False) -> ContinuationResult:
+                 predictor: bool = False, stepping_rtol: float = 0.0) -> ContinuationResult:
     """Solve for eps = start, ..., target with automatic step control.
 
     Each stage divides eps by 1/factor. Easy stage (<= easy_iterations): factor <- factor^2, fairly easy
@@ -372,8 +379,19 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
     factor <- factor^1.5, never beyond the first ``factor`` (0: a cut step stays cut). ``predictor``: each
     stage starts from the secant extrapolation in log(eps) of the last two converged fields,
     u_1 + (u_1 - u_0) log(eps / eps_1) / log(eps_1 / eps_0), instead of u_1 (the step's first residual is then
-    second order in the step, not first).
+    second order in the step, not first). ``stepping_rtol``: a stage above the target also converges where its
+    residual has fallen by this factor (0: only at Newton's tolerance): a stage on the way is only the next
+    one's start, and the last iterations of a stage are those the quantities barely move in.
     """
+    try:
+        return _continuation(newton, eps, start, target, factor, easy_iterations, max_cuts, after_stage, log, result,
+                             resume, label, recover_iterations, predictor, stepping_rtol)
+    finally:
+        newton.rtol = 0.0
+
+
+def _continuation(newton, eps, start, target, factor, easy_iterations, max_cuts, after_stage, log, result, resume,
+                  label, recover_iterations, predictor, stepping_rtol) -> ContinuationResult:
     result = ContinuationResult() if result is None else result
     first = len(result.stages)  # stages of earlier tries (a start at the target) are not this continuation's
     u = newton.u
@@ -387,6 +405,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
             slope = math.log(current / previous) / math.log(previous / before[1])
             u.x.array[:] = last_good + slope * (last_good - before[0])
             u.x.scatter_forward()  # both fields carry the same wall data: so does the extrapolation
+        newton.rtol = stepping_rtol if current > target else 0.0
         stage = newton.solve(current, resume=resume and previous is None and cuts == 0)
         result.stages.append(stage)
         if log:

@@ -422,12 +422,13 @@ def starts(newton: Newton, scene: Scene, warm: bool) -> list[tuple[str, bool]]:
 
 
 def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=None, at_target: bool = True,
-             converged: Callable[[Stage], None] | None = None, resume: bool = False) -> ContinuationResult:
+             converged: Callable[[Stage], None] | None = None, resume: bool = False, stepping_rtol: float = 0.0
+             ) -> ContinuationResult:
     """Newton from ``initial`` (or rest) at the target regularisation, then, if that fails, the continuation
     from the same start; with the centripetal pressure converged after each stage by its fixed point.
     ``at_target`` False: the continuation from solver.regularisation_start only, its first stage started as
     Newton.solve(resume=``resume``) does. ``converged(stage)`` is called after each converged stage above the
-    target regularisation (its pressure converged too)."""
+    target regularisation (its pressure converged too). ``stepping_rtol``: continuation's."""
     scene = problem.scene
     s, ph = scene.solver, scene.physics
     centripetal = problem.centripetal
@@ -448,7 +449,8 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
             converged(stage)
 
     schedule = dict(factor=s.continuation_factor, easy_iterations=s.easy_iterations, max_cuts=s.max_cuts,
-                    after_stage=after_stage if centripetal or converged else None, log=log, result=result)
+                    after_stage=after_stage if centripetal or converged else None, log=log, result=result,
+                    stepping_rtol=stepping_rtol)
     start = s.regularisation_start * omega_scale
     if initial is not None:
         transfer(initial, problem.omega)
@@ -483,11 +485,12 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
     return result
 
 
-def enriched(sol: Solution, looser: float, log=None) -> tuple[Quantities, Quantities]:
+def enriched(sol: Solution, looser: float, stepping_rtol: float, log=None) -> tuple[Quantities, Quantities]:
     """The quantities of ``sol``'s scene on the same cells at degree p + 1, Newton from sol's field: at
-    ``looser`` x eps, then at eps (a continuation of one step, cut where it fails). Returns the quantities at eps
-    and at ``looser`` x eps; raises ConvergenceError. What the enriched error bars (studies.error_bars) compare
-    sol with: the richer space on the same mesh is far more accurate where the flow is resolved, and its
+    ``looser`` x eps (converged to ``stepping_rtol`` of its first residual), then at eps (a continuation of one
+    step, cut where it fails). Returns the quantities at eps and their linear extrapolation to eps = 0
+    (``regularisation_limit``); raises ConvergenceError. What the enriched error bars (studies.error_bars)
+    compare sol with: the richer space on the same mesh is far more accurate where the flow is resolved, and its
     difference from sol measures sol's error.
 
     Not straight at eps: from the degree-p field, Newton at the target cycled (residuals 6e-5 - 3e-4 of the
@@ -504,21 +507,82 @@ def enriched(sol: Solution, looser: float, log=None) -> tuple[Quantities, Quanti
                                   "solver.continuation_factor": 1.0 / looser})
     for resume in (False, True):
         problem, newton = build(scene, sol.section)  # afresh: a failed try may leave its pressure behind
-        loose: dict = {}
-
-        def converged(stage: Stage, problem=problem, newton=newton, loose=loose) -> None:
-            if not loose:  # the first stage, at looser x eps (not a cut step's)
-                loose.update(measure(problem, newton))
-
         try:
-            converge(problem, newton, sol.omega, Counts(), log, at_target=False, converged=converged, resume=resume)
+            converge(problem, newton, sol.omega, Counts(), log, at_target=False, resume=resume,
+                     stepping_rtol=stepping_rtol)
             break
         except ConvergenceError:
             if resume:
                 raise
             if log:
                 log("degree + 1: Newton from lambda = 0 failed; from lambda = g / s")
-    return Quantities.from_qoi(measure(problem, newton), scene), Quantities.from_qoi(loose, scene)
+    qoi = measure(problem, newton)
+    return Quantities.from_qoi(qoi, scene), Quantities.from_qoi(regularisation_limit(problem, newton, qoi), scene)
+
+
+def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: float = 1e-3,
+                         along: float = 1e-3) -> dict:
+    """The measure (``measure``) of the converged field extrapolated linearly to eps = 0, each quantity
+
+        q_0 = q - eps dq/deps,   dq/deps = dq/dOmega . dOmega/deps + dq/deps|_Omega  (the last: torques only),
+
+    ``qoi`` the measure at the field. dOmega/deps = -J^-1 dF/deps from F(Omega; eps) = 0 differentiated in eps
+    (dF/deps by a central difference, d = ``step``; J the last Newton step's factorisation, at convergence the
+    exact Jacobian: primal_dual's extra term vanishes at lambda = g / s), and dq/dOmega by a difference along
+    it (a fraction ``along`` of the step to eps = 0: the stress in a creeping plug is not linear over the whole
+    step, its creep ~ eps being what sets it). |q_0 - q| = eps |dq/deps| is the regularisation error where its
+    effect is linear in eps, what the secant |q(k eps) - q(eps)| / (k - 1) of a second solve at k eps
+    estimates, for one back substitution and a few residuals. The centripetal pressure is held at its value
+    (its share of P is Omega_0^2 R_s / g, 2e-4 in Jop's cell). The field is restored afterwards."""
+    snes, ksp = newton.snes, newton.snes.getKSP()
+    x = problem.omega.x.petsc_vec.copy()
+    plus, minus, change = x.duplicate(), x.duplicate(), x.duplicate()
+    eps = float(problem.eps.value)
+    explicit = []  # the torques at the field, at eps (1 +- d)
+    try:
+        for value, vector in ((eps * (1 + step), plus), (eps * (1 - step), minus)):
+            problem.eps.value = value
+            snes.computeFunction(x, vector)
+            explicit.append(_torque_values(torques(problem, newton.problem.F)))
+    finally:
+        problem.eps.value = eps
+    plus.axpy(-1.0, minus)
+    plus.scale(1.0 / (2 * step))  # eps dF/deps
+    ksp.solve(plus, change)  # -eps dOmega/deps
+    saved = problem.omega.x.array.copy()
+    moved = []
+    try:
+        for sign in (1.0, -1.0):
+            problem.omega.x.array[:] = saved
+            problem.omega.x.petsc_vec.axpy(sign * along, change)
+            problem.omega.x.scatter_forward()
+            moved.append(measure(problem, newton))
+    finally:
+        problem.omega.x.array[:] = saved
+        for vector in (x, plus, minus, change):
+            vector.destroy()
+    limit = _extrapolated(qoi, *moved, along)
+    for (group, name), value in _torque_values(limit).items():
+        limit[group][name] = value - (explicit[0][group, name] - explicit[1][group, name]) / (2 * step)
+    return limit
+
+
+def _extrapolated(base, ahead, behind, fraction: float):
+    """base + (ahead - behind) / (2 fraction) for every number of a (nested) measure, other entries as in base:
+    the step to eps = 0 from a central difference along it (a one-sided one is off by the second derivative
+    times ``fraction``, which is all there is where the first-order change vanishes: the torque, stationary)."""
+    if isinstance(base, dict):
+        return {k: _extrapolated(v, *(m.get(k) if isinstance(m, dict) else None for m in (ahead, behind)), fraction)
+                for k, v in base.items()}
+    if isinstance(base, float) and isinstance(ahead, float) and isinstance(behind, float):
+        return base + (ahead - behind) / (2 * fraction)
+    return base
+
+
+def _torque_values(record: dict) -> dict[tuple[str, str], float]:
+    """The torques of a ``torques`` record (or of a measure holding one) that depend on the field and eps."""
+    driver = {("torque", k): record["torque"][k] for k in ("reaction", "boundary", "normalised")}
+    return {**driver, **{("torques", k): v for k, v in record["torques"].items()}}
 
 
 def measure(problem: FlowProblem, newton: Newton | None = None) -> dict:

@@ -18,10 +18,12 @@ apart because they have different cures:
   for the non-local model the Jacobian at the converged state): e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
 
 With solver.error_estimate = "enriched" (local law, degree p <= 2) the first two parts come instead from a warm
-solve of degree p + 1 on the same mesh (steady.enriched), at ``ENRICHED_FACTOR`` eps and then at eps:
+solve of degree p + 1 on the same mesh (steady.enriched), at ``ENRICHED_FACTOR`` eps (a stepping stone) and then
+at eps:
 
 - discretisation: e_h ~ |q_h - q_h^(p+1)|, the richer solution taken as the reference (no assumed order);
-- regularisation: |q^(p+1)(k eps) - q^(p+1)(eps)| / (k - 1), k = ENRICHED_FACTOR, from the same two solves.
+- regularisation: eps |dq^(p+1)/deps|, the linear extrapolation of the degree p + 1 field to eps = 0 from the
+  tangent of its Newton solve (steady.regularisation_limit; one back substitution).
 
 Where that solve fails, the two-level estimate is used (the note says so).
 
@@ -54,6 +56,8 @@ REGULARISATION_FACTOR = 4.0
 # The enriched estimate's first solve is at this many eps: from the degree-p field, Newton at 4 eps failed in 30
 # iterations on Jop's cell at H/R_s = 0.72, 0.16 rad/s, where at 10 eps it converged in 14 (one run each)
 ENRICHED_FACTOR = 10.0
+# ... and is only the start of the one at eps, so it stops where its residual has fallen this much
+ENRICHED_STEPPING_RTOL = 1e-2
 # The non-local smoothing delta's effect goes as delta^2: |x| and x^+ are changed by O(delta) only within
 # |mu - mu_s| < delta, a layer of width O(delta). Measured on Jop's cell (P1, h = 2 d, 0.16 rad/s): the changes
 # from delta to 4 delta are 20-26 times those from delta / 4 to delta (4^2 = 16), in omega_p, R_c, W and the
@@ -67,9 +71,9 @@ METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (wa
           f"smoothing delta); algebraic: one more Newton correction")
 
 
-ENRICHED_METHOD = (f"enriched: |q_h - q_h^(p+1)| with q^(p+1) a warm solve of degree p + 1 on the same mesh; "
-                   f"regularisation |q^(p+1)({ENRICHED_FACTOR:g} eps) - q^(p+1)(eps)| / "
-                   f"{ENRICHED_FACTOR - 1:g}; algebraic: one more Newton correction")
+ENRICHED_METHOD = ("enriched: |q_h - q_h^(p+1)| with q^(p+1) a warm solve of degree p + 1 on the same mesh; "
+                   "regularisation eps |dq^(p+1)/deps| (the tangent of its Newton solve); algebraic: one more Newton "
+                   "correction")
 
 
 class ToleranceError(ConvergenceError):
@@ -169,10 +173,10 @@ def regularisation_errors(reference: Solution | dict, loose: Solution | dict, or
 def enriched_errors(sol: Solution, log=None) -> tuple[dict, dict]:
     """The enriched estimate's discretisation and regularisation parts (the module's docstring); raises
     ConvergenceError where the solve of degree p + 1 fails."""
-    richer, loose = (_values(q) for q in enriched(sol, ENRICHED_FACTOR, log))
+    richer, limit = (_values(q) for q in enriched(sol, ENRICHED_FACTOR, ENRICHED_STEPPING_RTOL, log))
     fine = _values(sol)
     return ({name: _difference(fine, richer, name) for name in QUANTITIES},
-            regularisation_errors(richer, loose, factor=ENRICHED_FACTOR))
+            {name: _difference(richer, limit, name) for name in QUANTITIES})
 
 
 def _sum(a: float | None, b: float | None) -> float | None:
