@@ -3,6 +3,8 @@
     python benchmarks/error_estimates.py [--processes 2]   # solve what is missing -> benchmarks/error_estimates/
     python benchmarks/error_estimates.py --report          # benchmarks/error_estimates.{md,png}
     python benchmarks/error_estimates.py --enriched        # the enriched estimate added to the stored scenes
+    python benchmarks/error_estimates.py --enriched --again  # ... and made again where it is stored already
+    python benchmarks/error_estimates.py --bars-again      # the shipped estimate made again on the stored scenes
 
 Scenes (40): Jop's cell (demos/scenes/paper_open.toml with its graded P2 mesh as shipped, the computed band guide
 included, its tolerances off so that each solve is scored on its own mesh) at H/R_s from 0.3 to 0.9 at 0.16 and
@@ -145,9 +147,10 @@ def add_enriched(spec: dict) -> str:
     path = CASES_DIR / f"{spec['name']}.json"
     row = json.loads(path.read_text())
 
-    def done(data):  # a failed enriched solve is tried again
+    def done(data):  # a failed enriched solve is tried again; --again: every one
         rich = data.get("enriched", {})
-        return rich and "failed" not in rich and rich.get("method") == error_bars.ENRICHED_METHOD
+        return (rich and "failed" not in rich and rich.get("method") == error_bars.ENRICHED_METHOD
+                and "--again" not in sys.argv)
 
     if not row.get("ok") or all(done(data) for data in row["levels"].values()):
         return f"{spec['name']}: nothing to add"
@@ -157,14 +160,42 @@ def add_enriched(spec: dict) -> str:
         t0 = time.perf_counter()
         sol = fem_couette.solve(_scene(spec, float(level)))
         solve_s = time.perf_counter() - t0
-        for name, value in _values(sol).items():
-            stored = data["values"][name]
-            if (value is None) != (stored is None) or (value is not None and
-                                                       abs(value - stored) > 1e-6 * max(abs(stored), 1e-3)):
-                raise RuntimeError(f"{spec['name']} level {level}: {name} {value} against the stored {stored}")
+        _check_values(spec, level, _values(sol), data["values"])
         data["enriched"] = {**enriched_record(sol), "solve_s": solve_s}
     write_json(path, row)
     return f"{spec['name']}: enriched estimate added"
+
+
+def bars_again(spec: dict) -> str:
+    """The shipped estimate made again on a stored scene's levels, by the current code (the same solves again,
+    with the error bars on, as a user's solve: their values must agree with the stored ones): its bars and its
+    cost, the parts computed inside the solve (the correction and the regularisation tangent) counted in the
+    estimate's time, not the solve's. The record is written again, atomically."""
+    import fem_couette
+    from fem_couette.model.scene import replace
+    from fem_couette.output.folders import write_json
+    from fem_couette.studies import error_bars
+
+    path = CASES_DIR / f"{spec['name']}.json"
+    row = json.loads(path.read_text())
+    if not row.get("ok"):
+        return f"{spec['name']}: not solved"
+    for level, data in row["levels"].items():
+        t0 = time.perf_counter()
+        sol = fem_couette.solve(replace(_scene(spec, float(level)), **{"solver.error_bars": True}))
+        solve_s = time.perf_counter() - t0 - sol.qoi["_error_bars_s"]
+        _check_values(spec, level, _values(sol), data["values"])
+        bars = error_bars.estimate(sol)
+        data.update(solve_s=solve_s, estimate_s=bars.wall_s, bars=bars.row(), method=error_bars.METHOD)
+    write_json(path, row)
+    return f"{spec['name']}: two-level estimate made again"
+
+
+def _check_values(spec: dict, level: str, values: dict, stored: dict) -> None:
+    for name, value in values.items():
+        if (value is None) != (stored[name] is None) or (value is not None and
+                                                         abs(value - stored[name]) > 1e-6 * max(abs(stored[name]), 1e-3)):
+            raise RuntimeError(f"{spec['name']} level {level}: {name} {value} against the stored {stored[name]}")
 
 
 # --tolerance against fixed meshes: the oracle (the fastest graded level that meets the tolerance, known only
@@ -417,8 +448,14 @@ def write_report(rows: list[dict]) -> None:
             lines.append(f"| {reg} | {n} | {a / n:.0%} |")
     costs = [e["cost"] for e in entries if e["quantity"] == "torque"]
     if costs:
-        lines += ["", f"Cost of the estimate (its coarse solve and the one at 4 eps) over the solve: median "
-                      f"{np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f} (target: at most 1.5).", ""]
+        from fem_couette.studies import error_bars
+
+        levels = [data for row in rows if row.get("ok") for data in row["levels"].values()]
+        current = sum(data.get("method") == error_bars.METHOD for data in levels)
+        lines += ["", f"Cost of the estimate (its coarse solve, and the Newton correction and the regularisation's "
+                      f"tangent computed in the solve) over the solve: median {np.median(costs):.2f}, range "
+                      f"{min(costs):.2f}-{max(costs):.2f} (target: at most 1.5); made by the current version of "
+                      f"the method on {current} of {len(levels)} meshes.", ""]
     lines += tolerance_report({r["name"]: r for r in rows})
     lines += transition_report({r["name"]: r for r in rows})
     failed = [r for r in rows if not r.get("ok")]
@@ -439,6 +476,16 @@ def write_report(rows: list[dict]) -> None:
     _plot(resolved)
 
 
+def _methods(levels: list[dict]) -> str:
+    """How many of the stored enriched estimates the current version of the method made."""
+    from collections import Counter
+
+    from fem_couette.studies import error_bars
+
+    counts = Counter(data["enriched"].get("method") == error_bars.ENRICHED_METHOD for data in levels)
+    return f"the current version: {counts[True]} of {len(levels)} meshes"
+
+
 def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
     """The enriched estimate against the shipped two-level one on the same scored cases, its failures (where a
     solve falls back to the two-level estimate) and its cost."""
@@ -451,8 +498,9 @@ def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
     costs = [data["enriched"]["wall_s"] / data["enriched"].get("solve_s", data["solve_s"]) for data in levels
              if "failed" not in data["enriched"]]
     lines = ["", "The enriched estimate (solver.error_estimate = \"enriched\": |q_h - q_h^(p+1)|, a warm solve of "
-             "degree p + 1 = 3 on the same mesh, at 10 eps and then at eps; no assumed order), on the same scored "
-             f"cases. Its solve failed on {len(failed)} of {len(levels)} meshes (a solve then falls back to the "
+             "degree p + 1 = 3 on the same mesh, from 10 eps to eps; no assumed order; its regularisation part from the "
+             "tangent of that solve), on the same scored cases, each estimated by the version of the method this "
+             f"report's records name ({_methods(levels)}). Its solve failed on {len(failed)} of {len(levels)} meshes (a solve then falls back to the "
              "two-level estimate, and so is it scored here). Its cost over the solve: median "
              f"{np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f}, where it converged (target: 1.5).", "",
              "| quantity | cases | enriched (fallback included) in [1/3, 3] | under (< 1/3) | median effectivity | "
@@ -599,6 +647,10 @@ def main() -> None:
     if "--enriched" in sys.argv:  # the enriched estimate added to the stored scenes, one at a time
         for spec in scenes():
             print(add_enriched(spec), flush=True)
+        return
+    if "--bars-again" in sys.argv:  # the shipped estimate made again on the stored scenes
+        for spec in scenes():
+            print(bars_again(spec), flush=True)
         return
     processes = int(sys.argv[sys.argv.index("--processes") + 1]) if "--processes" in sys.argv else 1
     CASES_DIR.mkdir(exist_ok=True)

@@ -79,10 +79,10 @@ def test_enriched_torque_bar_matches_the_closed_form(cells):
 
 
 def test_enriched_and_two_level_regularisation_parts_agree():
-    """The two estimates of the regularisation error are independent (P3 at 10 eps and eps on the fine mesh;
-    P2 at 4 eps and eps on a mesh twice as coarse): on Jop's cell (the paper scene twice as coarse, two-band
+    """The two estimates of the regularisation error are independent (the tangent of the P3 solve on the fine
+    mesh; P2 at 4 eps and eps on a mesh twice as coarse): on Jop's cell (the paper scene twice as coarse, two-band
     flow at H/R_s = 0.72) they agree within a factor of 2 for omega_p, the surface band's centre and the torque
-    (two-level / enriched measured 0.64, 0.81 and 0.89)."""
+    (two-level / enriched measured 0.73, 0.86 and 1.07)."""
     scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {
         "solver.tolerances": {}, "physics.centripetal_pressure": False, "geometry.fill_height": 0.72 * 0.09})
     sol = fem_couette.solve(scale_mesh_sizes(scene, 2.0))
@@ -92,6 +92,35 @@ def test_enriched_and_two_level_regularisation_parts_agree():
     for name in ("precession", "surface_centre", "torque"):
         a, b = getattr(two_level, name).regularisation, getattr(rich, name).regularisation
         assert 0.5 <= a / b <= 2, (name, a, b)
+
+
+def test_regularisation_tangent_matches_a_second_solve():
+    """steady.regularisation_limit (q - eps dq/deps from the tangent of the converged Newton solve, no second
+    solve) against the secant of a second solve at 2 eps on the same mesh, q(eps) - q(2 eps), signs included:
+    on Jop's cell (two-band, H/R_s = 0.72, the paper mesh twice as coarse, P2) for omega_p, the surface band's
+    centre and width, and the torque, whose field and explicit eps-dependences nearly cancel (it is
+    stationary). Where q is linear in eps the two are equal; measured 1.06, 1.01, 1.02 and 0.93."""
+    from fem_couette.analysis.quantities import Quantities
+    from fem_couette.solvers import steady
+
+    scene = scale_mesh_sizes(fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {
+        "solver.tolerances": {}, "physics.centripetal_pressure": False, "solver.error_bars": False,
+        "geometry.fill_height": 0.72 * 0.09}), 2.0)
+    sol = fem_couette.solve(scene)
+    problem, newton = steady.build(scene, sol.section)
+    steady.converge(problem, newton, sol.omega, steady.Counts())
+    qoi = steady.measure(problem, newton)
+    here = Quantities.from_qoi(qoi, scene)
+    limit = Quantities.from_qoi(steady.regularisation_limit(problem, newton, qoi), scene)
+    assert problem.omega.x.array == pytest.approx(sol.omega.x.array, abs=1e-9)  # the field is restored
+    eps = scene.physics.regularisation_size
+    wider = fem_couette.solve(replace(scene, **{"physics.regularisation_size": 2 * eps,
+                                                "solver.regularisation_start": 2 * eps}),
+                              initial=sol, section=sol.section)
+    for name in ("precession", "surface_centre", "surface_width", "torque"):
+        tangent = getattr(here, name) - getattr(limit, name)
+        secant = getattr(wider.quantities, name) - getattr(here, name)
+        assert 0.75 <= tangent / secant <= 1.25, (name, tangent, secant)
 
 
 def replace_solution_scene(sol, changes: dict):

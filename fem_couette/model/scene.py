@@ -206,11 +206,12 @@ class Solver:
     petsc_options: dict[str, Any] = key({}, "", "PETSc options of SNES, KSP, PC and Mat, e.g. {snes_monitor = \"\"}; "
                                         "an unknown one is refused by name")
     error_bars: bool = key(True, "", "estimate each quantity's error (studies.error_bars: a warm solve on a mesh "
-                           "twice as coarse, one at 4 eps, one Newton correction) and report it beside the value")
+                           "twice as coarse, the tangent in eps, one Newton correction) and report it beside the value")
     error_estimate: str = key("two-level", "", "how the error bars estimate the mesh and regularisation errors: "
-                              "two-level (warm solves on a mesh twice as coarse, at eps and at 4 eps) or enriched "
-                              "(a warm solve of degree + 1 on the same mesh, at 10 eps and then at eps: right more "
-                              "often, mostly a little narrow, about 2x the solve's time; local law, degree 1 or 2)",
+                              "two-level (a warm solve on a mesh twice as coarse; non-local: and at 4 eps) or enriched "
+                              "(a warm solve of degree + 1 on the same mesh and the tangent of its Newton solve in eps: "
+                              "right more often, mostly a little narrow, about 1.5x the solve's time; local law, "
+                              "degree 1 or 2)",
                               one_of(*ERROR_ESTIMATES))
     tolerances: dict[str, float] = key({}, "each quantity's unit", "refine the mesh until each named quantity's estimated error "
                                        "is within its value, e.g. {precession = 1e-3} (--tolerance); names: "

@@ -75,17 +75,26 @@ def driving_wall(scene: Scene) -> str:
     return max(velocities, key=lambda name: abs(velocities[name]))
 
 
-def torque_record(section: SectionMesh, scene: Scene, reactions: dict[str, float], omega, viscosity) -> dict:
-    """The torques' record: every wall's reaction (N m, ``reactions``) in ``torques``, and for the driving wall
-    (``driving_wall``) its reaction, the stress measure 2 pi int eta r^3 dOmega/dn dl (from the discrete
-    gradient of ``omega``, ``viscosity`` a UFL expression) and their difference in ``torque``."""
-    comm = section.mesh.comm
-    driver = driving_wall(scene)
+def stress_torque_form(section: SectionMesh, scene: Scene, omega, viscosity):
+    """int eta r^3 dOmega/dn dl over the driving wall (``driving_wall``), compiled: ``torque_record``'s stress
+    measure (``viscosity`` a UFL expression)."""
     ds = ufl.Measure("ds", domain=section.mesh, subdomain_data=section.facet_tags,
                      metadata={"quadrature_degree": scene.quadrature_degree})
-    stress = weakform.boundary_torque(omega, viscosity, ds(section.boundaries[driver]))
-    boundary = 2 * math.pi * comm.allreduce(
-        dolfinx.fem.assemble_scalar(dolfinx.fem.form(stress, jit_options=JIT_OPTIONS)), op=MPI.SUM)
+    stress = weakform.boundary_torque(omega, viscosity, ds(section.boundaries[driving_wall(scene)]))
+    return dolfinx.fem.form(stress, jit_options=JIT_OPTIONS)
+
+
+def torque_record(section: SectionMesh, scene: Scene, reactions: dict[str, float], omega, viscosity,
+                  stress_form=None) -> dict:
+    """The torques' record: every wall's reaction (N m, ``reactions``) in ``torques``, and for the driving wall
+    (``driving_wall``) its reaction, the stress measure 2 pi int eta r^3 dOmega/dn dl (from the discrete
+    gradient of ``omega``, ``viscosity`` a UFL expression; ``stress_form`` that form compiled already, by
+    ``stress_torque_form``) and their difference in ``torque``."""
+    comm = section.mesh.comm
+    driver = driving_wall(scene)
+    if stress_form is None:
+        stress_form = stress_torque_form(section, scene, omega, viscosity)
+    boundary = 2 * math.pi * comm.allreduce(dolfinx.fem.assemble_scalar(stress_form), op=MPI.SUM)
     value = reactions[driver]
     difference = abs(boundary - value)
     return {"torque": {"wall": driver, "reaction": value, "boundary": boundary,

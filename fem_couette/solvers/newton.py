@@ -191,7 +191,8 @@ class Newton:
         J = dual.jacobian(F, ufl.TestFunction(u.function_space)) if dual is not None else ufl.derivative(F, u)
         self._args = (F, u, bcs, J, prefix, options, jit_options, max_iterations)
         self._budget = max_iterations
-        # ||F|| <= rtol x the solve's first residual also converges (continuation's stepping_rtol; 0: never)
+        # ||F|| <= rtol x the solve's first residual also converges (continuation's stepping_rtol and
+        # final_rtol; 0: never)
         self.rtol = 0.0
         self.reset()
 
@@ -365,7 +366,7 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
                  log: Callable[[str], None] | None = None,
                  result: ContinuationResult | None = None, resume: bool = False,
                  label: str = "regularisation {:.3e} 1/s", recover_iterations: int = 0,
-                 predictor: bool = False, stepping_rtol: float = 0.0) -> ContinuationResult:
+                 predictor: bool = False, stepping_rtol: float = 0.0, final_rtol: float = 0.0) -> ContinuationResult:
     """Solve for eps = start, ..., target with automatic step control.
 
     Each stage divides eps by 1/factor. Easy stage (<= easy_iterations): factor <- factor^2, fairly easy
@@ -381,17 +382,18 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
     u_1 + (u_1 - u_0) log(eps / eps_1) / log(eps_1 / eps_0), instead of u_1 (the step's first residual is then
     second order in the step, not first). ``stepping_rtol``: a stage above the target also converges where its
     residual has fallen by this factor (0: only at Newton's tolerance): a stage on the way is only the next
-    one's start, and the last iterations of a stage are those the quantities barely move in.
+    one's start, and the last iterations of a stage are those the quantities barely move in. ``final_rtol``:
+    the same for the stage at the target (for a solve whose quantities need less than Newton's tolerance).
     """
     try:
         return _continuation(newton, eps, start, target, factor, easy_iterations, max_cuts, after_stage, log, result,
-                             resume, label, recover_iterations, predictor, stepping_rtol)
+                             resume, label, recover_iterations, predictor, stepping_rtol, final_rtol)
     finally:
         newton.rtol = 0.0
 
 
 def _continuation(newton, eps, start, target, factor, easy_iterations, max_cuts, after_stage, log, result, resume,
-                  label, recover_iterations, predictor, stepping_rtol) -> ContinuationResult:
+                  label, recover_iterations, predictor, stepping_rtol, final_rtol) -> ContinuationResult:
     result = ContinuationResult() if result is None else result
     first = len(result.stages)  # stages of earlier tries (a start at the target) are not this continuation's
     u = newton.u
@@ -405,7 +407,7 @@ def _continuation(newton, eps, start, target, factor, easy_iterations, max_cuts,
             slope = math.log(current / previous) / math.log(previous / before[1])
             u.x.array[:] = last_good + slope * (last_good - before[0])
             u.x.scatter_forward()  # both fields carry the same wall data: so does the extrapolation
-        newton.rtol = stepping_rtol if current > target else 0.0
+        newton.rtol = stepping_rtol if current > target else final_rtol
         stage = newton.solve(current, resume=resume and previous is None and cuts == 0)
         result.stages.append(stage)
         if log:

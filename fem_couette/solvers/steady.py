@@ -18,7 +18,7 @@ from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
 from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, drive_scale, replace, scale_mesh_sizes, walls
 from fem_couette.solvers import fluidity
-from fem_couette.solvers.boundary import torque_record, torque_scale, wall_indicators, wall_values
+from fem_couette.solvers.boundary import stress_torque_form, torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, Stage, continuation
 from fem_couette.solvers.primal_dual import DualDirection
@@ -140,6 +140,7 @@ class FlowProblem:
     viscosity: object
     dx: object
     terms: dict
+    compiled: dict = field(default_factory=dict)  # forms compiled once, by name (torques)
 
     @property
     def residual(self):
@@ -251,11 +252,15 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
 
     t0 = time.perf_counter()
     qoi = measure(problem, newton)
-    if scene.solver.error_bars:
-        qoi["_algebraic"] = algebraic_errors(problem, newton, qoi)
     timings.analysis = time.perf_counter() - t0
 
     _account(timings, counts, events0, result, t_start, comm)
+    if scene.solver.error_bars:  # parts of the error bars (studies.error_bars) that need this Newton solver
+        t0 = time.perf_counter()
+        measured = dict(qoi)
+        qoi["_algebraic"] = algebraic_errors(problem, newton, measured)
+        qoi["_regularisation_limit"] = regularisation_limit(problem, newton, measured)
+        qoi["_error_bars_s"] = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     band_guide = None if followed is None else {
         "dofs": followed.dofs, "newton_iterations": followed.continuation.iterations,
         "wall_s": followed.timings.total}
@@ -422,13 +427,13 @@ def starts(newton: Newton, scene: Scene, warm: bool) -> list[tuple[str, bool]]:
 
 
 def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=None, at_target: bool = True,
-             converged: Callable[[Stage], None] | None = None, resume: bool = False, stepping_rtol: float = 0.0
-             ) -> ContinuationResult:
+             converged: Callable[[Stage], None] | None = None, resume: bool = False,
+             rtols: tuple[float, float] = (0.0, 0.0)) -> ContinuationResult:
     """Newton from ``initial`` (or rest) at the target regularisation, then, if that fails, the continuation
     from the same start; with the centripetal pressure converged after each stage by its fixed point.
     ``at_target`` False: the continuation from solver.regularisation_start only, its first stage started as
     Newton.solve(resume=``resume``) does. ``converged(stage)`` is called after each converged stage above the
-    target regularisation (its pressure converged too). ``stepping_rtol``: continuation's."""
+    target regularisation (its pressure converged too). ``rtols``: continuation's stepping_rtol and final_rtol."""
     scene = problem.scene
     s, ph = scene.solver, scene.physics
     centripetal = problem.centripetal
@@ -450,7 +455,7 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
 
     schedule = dict(factor=s.continuation_factor, easy_iterations=s.easy_iterations, max_cuts=s.max_cuts,
                     after_stage=after_stage if centripetal or converged else None, log=log, result=result,
-                    stepping_rtol=stepping_rtol)
+                    stepping_rtol=rtols[0], final_rtol=rtols[1])
     start = s.regularisation_start * omega_scale
     if initial is not None:
         transfer(initial, problem.omega)
@@ -485,10 +490,10 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
     return result
 
 
-def enriched(sol: Solution, looser: float, stepping_rtol: float, log=None) -> tuple[Quantities, Quantities]:
+def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None) -> tuple[Quantities, Quantities]:
     """The quantities of ``sol``'s scene on the same cells at degree p + 1, Newton from sol's field: at
-    ``looser`` x eps (converged to ``stepping_rtol`` of its first residual), then at eps (a continuation of one
-    step, cut where it fails). Returns the quantities at eps and their linear extrapolation to eps = 0
+    ``looser`` x eps, then at eps (a continuation of one step, cut where it fails), each converged to ``rtols``
+    of its first residual. Returns the quantities at eps and their linear extrapolation to eps = 0
     (``regularisation_limit``); raises ConvergenceError. What the enriched error bars (studies.error_bars)
     compare sol with: the richer space on the same mesh is far more accurate where the flow is resolved, and its
     difference from sol measures sol's error.
@@ -509,7 +514,7 @@ def enriched(sol: Solution, looser: float, stepping_rtol: float, log=None) -> tu
         problem, newton = build(scene, sol.section)  # afresh: a failed try may leave its pressure behind
         try:
             converge(problem, newton, sol.omega, Counts(), log, at_target=False, resume=resume,
-                     stepping_rtol=stepping_rtol)
+                     rtols=rtols)
             break
         except ConvergenceError:
             if resume:
@@ -527,12 +532,12 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
         q_0 = q - eps dq/deps,   dq/deps = dq/dOmega . dOmega/deps + dq/deps|_Omega  (the last: torques only),
 
     ``qoi`` the measure at the field. dOmega/deps = -J^-1 dF/deps from F(Omega; eps) = 0 differentiated in eps
-    (dF/deps by a central difference, d = ``step``; J the last Newton step's factorisation, at convergence the
-    exact Jacobian: primal_dual's extra term vanishes at lambda = g / s), and dq/dOmega by a difference along
+    (dF/deps by a central difference, d = ``step``; J assembled at the field, primal-dual Newton's with
+    lambda = g / s, where its extra term vanishes: the exact Jacobian), and dq/dOmega by a difference along
     it (a fraction ``along`` of the step to eps = 0: the stress in a creeping plug is not linear over the whole
     step, its creep ~ eps being what sets it). |q_0 - q| = eps |dq/deps| is the regularisation error where its
     effect is linear in eps, what the secant |q(k eps) - q(eps)| / (k - 1) of a second solve at k eps
-    estimates, for one back substitution and a few residuals. The centripetal pressure is held at its value
+    estimates, for one factorisation and a few residuals. The centripetal pressure is held at its value
     (its share of P is Omega_0^2 R_s / g, 2e-4 in Jop's cell). The field is restored afterwards."""
     snes, ksp = newton.snes, newton.snes.getKSP()
     x = problem.omega.x.petsc_vec.copy()
@@ -548,6 +553,12 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
         problem.eps.value = eps
     plus.axpy(-1.0, minus)
     plus.scale(1.0 / (2 * step))  # eps dF/deps
+    # J at this field, the exact one: primal-dual's at lambda = g / s (a solve that converged in one step has
+    # its lambda = 0 still, and then J is the lagged-viscosity operator: the tangent was off 100-fold)
+    if newton.dual is not None:
+        newton.dual.start(x, resume=True)
+    snes.computeJacobian(x, newton.problem.A, newton.problem.A)
+    ksp.setOperators(newton.problem.A, newton.problem.A)
     ksp.solve(plus, change)  # -eps dOmega/deps
     saved = problem.omega.x.array.copy()
     moved = []
@@ -633,7 +644,9 @@ def build_section(scene: Scene, comm=MPI.COMM_WORLD, log=None, guide: Solution |
         return build_mesh(scene, comm), None
     if guide is not None:
         return guided_section(scene, comm, guide), guide
-    coarse = replace(scale_mesh_sizes(scene, m.guide_coarsening), **{"mesh.band_guide": "expected"})
+    # its contours are all it is for: no error bars (their parts cost ~5 % of a paper scene's solve)
+    coarse = replace(scale_mesh_sizes(scene, m.guide_coarsening), **{"mesh.band_guide": "expected",
+                                                                      "solver.error_bars": False})
     first = solve(coarse, comm, log)
     section = guided_section(scene, comm, first)
     if log:
@@ -714,4 +727,6 @@ def torques(problem: FlowProblem, residual_form=None) -> dict:
         residual_form = dolfinx.fem.form(problem.residual, jit_options=JIT_OPTIONS)
     each = {name: 2 * math.pi * comm.allreduce(reaction(residual_form, problem, name), op=MPI.SUM)
             for name in problem.indicators}
-    return torque_record(section, scene, each, problem.omega, problem.viscosity)
+    if "stress_torque" not in problem.compiled:  # compiled once per problem (measured 8 ms a time)
+        problem.compiled["stress_torque"] = stress_torque_form(section, scene, problem.omega, problem.viscosity)
+    return torque_record(section, scene, each, problem.omega, problem.viscosity, problem.compiled["stress_torque"])

@@ -10,10 +10,11 @@ apart because they have different cures:
 
   p the element degree, at most SINGULAR_ORDER on a no-slip bottom (assumed_order);
 
-- regularisation: the coarse solve again at ``REGULARISATION_FACTOR`` eps (warm), and if the effect of eps is
-  linear in eps, e_eps ~ |q_H(k eps) - q_H(eps)| / (k - 1); for the non-local model plus that of its
-  smoothing delta of |mu - mu_s| and (mu - mu_s)^+, whose effect goes as delta^2 (SMOOTHING_ORDER), a third
-  warm solve at k delta: |q_H(k delta) - q_H(delta)| / (k^2 - 1);
+- regularisation: if the effect of eps is linear in eps, e_eps ~ eps |dq/deps|: for the local law from the
+  tangent of the fine solve's Newton system (steady.regularisation_limit: one factorisation, no second solve);
+  for the non-local model the secant of the coarse solve again at ``REGULARISATION_FACTOR`` eps (warm),
+  |q_H(k eps) - q_H(eps)| / (k - 1), plus that of its smoothing delta of |mu - mu_s| and (mu - mu_s)^+, whose
+  effect goes as delta^2 (SMOOTHING_ORDER), a third warm solve at k delta: |q_H(k delta) - q_H(delta)| / (k^2 - 1);
 - algebraic: one more Newton correction of the fine field (the last Jacobian's factorisation, one residual;
   for the non-local model the Jacobian at the converged state): e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
 
@@ -56,8 +57,12 @@ REGULARISATION_FACTOR = 4.0
 # The enriched estimate's first solve is at this many eps: from the degree-p field, Newton at 4 eps failed in 30
 # iterations on Jop's cell at H/R_s = 0.72, 0.16 rad/s, where at 10 eps it converged in 14 (one run each)
 ENRICHED_FACTOR = 10.0
-# ... and is only the start of the one at eps, so it stops where its residual has fallen this much
-ENRICHED_STEPPING_RTOL = 1e-2
+# Its stages stop where their residual has fallen this much (first at 10 eps, then at eps). The first is only the
+# start of the second; stopped at 1e-3, the second's quantities were within 5.6e-2 of the estimate
+# |q_h - q^(p+1)| of their values at round-off (the torque at H/R_s = 0.9, 3.2 rad/s; the others 2e-2 and less),
+# on 8 meshes of benchmarks/error_estimates (open, two-band and closed, 0.0016 to 3.2 rad/s), 1-2 Newton
+# iterations earlier
+ENRICHED_RTOLS = (1e-2, 1e-3)
 # The non-local smoothing delta's effect goes as delta^2: |x| and x^+ are changed by O(delta) only within
 # |mu - mu_s| < delta, a layer of width O(delta). Measured on Jop's cell (P1, h = 2 d, 0.16 rad/s): the changes
 # from delta to 4 delta are 20-26 times those from delta / 4 to delta (4^2 = 16), in omega_p, R_c, W and the
@@ -65,10 +70,14 @@ ENRICHED_STEPPING_RTOL = 1e-2
 SMOOTHING_ORDER = 2.0
 QUANTITIES = ERROR_BAR_QUANTITIES
 METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve), p the degree, at most "
-          f"{SINGULAR_ORDER:g} on a no-slip bottom; regularisation "
-          f"|q_H({REGULARISATION_FACTOR:g} eps) - q_H(eps)| / {REGULARISATION_FACTOR - 1:g} (non-local: plus "
-          f"|q_H({REGULARISATION_FACTOR:g} delta) - q_H(delta)| / {REGULARISATION_FACTOR**SMOOTHING_ORDER - 1:g} of the "
-          f"smoothing delta); algebraic: one more Newton correction")
+          f"{SINGULAR_ORDER:g} on a no-slip bottom; regularisation eps |dq/deps| (the tangent of the Newton solve); "
+          f"algebraic: one more Newton correction")
+NONLOCAL_METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve), p the degree, at "
+                   f"most {SINGULAR_ORDER:g} on a no-slip bottom; regularisation "
+                   f"|q_H({REGULARISATION_FACTOR:g} eps) - q_H(eps)| / {REGULARISATION_FACTOR - 1:g} plus "
+                   f"|q_H({REGULARISATION_FACTOR:g} delta) - q_H(delta)| / "
+                   f"{REGULARISATION_FACTOR**SMOOTHING_ORDER - 1:g} of the smoothing delta; algebraic: one more "
+                   f"Newton correction")
 
 
 ENRICHED_METHOD = ("enriched: |q_h - q_h^(p+1)| with q^(p+1) a warm solve of degree p + 1 on the same mesh; "
@@ -110,7 +119,7 @@ class ErrorBars:
     axis_width: Estimate
     torque: Estimate
     coarse_dofs: int
-    wall_s: float  # the estimate's own time (its two coarse solves and the correction)
+    wall_s: float  # the estimate's time: its coarse solve(s), and the parts the solve computed (correction, tangent)
     note: str = ""  # why a part is missing (a coarse solve that failed)
 
     def row(self) -> dict:
@@ -173,7 +182,7 @@ def regularisation_errors(reference: Solution | dict, loose: Solution | dict, or
 def enriched_errors(sol: Solution, log=None) -> tuple[dict, dict]:
     """The enriched estimate's discretisation and regularisation parts (the module's docstring); raises
     ConvergenceError where the solve of degree p + 1 fails."""
-    richer, limit = (_values(q) for q in enriched(sol, ENRICHED_FACTOR, ENRICHED_STEPPING_RTOL, log))
+    richer, limit = (_values(q) for q in enriched(sol, ENRICHED_FACTOR, ENRICHED_RTOLS, log))
     fine = _values(sol)
     return ({name: _difference(fine, richer, name) for name in QUANTITIES},
             {name: _difference(richer, limit, name) for name in QUANTITIES})
@@ -192,7 +201,8 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
     comm = comm or sol.omega.function_space.mesh.comm
     fine = _values(sol)
     note: list[str] = []
-    parts, method, coarse_dofs = None, METHOD, 0
+    parts, coarse_dofs = None, 0
+    method = NONLOCAL_METHOD if sol.scene.material.rheology == "nonlocal" else METHOD
     if sol.scene.solver.error_estimate == "enriched":
         try:
             parts, method = enriched_errors(sol), ENRICHED_METHOD
@@ -207,7 +217,9 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
         each = (discretisation.get(name), regularisation.get(name), algebraic.get(name))
         total = None if fine[name] is None or each[0] is None else sum(p for p in each if p is not None)
         estimates[name] = Estimate(fine[name], total, *each, method=method)
-    return ErrorBars(**estimates, coarse_dofs=coarse_dofs, wall_s=time.perf_counter() - t0, note="; ".join(note))
+    # its time, and that of its parts the solve computed (the algebraic and the local law's regularisation part)
+    wall = time.perf_counter() - t0 + sol.qoi.get("_error_bars_s", 0.0)
+    return ErrorBars(**estimates, coarse_dofs=coarse_dofs, wall_s=wall, note="; ".join(note))
 
 
 def _two_level_errors(sol: Solution, comm, coarse: Solution | None, note: list[str]) -> tuple[tuple[dict, dict], int]:
@@ -227,7 +239,11 @@ def _two_level_errors(sol: Solution, comm, coarse: Solution | None, note: list[s
                                                assumed_order(sol.scene))
     except ConvergenceError as err:
         note.append(f"no discretisation estimate: the coarse solve failed ({err})")
-    if coarse is not None:
+    limit = sol.qoi.get("_regularisation_limit")
+    if limit is not None:  # the local law: eps |dq/deps| from the solve's own tangent, no second solve
+        regularisation = {name: _difference(_values(sol), _values(Quantities.from_qoi(limit, sol.scene)), name)
+                          for name in QUANTITIES}
+    elif coarse is not None:
         physics = sol.scene.physics
         loose = replace(coarse.scene, **{
             "solver.error_bars": False, "physics.regularisation_size": physics.regularisation_size * REGULARISATION_FACTOR,
