@@ -79,10 +79,11 @@ def test_enriched_torque_bar_matches_the_closed_form(cells):
 
 
 def test_enriched_and_two_level_regularisation_parts_agree():
-    """The two estimates of the regularisation error are independent (the tangent of the P3 solve on the fine
-    mesh; P2 at 4 eps and eps on a mesh twice as coarse): on Jop's cell (the paper scene twice as coarse, two-band
+    """The two estimates of the regularisation error come from different solves (the tangents of the P3 and of
+    the P2 solve on the same mesh): on Jop's cell (the paper scene twice as coarse, two-band
     flow at H/R_s = 0.72) they agree within a factor of 2 for omega_p, the surface band's centre and the torque
-    (two-level / enriched measured 0.73, 0.86 and 1.07)."""
+    (two-level / enriched measured 1.80, 0.97 and 1.00: on this mesh the P2 and the P3 flow's omega_p depend on
+    eps differently, each tangent agreeing with its own flow's secant, test_regularisation_tangent_...)."""
     scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {
         "solver.tolerances": {}, "physics.centripetal_pressure": False, "geometry.fill_height": 0.72 * 0.09})
     sol = fem_couette.solve(scale_mesh_sizes(scene, 2.0))
@@ -99,7 +100,7 @@ def test_regularisation_tangent_matches_a_second_solve():
     solve) against the secant of a second solve at 2 eps on the same mesh, q(eps) - q(2 eps), signs included:
     on Jop's cell (two-band, H/R_s = 0.72, the paper mesh twice as coarse, P2) for omega_p, the surface band's
     centre and width, and the torque, whose field and explicit eps-dependences nearly cancel (it is
-    stationary). Where q is linear in eps the two are equal; measured 1.06, 1.01, 1.02 and 0.93."""
+    stationary). Where q is linear in eps the two are equal; measured 1.06, 1.00, 1.01 and 0.93."""
     from fem_couette.analysis.quantities import Quantities
     from fem_couette.solvers import steady
 

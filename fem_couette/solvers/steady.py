@@ -526,19 +526,23 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None)
 
 
 def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: float = 1e-3,
-                         along: float = 1e-3) -> dict:
+                         torque_along: float = 1e-3) -> dict:
     """The measure (``measure``) of the converged field extrapolated linearly to eps = 0, each quantity
 
         q_0 = q - eps dq/deps,   dq/deps = dq/dOmega . dOmega/deps + dq/deps|_Omega  (the last: torques only),
 
     ``qoi`` the measure at the field. dOmega/deps = -J^-1 dF/deps from F(Omega; eps) = 0 differentiated in eps
     (dF/deps by a central difference, d = ``step``; J assembled at the field, primal-dual Newton's with
-    lambda = g / s, where its extra term vanishes: the exact Jacobian), and dq/dOmega by a difference along
-    it (a fraction ``along`` of the step to eps = 0: the stress in a creeping plug is not linear over the whole
-    step, its creep ~ eps being what sets it). |q_0 - q| = eps |dq/deps| is the regularisation error where its
-    effect is linear in eps, what the secant |q(k eps) - q(eps)| / (k - 1) of a second solve at k eps
-    estimates, for one factorisation and a few residuals. The centripetal pressure is held at its value
-    (its share of P is Omega_0^2 R_s / g, 2e-4 in Jop's cell). The field is restored afterwards."""
+    lambda = g / s, where its extra term vanishes: the exact Jacobian). dq/dOmega by central differences along
+    the step to eps = 0, Omega +- eps dOmega/deps, except for the torques: along a fraction ``torque_along`` of
+    it, the torque being stationary (its first-order field and explicit changes nearly cancel, leaving the
+    second-order term of a one-sided difference and the third-order term of a central one over the whole
+    step, the stress in a creeping plug being set by its creep ~ eps), while the fitted quantities' round-off
+    would be amplified by 1 / ``torque_along`` (a serial and an MPI run then differed by 1e-7 of a band's width).
+    |q_0 - q| = eps |dq/deps| is the regularisation error where its effect is linear in eps, what the secant
+    |q(k eps) - q(eps)| / (k - 1) of a second solve at k eps estimates, for one factorisation and a few
+    residuals. The centripetal pressure is held at its value (its share of P is Omega_0^2 R_s / g, 2e-4 in Jop's
+    cell). The field is restored afterwards."""
     snes, ksp = newton.snes, newton.snes.getKSP()
     x = problem.omega.x.petsc_vec.copy()
     plus, minus, change = x.duplicate(), x.duplicate(), x.duplicate()
@@ -554,27 +558,31 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
     plus.axpy(-1.0, minus)
     plus.scale(1.0 / (2 * step))  # eps dF/deps
     # J at this field, the exact one: primal-dual's at lambda = g / s (a solve that converged in one step has
-    # its lambda = 0 still, and then J is the lagged-viscosity operator: the tangent was off 100-fold)
+    # its lambda = 0 still, and then J is the lagged-viscosity operator: the tangent was off 30-fold)
     if newton.dual is not None:
         newton.dual.start(x, resume=True)
     snes.computeJacobian(x, newton.problem.A, newton.problem.A)
     ksp.setOperators(newton.problem.A, newton.problem.A)
     ksp.solve(plus, change)  # -eps dOmega/deps
     saved = problem.omega.x.array.copy()
-    moved = []
+    moved, torqued = [], []
     try:
         for sign in (1.0, -1.0):
-            problem.omega.x.array[:] = saved
-            problem.omega.x.petsc_vec.axpy(sign * along, change)
-            problem.omega.x.scatter_forward()
-            moved.append(measure(problem, newton))
+            for along, record, gauge in ((1.0, moved, lambda: measure(problem, newton)),
+                                         (torque_along, torqued, lambda: torques(problem, newton.problem.F))):
+                problem.omega.x.array[:] = saved
+                problem.omega.x.petsc_vec.axpy(sign * along, change)
+                problem.omega.x.scatter_forward()
+                record.append(gauge())
     finally:
         problem.omega.x.array[:] = saved
         for vector in (x, plus, minus, change):
             vector.destroy()
-    limit = _extrapolated(qoi, *moved, along)
-    for (group, name), value in _torque_values(limit).items():
-        limit[group][name] = value - (explicit[0][group, name] - explicit[1][group, name]) / (2 * step)
+    limit = _extrapolated(qoi, *moved, 1.0)
+    ahead, behind = (_torque_values(t) for t in torqued)
+    for (group, name), value in _torque_values(qoi).items():
+        limit[group][name] = (value + (ahead[group, name] - behind[group, name]) / (2 * torque_along)
+                              - (explicit[0][group, name] - explicit[1][group, name]) / (2 * step))
     return limit
 
 
