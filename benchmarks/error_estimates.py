@@ -84,6 +84,7 @@ def solve_scene(spec: dict) -> dict:
     """The record of one scene: reference levels, and per scored level the solve, its bars and the 4h solve."""
     import fem_couette
     from fem_couette.errors import ConvergenceError
+    from fem_couette.model.scene import replace
     from fem_couette.solvers import steady
     from fem_couette.studies import error_bars
     from fem_couette.studies.convergence import richardson
@@ -99,12 +100,12 @@ def solve_scene(spec: dict) -> dict:
             previous = sol
         row["reference"] = {name: richardson([r[name] for r in row["reference_levels"]]) for name in QUANTITIES}
         for level in LEVELS:
+            # with the error bars on, as a user's solve: the parts computed in the solve are the estimate's time
             t0 = time.perf_counter()
-            sol = fem_couette.solve(_scene(spec, level))
-            solve_s = time.perf_counter() - t0
-            t0 = time.perf_counter()
+            sol = fem_couette.solve(replace(_scene(spec, level), **{"solver.error_bars": True}))
+            solve_s = time.perf_counter() - t0 - sol.qoi["_error_bars_s"]
             bars = error_bars.estimate(sol)
-            estimate_s = time.perf_counter() - t0
+            estimate_s = bars.wall_s
             # the estimate's coarse solve again (the same mesh: its guide is sol's bands), and one level coarser
             coarse = steady.solve(error_bars.coarsened(sol.scene, error_bars.COARSENING), initial=sol, guide=sol)
             coarser = steady.solve(error_bars.coarsened(coarse.scene, error_bars.COARSENING), initial=coarse,
@@ -113,7 +114,7 @@ def solve_scene(spec: dict) -> dict:
                 "dofs": sol.dofs, "solve_s": solve_s, "estimate_s": estimate_s, "values": _values(sol),
                 "bars": bars.row(), "coarse": _values(coarse), "coarser": _values(coarser),
                 "ratios": [error_bars.mesh_ratio(sol, coarse), error_bars.mesh_ratio(coarse, coarser)],
-                "enriched": enriched_record(sol)}
+                "enriched": enriched_record(sol), "method": error_bars.METHOD}
         row["ok"] = True
     except ConvergenceError as err:
         row.update(ok=False, diagnosis=" ".join(str(err).splitlines()))

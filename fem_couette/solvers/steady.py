@@ -371,14 +371,18 @@ def _nonlocal_solution(scene, section, local, problem, newton, result, timings, 
     timings.solve = time.perf_counter() - t0
     t0 = time.perf_counter()
     qoi = _nonlocal_measure(problem, newton)
-    if scene.solver.error_bars:
-        # fresh: the last factorisation may be a pseudo-time step's, J + |diag J| / tau, or an earlier stage's
-        qoi["_algebraic"] = _corrected_changes(newton, problem.state, problem.split,
-                                               lambda: _nonlocal_measure(problem, newton), qoi, scene, fresh=True)
     qoi["fluidity"] = fluidity.fluidity_range(problem)
     qoi["local"] = {"newton_iterations": local.continuation.iterations, "wall_s": local.timings.total}
     timings.analysis = time.perf_counter() - t0
     _account(timings, counts, events0, result, t_start, comm)
+    if scene.solver.error_bars:  # the part of the error bars (studies.error_bars) that needs this Newton solver
+        t0 = time.perf_counter()
+        # fresh: the last factorisation may be a pseudo-time step's, J + |diag J| / tau, or an earlier stage's.
+        # Not the regularisation's tangent (regularisation_limit), as for the local law: studies.error_bars says why
+        qoi["_algebraic"] = _corrected_changes(
+            newton, problem.state, problem.split, lambda: _nonlocal_measure(problem, newton),
+            {k: v for k, v in qoi.items() if k not in ("fluidity", "local")}, scene, fresh=True)
+        qoi["_error_bars_s"] = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity(), result, qoi, timings,
                     counts, None, fluidity.fields(problem))
 

@@ -12,9 +12,12 @@ apart because they have different cures:
 
 - regularisation: if the effect of eps is linear in eps, e_eps ~ eps |dq/deps|: for the local law from the
   tangent of the fine solve's Newton system (steady.regularisation_limit: one factorisation, no second solve);
-  for the non-local model the secant of the coarse solve again at ``REGULARISATION_FACTOR`` eps (warm),
-  |q_H(k eps) - q_H(eps)| / (k - 1), plus that of its smoothing delta of |mu - mu_s| and (mu - mu_s)^+, whose
-  effect goes as delta^2 (SMOOTHING_ORDER), a third warm solve at k delta: |q_H(k delta) - q_H(delta)| / (k^2 - 1);
+  for the non-local model (and a local solve run without error bars, which has no tangent) the secant of the
+  coarse solve again at ``REGULARISATION_FACTOR`` eps (warm), |q_H(k eps) - q_H(eps)| / (k - 1), plus that of
+  its smoothing delta of |mu - mu_s| and (mu - mu_s)^+, whose effect goes as delta^2 (SMOOTHING_ORDER), a third
+  warm solve at k delta: |q_H(k delta) - q_H(delta)| / (k^2 - 1). Not the tangents there: on Jop's cell (P1,
+  cells of 2 grains) they differed from the secants of solves at 2 eps and 2 delta by factors of 1.3-4 and in
+  one sign (the band's centre in eps), the non-local flow being far from linear in eps, nor as delta^2 at delta;
 - algebraic: one more Newton correction of the fine field (the last Jacobian's factorisation, one residual;
   for the non-local model the Jacobian at the converged state): e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
 
@@ -24,7 +27,7 @@ at eps:
 
 - discretisation: e_h ~ |q_h - q_h^(p+1)|, the richer solution taken as the reference (no assumed order);
 - regularisation: eps |dq^(p+1)/deps|, the linear extrapolation of the degree p + 1 field to eps = 0 from the
-  tangent of its Newton solve (steady.regularisation_limit; one back substitution).
+  tangent of its Newton solve (steady.regularisation_limit; one factorisation).
 
 Where that solve fails, the two-level estimate is used (the note says so).
 
@@ -72,12 +75,12 @@ QUANTITIES = ERROR_BAR_QUANTITIES
 METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve), p the degree, at most "
           f"{SINGULAR_ORDER:g} on a no-slip bottom; regularisation eps |dq/deps| (the tangent of the Newton solve); "
           f"algebraic: one more Newton correction")
-NONLOCAL_METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve), p the degree, at "
-                   f"most {SINGULAR_ORDER:g} on a no-slip bottom; regularisation "
-                   f"|q_H({REGULARISATION_FACTOR:g} eps) - q_H(eps)| / {REGULARISATION_FACTOR - 1:g} plus "
-                   f"|q_H({REGULARISATION_FACTOR:g} delta) - q_H(delta)| / "
-                   f"{REGULARISATION_FACTOR**SMOOTHING_ORDER - 1:g} of the smoothing delta; algebraic: one more "
-                   f"Newton correction")
+SECANT_METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve), p the degree, at "
+                 f"most {SINGULAR_ORDER:g} on a no-slip bottom; regularisation "
+                 f"|q_H({REGULARISATION_FACTOR:g} eps) - q_H(eps)| / {REGULARISATION_FACTOR - 1:g} (non-local: plus "
+                 f"|q_H({REGULARISATION_FACTOR:g} delta) - q_H(delta)| / "
+                 f"{REGULARISATION_FACTOR**SMOOTHING_ORDER - 1:g} of the smoothing delta); algebraic: one more "
+                 f"Newton correction")
 
 
 ENRICHED_METHOD = ("enriched: |q_h - q_h^(p+1)| with q^(p+1) a warm solve of degree p + 1 on the same mesh; "
@@ -202,7 +205,7 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
     fine = _values(sol)
     note: list[str] = []
     parts, coarse_dofs = None, 0
-    method = NONLOCAL_METHOD if sol.scene.material.rheology == "nonlocal" else METHOD
+    method = METHOD if "_regularisation_limit" in sol.qoi else SECANT_METHOD
     if sol.scene.solver.error_estimate == "enriched":
         try:
             parts, method = enriched_errors(sol), ENRICHED_METHOD
