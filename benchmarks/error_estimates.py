@@ -123,11 +123,13 @@ def solve_scene(spec: dict) -> dict:
 
 def enriched_record(sol) -> dict:
     """The enriched estimate of ``sol`` (solver.error_estimate = "enriched": a warm solve of degree p + 1 on the
-    same mesh), its parts and time, or why it failed (a solve that uses it falls back to the two-level one)."""
+    same mesh), its parts and time, or why it failed (a solve that uses it falls back to the two-level one).
+    Its time includes the parts the solve computed for the error bars (the Newton correction; for a solve of
+    solve_scene, whose estimate is the two-level one, also the P2 tangent, which an enriched solve skips)."""
     from fem_couette.errors import ConvergenceError
     from fem_couette.studies import error_bars
 
-    t0 = time.perf_counter()
+    t0 = time.perf_counter() - sol.qoi.get("_error_bars_s", 0.0)
     method = error_bars.ENRICHED_METHOD
     try:
         discretisation, regularisation = error_bars.enriched_errors(sol)
@@ -142,6 +144,7 @@ def add_enriched(spec: dict) -> str:
     with the stored ones), for records stored before it existed, by another version of it (its method text
     differs) or where it failed; the record is written again, atomically."""
     import fem_couette
+    from fem_couette.model.scene import replace
     from fem_couette.output.folders import write_json
     from fem_couette.studies import error_bars
 
@@ -158,9 +161,11 @@ def add_enriched(spec: dict) -> str:
     for level, data in row["levels"].items():
         if done(data):
             continue
+        # with the error bars on, as a user's solve: their parts computed in it are the estimate's time
         t0 = time.perf_counter()
-        sol = fem_couette.solve(_scene(spec, float(level)))
-        solve_s = time.perf_counter() - t0
+        sol = fem_couette.solve(replace(_scene(spec, float(level)), **{"solver.error_bars": True,
+                                                                        "solver.error_estimate": "enriched"}))
+        solve_s = time.perf_counter() - t0 - sol.qoi["_error_bars_s"]
         _check_values(spec, level, _values(sol), data["values"])
         data["enriched"] = {**enriched_record(sol), "solve_s": solve_s}
     write_json(path, row)

@@ -131,7 +131,9 @@ def replace_solution_scene(sol, changes: dict):
 
 
 def test_enriched_falls_back_to_two_level_where_its_solve_fails(monkeypatch):
-    """Where the solve of degree p + 1 fails, the bars are the two-level ones, and the note says why."""
+    """Where the solve of degree p + 1 fails, the bars are the two-level ones, and the note says why; their
+    regularisation part from the secant of a coarse solve at 4 eps (the solve of an enriched scene takes no
+    tangent of its own)."""
     from fem_couette.errors import ConvergenceError
 
     def fails(*args, **kwargs):
@@ -140,7 +142,7 @@ def test_enriched_falls_back_to_two_level_where_its_solve_fails(monkeypatch):
     monkeypatch.setattr(error_bars, "enriched", fails)
     scene = replace(ANNULUS["scene"], **{"mesh.cells": [16, 2], "solver.error_estimate": "enriched"})
     bars = error_bars.estimate(fem_couette.solve(scene))
-    assert bars.torque.method == error_bars.METHOD and bars.coarse_dofs > 0
+    assert bars.torque.method == error_bars.SECANT_METHOD and bars.coarse_dofs > 0
     assert "the enriched solve failed (Newton failed at continuation stage 1" in bars.note
     true = abs(bars.torque.value - ANNULUS["torque"])
     assert true <= bars.torque.error

@@ -259,7 +259,8 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         t0 = time.perf_counter()
         measured = dict(qoi)
         qoi["_algebraic"] = algebraic_errors(problem, newton, measured)
-        qoi["_regularisation_limit"] = regularisation_limit(problem, newton, measured)
+        if scene.solver.error_estimate != "enriched":  # that estimate takes the tangent of its own solve
+            qoi["_regularisation_limit"] = regularisation_limit(problem, newton, measured)
         qoi["_error_bars_s"] = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     band_guide = None if followed is None else {
         "dofs": followed.dofs, "newton_iterations": followed.continuation.iterations,
