@@ -5,7 +5,7 @@
 # (fem_couette.studies.error_bars):
 #
 #     discretisation  e_h = |q_h - q_2h| / (2^p - 1)        (a warm solve on a mesh twice as coarse)
-#     regularisation  e = |q(4 eps) - q(eps)| / 3           (that coarse solve again at 4 eps)
+#     regularisation  e = eps |dq/deps|                      (the tangent of the solve's Newton system)
 #     algebraic       e = |q(u - J^-1 F(u)) - q(u)|          (one more Newton correction)
 #
 # In the annular shear cell without gravity the local mu(I) law has a closed form (docs/verification.md): the
