@@ -563,7 +563,8 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
     plus.axpy(-1.0, minus)
     plus.scale(1.0 / (2 * step))  # eps dF/deps
     # J at this field, the exact one: primal-dual's at lambda = g / s (a solve that converged in one step has
-    # its lambda = 0 still, and then J is the lagged-viscosity operator: the tangent was off 30-fold)
+    # its lambda = 0 still, and then J is the lagged-viscosity operator: omega_p's tangent was 30-fold off, of the
+    # wrong sign, the torque's 5e4-fold)
     if newton.dual is not None:
         newton.dual.start(x, resume=True)
     snes.computeJacobian(x, newton.problem.A, newton.problem.A)
