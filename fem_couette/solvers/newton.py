@@ -191,9 +191,7 @@ class Newton:
         J = dual.jacobian(F, ufl.TestFunction(u.function_space)) if dual is not None else ufl.derivative(F, u)
         self._args = (F, u, bcs, J, prefix, options, jit_options, max_iterations)
         self._budget = max_iterations
-        # ||F|| <= rtol x the solve's first residual also converges (continuation's stepping_rtol and
-        # final_rtol; 0: never)
-        self.rtol = 0.0
+        self._rtol = 0.0  # solve()'s
         self.reset()
 
     @contextmanager
@@ -258,7 +256,7 @@ class Newton:
             return reasons.CONVERGED_FNORM_ABS
         if iteration == 0:
             self._first_norm = fnorm
-        elif fnorm <= self.rtol * self._first_norm:
+        elif fnorm <= self._rtol * self._first_norm:
             return reasons.CONVERGED_FNORM_RELATIVE
         if iteration > 0 and fnorm <= self.roundoff_floor():
             self._roundoff = True
@@ -274,11 +272,13 @@ class Newton:
         else:
             self.dual.advance(snes.getSolution())
 
-    def solve(self, eps: float = math.nan, resume: bool = False) -> Stage:
+    def solve(self, eps: float = math.nan, resume: bool = False, rtol: float = 0.0) -> Stage:
         """One Newton solve from the current field. ``resume``: that field solves a slightly different problem
-        (primal_dual explains what this changes)."""
+        (primal_dual explains what this changes). ``rtol``: ||F|| <= rtol x its first value also converges
+        (0: only atol and round-off do)."""
         self._roundoff = False
         self._resume = resume
+        self._rtol = rtol
         # Ctrl-C stops SNES at its next convergence test: at most one Newton step later
         with self.interrupts_held():
             try:
@@ -286,6 +286,8 @@ class Newton:
                 reason = self.snes.getConvergedReason()
             except PETSc.Error as err:  # a diverged linear solve can surface as an exception
                 reason = PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE if err.ierr else -1
+            finally:
+                self._rtol = 0.0
         history, _ = self.snes.getConvergenceHistory()
         residuals = [float(v) for v in history]
         finite = np.all(np.isfinite(self.u.x.array)) and all(math.isfinite(v) for v in residuals)
@@ -385,15 +387,6 @@ def continuation(newton: Newton, eps: dolfinx.fem.Constant, start: float, target
     one's start, and the last iterations of a stage are those the quantities barely move in. ``final_rtol``:
     the same for the stage at the target (for a solve whose quantities need less than Newton's tolerance).
     """
-    try:
-        return _continuation(newton, eps, start, target, factor, easy_iterations, max_cuts, after_stage, log, result,
-                             resume, label, recover_iterations, predictor, stepping_rtol, final_rtol)
-    finally:
-        newton.rtol = 0.0
-
-
-def _continuation(newton, eps, start, target, factor, easy_iterations, max_cuts, after_stage, log, result, resume,
-                  label, recover_iterations, predictor, stepping_rtol, final_rtol) -> ContinuationResult:
     result = ContinuationResult() if result is None else result
     first = len(result.stages)  # stages of earlier tries (a start at the target) are not this continuation's
     u = newton.u
@@ -407,8 +400,8 @@ def _continuation(newton, eps, start, target, factor, easy_iterations, max_cuts,
             slope = math.log(current / previous) / math.log(previous / before[1])
             u.x.array[:] = last_good + slope * (last_good - before[0])
             u.x.scatter_forward()  # both fields carry the same wall data: so does the extrapolation
-        newton.rtol = stepping_rtol if current > target else final_rtol
-        stage = newton.solve(current, resume=resume and previous is None and cuts == 0)
+        stage = newton.solve(current, resume=resume and previous is None and cuts == 0,
+                             rtol=stepping_rtol if current > target else final_rtol)
         result.stages.append(stage)
         if log:
             log(f"{label.format(current)}: {stage.reason} in {stage.iterations} Newton iterations")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +19,7 @@ from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, drive_scale, re
 from fem_couette.solvers import fluidity
 from fem_couette.solvers.boundary import stress_torque_form, torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
-from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, Stage, continuation
+from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 from fem_couette.solvers.primal_dual import DualDirection
 
 
@@ -432,13 +431,11 @@ def starts(newton: Newton, scene: Scene, warm: bool) -> list[tuple[str, bool]]:
 
 
 def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=None, at_target: bool = True,
-             converged: Callable[[Stage], None] | None = None, resume: bool = False,
-             rtols: tuple[float, float] = (0.0, 0.0)) -> ContinuationResult:
+             resume: bool = False, rtols: tuple[float, float] = (0.0, 0.0)) -> ContinuationResult:
     """Newton from ``initial`` (or rest) at the target regularisation, then, if that fails, the continuation
     from the same start; with the centripetal pressure converged after each stage by its fixed point.
     ``at_target`` False: the continuation from solver.regularisation_start only, its first stage started as
-    Newton.solve(resume=``resume``) does. ``converged(stage)`` is called after each converged stage above the
-    target regularisation (its pressure converged too). ``rtols``: continuation's stepping_rtol and final_rtol."""
+    Newton.solve(resume=``resume``) does. ``rtols``: continuation's stepping_rtol and final_rtol."""
     scene = problem.scene
     s, ph = scene.solver, scene.physics
     centripetal = problem.centripetal
@@ -452,14 +449,8 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
                                                                     counts.centripetal_fixed_point, stage.eps,
                                                                     final)
 
-    def after_stage(stage):
-        if centripetal is not None:
-            converge_pressure(stage)
-        if converged is not None and stage.eps > target:
-            converged(stage)
-
     schedule = dict(factor=s.continuation_factor, easy_iterations=s.easy_iterations, max_cuts=s.max_cuts,
-                    after_stage=after_stage if centripetal or converged else None, log=log, result=result,
+                    after_stage=converge_pressure if centripetal else None, log=log, result=result,
                     stepping_rtol=rtols[0], final_rtol=rtols[1])
     start = s.regularisation_start * omega_scale
     if initial is not None:
@@ -584,7 +575,7 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
         problem.omega.x.array[:] = saved
         for vector in (x, plus, minus, change):
             vector.destroy()
-    limit = _extrapolated(qoi, *moved, 1.0)
+    limit = _extrapolated(qoi, *moved)
     ahead, behind = (_torque_values(t) for t in torqued)
     for (group, name), value in _torque_values(qoi).items():
         limit[group][name] = (value + (ahead[group, name] - behind[group, name]) / (2 * torque_along)
@@ -592,15 +583,14 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
     return limit
 
 
-def _extrapolated(base, ahead, behind, fraction: float):
-    """base + (ahead - behind) / (2 fraction) for every number of a (nested) measure, other entries as in base:
-    the step to eps = 0 from a central difference along it (a one-sided one is off by the second derivative
-    times ``fraction``, which is all there is where the first-order change vanishes: the torque, stationary)."""
+def _extrapolated(base, ahead, behind):
+    """base + (ahead - behind) / 2 for every number of a (nested) measure, other entries as in base: the change
+    over a step from the central difference of the measures a step ahead and a step behind."""
     if isinstance(base, dict):
-        return {k: _extrapolated(v, *(m.get(k) if isinstance(m, dict) else None for m in (ahead, behind)), fraction)
+        return {k: _extrapolated(v, *(m.get(k) if isinstance(m, dict) else None for m in (ahead, behind)))
                 for k, v in base.items()}
     if isinstance(base, float) and isinstance(ahead, float) and isinstance(behind, float):
-        return base + (ahead - behind) / (2 * fraction)
+        return base + (ahead - behind) / 2
     return base
 
 

@@ -171,14 +171,12 @@ def discretisation_errors(fine: dict, coarse: dict, ratio: float, order: float) 
     return {name: (None if (d := _difference(fine, coarse, name)) is None else d / scale) for name in QUANTITIES}
 
 
-def regularisation_errors(reference: Solution | dict, loose: Solution | dict, order: float = 1.0,
-                          factor: float = REGULARISATION_FACTOR) -> dict[str, float | None]:
-    """|q(k x) - q(x)| / (k^order - 1), k = ``factor``, for each quantity: the error of a regularisation x
-    whose effect goes as x^order, from ``reference`` (at x) and ``loose`` (the same mesh at k x), Solutions or
-    their values."""
-    a, b = (v if isinstance(v, dict) else _values(v) for v in (reference, loose))
-    changes = {name: _difference(a, b, name) for name in QUANTITIES}
-    scale = factor**order - 1
+def regularisation_errors(reference: Solution, loose: Solution, order: float = 1.0) -> dict[str, float | None]:
+    """|q(k x) - q(x)| / (k^order - 1), k = REGULARISATION_FACTOR, for each quantity: the error of a
+    regularisation x whose effect goes as x^order, from ``reference`` (at x) and ``loose`` (the same mesh at
+    k x)."""
+    changes = {name: _difference(_values(reference), _values(loose), name) for name in QUANTITIES}
+    scale = REGULARISATION_FACTOR**order - 1
     return {k: (None if v is None else v / scale) for k, v in changes.items()}
 
 
