@@ -46,13 +46,13 @@ def test_cut_step_grows_back_up_to_the_first_factor():
         original = newton.solve
         failed = []
 
-        def solve(value=math.nan, resume=False):  # the first try below eps = 0.3 fails, once
+        def solve(value=math.nan, resume=False, rtol=0.0):  # the first try below eps = 0.3 fails, once
             if value < 0.3 and not failed:
                 failed.append(value)
-                stage = original(value, resume)
+                stage = original(value, resume, rtol)
                 stage.converged = False
                 return stage
-            return original(value, resume)
+            return original(value, resume, rtol)
 
         newton.solve = solve
         result = continuation(newton, eps, 1.0, 1e-3, factor=0.25, easy_iterations=-1, recover_iterations=recover)
