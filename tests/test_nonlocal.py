@@ -82,9 +82,11 @@ def test_the_1d_reference_converges_at_second_order():
 
 @pytest.fixture(scope="module")
 def solves():
-    """P1 and P2 on the annular scene's uniform mesh, 50 to 200 cells across (0.4 to 0.1 mm, d = 1 mm)."""
-    return {(degree, n): fem_couette.solve(replace(SCENE, **{"solver.degree": degree, "mesh.cells": [n, 2]}))
-            for degree in (1, 2) for n in (50, 100, 200)}
+    """P1 and P2 Omega on the annular scene's uniform mesh, 50 to 200 cells across (0.4 to 0.1 mm, d = 1 mm),
+    with the fluidity of the default degree (0: one below Omega's, at least 1) and, under P2, of degree 2."""
+    return {(degree, fluidity, n): fem_couette.solve(replace(SCENE, **{
+        "solver.degree": degree, "solver.fluidity_degree": fluidity, "mesh.cells": [n, 2]}))
+        for degree, fluidity in ((1, 0), (2, 0), (2, 2)) for n in (50, 100, 200)}
 
 
 def _errors(sol):
@@ -96,13 +98,16 @@ def _errors(sol):
     return omega / REFERENCE.omega[0], fluidity / REFERENCE.fluidity.max()
 
 
-@pytest.mark.parametrize("degree, min_order, bar", [(1, 1.2, 3e-3), (2, 1.8, 1e-4)])
-def test_annular_shear_converges_to_the_1d_reference(solves, degree, min_order, bar):
+@pytest.mark.parametrize("degree, fluidity, min_order, bar", [(1, 0, 1.2, 3e-3), (2, 0, 1.8, 1e-4),
+                                                               (2, 2, 1.8, 1e-4)])
+def test_annular_shear_converges_to_the_1d_reference(solves, degree, fluidity, min_order, bar):
     """max |Omega - Omega_1D| / Omega_i and max |g - g_1D| / max g fall under refinement with a fitted order,
-    and the torque on the inner cylinder tends to 2 pi R_i^2 mu_i P H of the 1D solution."""
-    errors = np.array([_errors(solves[(degree, n)]) for n in (50, 100, 200)])
-    torques = [abs(solves[(degree, n)].quantities.torque / REFERENCE.torque - 1) for n in (50, 100, 200)]
-    print(f"P{degree}: Omega errors {errors[:, 0]}, g errors {errors[:, 1]}, torque errors {torques}")
+    and the torque on the inner cylinder tends to 2 pi R_i^2 mu_i P H of the 1D solution. Under P2 Omega, with
+    g of degree 1 (the default) and 2: both orders are 2 (P2's order in H1; tests/test_nonlocal_manufactured)."""
+    errors = np.array([_errors(solves[(degree, fluidity, n)]) for n in (50, 100, 200)])
+    torques = [abs(solves[(degree, fluidity, n)].quantities.torque / REFERENCE.torque - 1) for n in (50, 100, 200)]
+    print(f"P{degree}, fluidity {fluidity}: Omega errors {errors[:, 0]}, g errors {errors[:, 1]}, "
+          f"torque errors {torques}")
     order = np.polyfit(np.log([50, 100, 200]), np.log(errors[:, 0]), 1)[0]
     assert -order > min_order, (order, errors)
     assert np.all(np.diff(errors[:, 1]) < 0)
@@ -113,7 +118,7 @@ def test_annular_shear_converges_to_the_1d_reference(solves, degree, min_order, 
 def test_the_fluidity_spreads_the_band_beyond_the_local_one(solves):
     """The local law's band ends at r_c = R_i sqrt(mu_i / mu_s) (a fraction of a grain here); the non-local flow
     creeps beyond it, several grains wide, and g stays positive everywhere (its exponential tail)."""
-    sol = solves[(2, 200)]
+    sol = solves[(2, 0, 200)]
     g = sol.scene.geometry
     r = np.linspace(g.inner_radius, g.outer_radius, 2001)
     profile = evaluate(sol.omega, np.column_stack([r, np.full_like(r, 0.5 * g.fill_height)])) / REFERENCE.omega[0]
@@ -179,6 +184,7 @@ def test_command_line_serial_and_parallel(tmp_path, changes):
     ("material.rheology", "granular", "material.rheology"),
     ("material.nonlocal_amplitude", 0.0, "material.nonlocal_amplitude"),
     ("physics.fluidity_smoothing", -1e-3, "physics.fluidity_smoothing"),
+    ("solver.fluidity_degree", 4, "solver.fluidity_degree"),
 ])
 def test_bad_nonlocal_keys_are_refused(key, value, needle):
     with pytest.raises(SceneError, match=needle):
@@ -329,3 +335,15 @@ def test_the_drive_inertial_number_uses_the_drive_scale(name):
         + scene.physics.surface_pressure
     expected = drive_scale(scene) * m.grain_diameter / math.sqrt(pressure / m.grain_density)
     assert math.isclose(drive_inertial_number(scene), expected, rel_tol=1e-14)
+
+
+def test_a_paper_scene_converges_on_its_shipped_mesh():
+    """Issue 17, item 6: paper_open as shipped (P2 Omega on its graded mesh: 3 d along the band, 8 d far from
+    it) under the non-local model converges from rest, with the default fluidity of degree 1 (with a P2 one it
+    failed after its eps stage crawled: benchmarks/nonlocal_cost.md), and its flow is open like the local one's
+    (omega_p at the creep that eps allows)."""
+    scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {"material.rheology": "nonlocal"})
+    sol = fem_couette.solve(scene)
+    assert sol.fields["fluidity"].function_space.element.basix_element.degree == 1
+    assert sol.omega.function_space.element.basix_element.degree == 2
+    assert sol.quantities.regime == "open" and abs(sol.quantities.precession) < 1e-3, sol.quantities

@@ -9,7 +9,7 @@ On the unit square (r, z), with P = 1 + z, d = rho_s = b = 1, A d = 0.3, mu_s = 
 with f_Omega and f_g computed by UFL from Omega_exact = (1 + r^2) sin(1.5 z) + cos(r^2 z) (regular on the
 axis) and g_exact = 1 + cos(pi r) cos(pi z) / 2 (zero normal derivative on every side, the model's natural
 condition). Omega is given on r = 1, z = 0, z = 1; the axis is natural. The L2 orders of Omega and g must be
-2 (P1) and 3 (P2) within 0.15.
+2 (P1) and 3 (P2) within 0.15; with g of degree 1 under P2 Omega (the default pair), both 2.
 """
 
 import math
@@ -33,11 +33,13 @@ def exact(x):
             1 + 0.5 * ufl.cos(math.pi * r) * ufl.cos(math.pi * z))
 
 
-def l2_errors(n: int, degree: int) -> tuple[float, float]:
+def l2_errors(n: int, degree: int, fluidity_degree: int | None = None) -> tuple[float, float]:
+    """L2 errors of Omega (degree) and g (fluidity_degree, else degree) on n x n crossed cells."""
     mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, n, n, dolfinx.mesh.CellType.triangle,
                                            diagonal=dolfinx.mesh.DiagonalType.crossed)
     element = basix.ufl.element("Lagrange", mesh.basix_cell(), degree)
-    W = dolfinx.fem.functionspace(mesh, basix.ufl.mixed_element([element, element]))
+    g_element = basix.ufl.element("Lagrange", mesh.basix_cell(), fluidity_degree or degree)
+    W = dolfinx.fem.functionspace(mesh, basix.ufl.mixed_element([element, g_element]))
     x = ufl.SpatialCoordinate(mesh)
     r = x[0]
     pressure = 1 + x[1]
@@ -82,3 +84,15 @@ def test_l2_orders_of_the_coupled_system(degree, sizes):
         slope = -np.polyfit(np.log(sizes), np.log(errors[:, k]), 1)[0]
         print(f"P{degree} {name}: L2 errors {errors[:, k]}, order {slope:.3f}")
         assert abs(slope - (degree + 1)) < 0.15, (name, errors[:, k], slope)
+
+
+def test_l2_orders_of_a_p1_fluidity_under_p2_omega():
+    """The default pair under P2 Omega (solvers.fluidity.fluidity_degree): g of degree 1 converges at its own
+    order 2, and so does Omega: the flow sees g through its viscosity eta = P / g+, and an O(h^2) error of a
+    coefficient is an O(h^2) error of the solution (P2's own order in H1, one less than its L2 order 3)."""
+    sizes = (8, 16, 32)  # on 4 x 4 cells Omega's error is not yet asymptotic (order 2.26 from 4 to 8)
+    errors = np.array([l2_errors(n, 2, fluidity_degree=1) for n in sizes])
+    for k, (name, order) in enumerate((("Omega", 2), ("g", 2))):
+        slope = -np.polyfit(np.log(sizes), np.log(errors[:, k]), 1)[0]
+        print(f"P2/P1 {name}: L2 errors {errors[:, k]}, order {slope:.3f}")
+        assert abs(slope - order) < 0.15, (name, errors[:, k], slope)

@@ -146,6 +146,7 @@ VALID = {
     "mesh.cells": st.lists(st.integers(1, MAX_INT), min_size=2, max_size=2),
     "mesh.file": st.just(""),  # a file must exist: tests/test_cells.py
     "solver.degree": st.sampled_from([1, 2, 3]),
+    "solver.fluidity_degree": st.sampled_from([0, 1, 2, 3]),
     "solver.quadrature_degree": st.integers(0, MAX_INT),
     "solver.regularisation_start": num(REG_SIZE, None),
     "solver.start_at_target": st.booleans(),
@@ -539,6 +540,7 @@ invalid_changes = st.one_of(
         st.tuples(st.integers(-100, 0), st.integers(-100, 100), st.booleans()).map(
             lambda t: [t[0], t[1]] if t[2] else [t[1], t[0]]))),
     _one("solver.degree", any_int.filter(lambda d: d not in (1, 2, 3))),
+    _one("solver.fluidity_degree", any_int.filter(lambda d: d not in (0, 1, 2, 3))),
     _one("solver.newton", _text(max_size=12).filter(lambda s: s not in scene.NEWTON_KINDS)),
     _one("solver.error_estimate", _text(max_size=12).filter(lambda s: s not in scene.ERROR_ESTIMATES)),
     st.sampled_from([{"solver.degree": 3}, {"material.rheology": "nonlocal"}]).map(

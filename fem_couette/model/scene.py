@@ -188,6 +188,10 @@ class Solver:
     """
 
     degree: int = key(2, "", "Lagrange degree 1, 2 or 3", Check(lambda v: v in (1, 2, 3), "must be 1, 2 or 3"))
+    fluidity_degree: int = key(0, "", "Lagrange degree of the non-local model's fluidity g (Omega's is degree): "
+                               "1, 2 or 3; 0 = degree - 1, at least 1 (a P1 fluidity under P2 Omega converged on "
+                               "the paper scenes' graded meshes where a P2 one did not: docs/model.md)",
+                               Check(lambda v: v in (0, 1, 2, 3), "must be 0, 1, 2 or 3"))
     quadrature_degree: int = key(0, "", "quadrature degree of the nonlinear forms, fixed; 0 = 3 x degree "
                                  "(benchmarks/quadrature.md)", Check(lambda v: v >= 0, "must be >= 0 (0 = automatic)"))
     regularisation_start: float = key(1.0, "Omega_0", "eps of the first continuation stage (the non-local "

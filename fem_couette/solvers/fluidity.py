@@ -1,6 +1,7 @@
 """The steady non-local granular fluidity model (model.rheology.Fluidity) as one Newton solve for (Omega, g).
 
-The unknown is the pair (Omega, g) in a mixed Lagrange space of the scene's degree, with the walls' Dirichlet
+The unknown is the pair (Omega, g) in a mixed Lagrange space (Omega of the scene's degree, g of
+``fluidity_degree``: one less, at least 1, by default), with the walls' Dirichlet
 data on Omega and zero flux of g on every boundary (natural; what Henann & Kamrin's code uses). The residual
 is the sum of the named terms "momentum" (eta = P / g+) and "fluidity" (model.forms), with the exact Jacobian
 (UFL's derivative).
@@ -86,13 +87,27 @@ class FluidityProblem:
         return self.pressure / weakform.fluidity_floor_rate(self.fluidity, self.floor)
 
 
+def fluidity_degree(scene: Scene) -> int:
+    """The Lagrange degree of g: solver.fluidity_degree, or (0, the default) one below Omega's, at least 1.
+
+    Why one below: mu = |gamma_dot| / g+, and |gamma_dot| = r |grad Omega| is a polynomial of one degree less
+    than Omega in each cell. Measured with P2 Omega (docs/model.md, benchmarks/nonlocal_cost.md): a P1
+    fluidity converged from rest on all three paper scenes' graded meshes (3 d along the band, 8 d far from
+    it), where a P2 one converged on one (its eps stage crawled, residuals near 1e-3 for hundreds of
+    pseudo-time steps in the creeping outer zone); on Jop's cell with cells of 1.4 d the band width and the
+    torque of both are within 0.3 % of each other, in 97 steps against 374. On the 3 d cells of
+    paper_transition their band widths differ by 0.015 R_s: there neither is mesh-converged."""
+    return scene.solver.fluidity_degree or max(1, scene.solver.degree - 1)
+
+
 def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem, Newton]:
     """The mixed problem on ``section`` under ``pressure`` (a UFL expression, e.g. the local solve's) and its
     Newton solver."""
     mesh = section.mesh
     s, m = scene.solver, scene.material
     element = basix.ufl.element("Lagrange", mesh.basix_cell(), s.degree)
-    W = dolfinx.fem.functionspace(mesh, basix.ufl.mixed_element([element, element]))
+    g_element = basix.ufl.element("Lagrange", mesh.basix_cell(), fluidity_degree(scene))
+    W = dolfinx.fem.functionspace(mesh, basix.ufl.mixed_element([element, g_element]))
     V, to_omega = W.sub(0).collapse()
     Q, to_fluidity = W.sub(1).collapse()
     state = dolfinx.fem.Function(W, name="state")
@@ -193,8 +208,10 @@ RECOVER_ITERATIONS = 6  # a stage this easy lets a cut step grow back (at 10: mo
 STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut (a failure cost 30 before)
 
 
-# Measured on paper_open (P1): the default graded mesh (3 d along the band) fails from the start; with
-# mesh.band_size = 1 (and the other sizes at 4, 1.5, 0.5 d) the same solve converges.
+# Where a solve on cells coarser than a grain along the band fails. Measured on the paper scenes' graded meshes
+# (3 d along the band, 8 d far from it; benchmarks/nonlocal_cost.md): with a P2 fluidity under P2 Omega 2 of 3
+# failed, with the default P1 fluidity all 3 converged; cells of a grain (the sizes below) are what Henann &
+# Kamrin's mesh independence asks for.
 RESOLUTION_HINT = ("The non-local model needs cells of about a grain where the fluidity varies (Henann & Kamrin: "
                    "d/3 to d); with larger cells, refine the mesh, e.g. mesh.band_size = 1, mesh.size = 4, "
                    "mesh.surface_size = 1.5, mesh.disc_edge_size = 0.5 (in grain diameters)")
@@ -287,6 +304,8 @@ PSEUDO_TRANSIENT_START_BUDGET = 50
 PSEUDO_TRANSIENT_BUDGET = 100  # steps per stage, then the continuations take over
 PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
 SMOOTHING_DECADES = 1.0  # decades of delta per stage (one stage from SMOOTHING_START failed at A = 0.1)
+SMOOTHING_BUDGET = 50  # steps of a smoothing stage (those that converged took up to 32), then it is halved
+SMOOTHING_CUTS = 3  # halvings in a row of a smoothing stage before the continuations take over
 NEWTON_TAU = 1e10  # the smoothing's stages start as Newton: damped only after repeated shortened steps
 
 
@@ -302,36 +321,50 @@ def _stages(start: float, target: float, decades: float) -> list[float]:
 def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log=None) -> bool:
     """From the first stage's flow: eps down to its target in pseudo-transient stages of
     PSEUDO_TRANSIENT_DECADES decades each (solvers.pseudo_transient, at the wide smoothing), then delta down to
-    its target in stages of SMOOTHING_DECADES decades that start as Newton. Whether it converged: if not, the
-    state, eps and delta are the last converged stage's, for the continuations to go on from.
+    its target in stages of SMOOTHING_DECADES decades that start as Newton; a delta stage that fails within
+    SMOOTHING_BUDGET steps is halved in log(delta), at most SMOOTHING_CUTS times in a row. Whether it
+    converged: if not, the state, eps and delta are the last converged stage's, for the continuations to go on
+    from.
 
     Measured on Jop's cell (P1; benchmarks/nonlocal_cost.md compares the whole path with the continuations
     alone): one eps stage of 4 decades failed in the closed regime (H/R_s = 0.8) where two of 2 decades
     converged; delta in one jump from SMOOTHING_START took 28-39 steps where its continuation took 127-171
     Newton iterations, but failed at A = 0.1, where three stages converged (76 + 31 + 1 steps); at A = 0.48 and
-    H/R_s = 0.5 three stages took 35 steps against 39 for the jump."""
+    H/R_s = 0.5 three stages took 35 steps against 39 for the jump. On the paper scenes' graded meshes (P2 Omega,
+    P1 g) the stage from 2.3e-3 to 3.9e-4 failed in 50 steps on paper_open and paper_transition, and its halves
+    converged in 7 + 6 and 8 + 6, where the continuations from there had stalled (paper_open, at 1.6e-4)."""
     scene = problem.scene
     scale = drive_scale(scene)
     start, target = float(problem.eps.value), scene.physics.regularisation_size * scale
     plan = [("eps", value, PSEUDO_TRANSIENT_TAU) for value in _stages(start, target, PSEUDO_TRANSIENT_DECADES)]
     plan += [("delta", value, NEWTON_TAU)
              for value in _stages(float(problem.model.smoothing.value), problem.smoothing_target, SMOOTHING_DECADES)]
-    for parameter, value, tau in plan:
+    cuts = 0
+    while plan:
+        parameter, value, tau = plan.pop(0)
         constant = problem.eps if parameter == "eps" else problem.model.smoothing
         good, before = problem.state.x.array.copy(), float(constant.value)
         constant.value = value
-        stage = pseudo_transient.solve(newton, tau, PSEUDO_TRANSIENT_BUDGET, float(problem.eps.value))
+        budget = PSEUDO_TRANSIENT_BUDGET if parameter == "eps" else SMOOTHING_BUDGET
+        stage = pseudo_transient.solve(newton, tau, budget, float(problem.eps.value))
         result.stages.append(stage)
         label = (f"regularisation {value:.3e} 1/s" if parameter == "eps" else f"smoothing {value:.3e}")
         if log:
             log(f"non-local, pseudo-transient, {label}: {stage.reason} in {stage.iterations} steps")
-        if not stage.converged:
-            problem.state.x.array[:] = good
-            problem.state.x.scatter_forward()
-            constant.value = before
-            if log:
-                log(f"non-local: the pseudo-transient path failed; the continuations from {parameter} = {before:.3e}")
-            return False
+        if stage.converged:
+            cuts = 0
+            continue
+        problem.state.x.array[:] = good
+        problem.state.x.scatter_forward()
+        constant.value = before
+        if parameter == "delta" and cuts < SMOOTHING_CUTS:
+            # half the stage in log(delta), then its other half
+            cuts += 1
+            plan[:0] = [(parameter, math.sqrt(before * value), tau), (parameter, value, tau)]
+            continue
+        if log:
+            log(f"non-local: the pseudo-transient path failed; the continuations from {parameter} = {before:.3e}")
+        return False
     return True
 
 
