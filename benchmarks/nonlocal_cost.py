@@ -9,7 +9,9 @@ ratio, issue 17 item 6: target 5x), the non-local model with solvers.fluidity.PS
 continuations in eps and delta alone, as before) and with it True (the default: pseudo-transient stages,
 falling back to the continuations where they fail). Reported: Newton iterations (a pseudo-transient step is
 one Jacobian and one factorisation, as a Newton iteration) and wall time of fem_couette.solve, set-up
-included, and how far the two non-local flows are apart (both converged to the same tolerances).
+included, and how far the two non-local flows are apart (both converged to the same tolerances). Then the three
+paper scenes as shipped (P2, graded), each solved with the local law and with the non-local model's fluidity of
+degree 1 (the default under P2 Omega) and 2 (``paper_cases``).
 Resumable: one JSON per case (benchmarks/resumable.py).
 """
 
@@ -47,6 +49,18 @@ def cases() -> list[dict]:
     return out
 
 
+PAPER_SCENES = ("paper_open", "paper_transition", "paper_closed")
+FLUIDITY_DEGREES = (1, 2)  # of g under P2 Omega: the default (one below Omega's) and the former (Omega's own)
+
+
+def paper_cases() -> list[dict]:
+    """The three paper scenes as shipped (P2 on their graded mesh: 3 d along the band, 8 d far from it, 0.05 d
+    at the disc's edge), under the non-local model: issue 17, item 6's "each paper scene on its default mesh".
+    Their error-bar refinement (solver.tolerances) is left out: fem_couette.solve is one solve."""
+    return [{"name": f"{name}_shipped", "kind": "paper", "scene": f"demos/scenes/{name}.toml",
+             "changes": {"material.rheology": "nonlocal"}} for name in PAPER_SCENES]
+
+
 def _timed(scene):
     import fem_couette
     from fem_couette.errors import ConvergenceError
@@ -63,11 +77,28 @@ def _timed(scene):
             "torque": q.torque, "regime": q.regime}
 
 
+def solve_paper_case(spec: dict) -> dict:
+    """A paper scene's local solve and its non-local solves by the default path, the fluidity of each degree
+    of FLUIDITY_DEGREES, in one process."""
+    import fem_couette
+    from fem_couette.model.scene import replace
+
+    scene = fem_couette.load_scene(study.ROOT / spec["scene"], spec["changes"])
+    local = replace(scene, **{"material.rheology": "local"})
+    _timed(local)  # once untimed: the process's first solve also loads the compiled forms
+    row = {**spec, "local": _timed(local)}
+    for degree in FLUIDITY_DEGREES:
+        row[f"fluidity_P{degree}"] = _timed(replace(scene, **{"solver.fluidity_degree": degree}))
+    return row
+
+
 def solve_case(spec: dict) -> dict:
     """The case's local solve and its two non-local solves (continuations, then pseudo-transient)."""
     from fem_couette.model.scene import replace
     from fem_couette.solvers import fluidity
 
+    if spec.get("kind") == "paper":
+        return solve_paper_case(spec)
     scene = study._load(spec["scene"], spec["changes"])
     local = replace(scene, **{"material.rheology": "local"})
     _timed(local)  # once untimed: the process's first solve also loads the compiled forms
@@ -83,9 +114,52 @@ def solve_case(spec: dict) -> dict:
 
 def run_and_store(spec: dict) -> str:
     row, wall = resumable.store(CASES_DIR, spec["name"], lambda: solve_case(spec))
-    summary = " ".join(f"{k} {row[k].get('newton_iterations', 'failed')}" for k in
-                       ("local", "continuation", "pseudo_transient"))
+    keys = (("local",) + tuple(f"fluidity_P{d}" for d in FLUIDITY_DEGREES) if spec.get("kind") == "paper"
+            else ("local", "continuation", "pseudo_transient"))
+    summary = " ".join(f"{k} {row[k].get('newton_iterations', 'failed')}" for k in keys)
     return f"{spec['name']}: {summary} ({wall:.0f} s)"
+
+
+def all_cases() -> list[dict]:
+    return cases() + paper_cases()
+
+
+def paper_report() -> list[str]:
+    """The section of the report on the paper scenes as shipped."""
+    rows = resumable.load(paper_cases(), CASES_DIR)
+    if not rows:
+        return []
+    lines = ["", "## The paper scenes on their shipped meshes (P2), from rest", "",
+             "Each scene solved in one process, in turn: the local law, then the non-local model by the default "
+             "path with its fluidity g of degree 1 (the default under P2 Omega: solver.fluidity_degree = 0) and "
+             "of degree 2 (Omega's own, the former default). Ratio: wall time over the local solve's "
+             f"(target {TARGET:g}x). Differences: between the two non-local flows, where both converged.", "",
+             "| scene | dofs | Newton local | wall s local | g P1: converged | steps | wall s | ratio | "
+             "g P2: converged | steps | wall s | ratio | d omega_p / Omega_0 | d R_c / R_s | d W / R_s | "
+             "d torque / torque | diagnosis |", "|" + "---|" * 17]
+    within = []
+    for row in rows:
+        local = row["local"]
+        cells = [row["name"], _fmt(local.get("dofs")), _fmt(local.get("newton_iterations")), _fmt(local["wall_s"], 3)]
+        for degree in FLUIDITY_DEGREES:
+            r = row[f"fluidity_P{degree}"]
+            ratio = r["wall_s"] / local["wall_s"] if r["converged"] else None
+            if degree == 1:
+                within.append(ratio is not None and ratio <= TARGET)
+            cells += ["yes" if r["converged"] else "no", _fmt(r.get("newton_iterations")), _fmt(r["wall_s"], 3),
+                      _fmt(ratio, 3)]
+        a, b = row["fluidity_P1"], row["fluidity_P2"]
+        for key, relative in (("precession", False), ("surface_centre", False), ("surface_width", False),
+                              ("torque", True)):
+            both = a["converged"] and b["converged"] and a.get(key) is not None and b.get(key) is not None
+            cells.append(f"{abs(a[key] - b[key]) / (abs(b[key]) if relative else 1.0):.1e}" if both else "-")
+        failed = [f"P{d}: {row[f'fluidity_P{d}']['diagnosis'][:120]}" for d in FLUIDITY_DEGREES
+                  if not row[f"fluidity_P{d}"]["converged"]]
+        cells.append("; ".join(failed) or "-")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", f"- g of degree 1 (default): {sum(within)} of {len(rows)} scenes converged within {TARGET:g}x "
+              "the local solve."]
+    return lines
 
 
 def report() -> None:
@@ -139,6 +213,7 @@ def report() -> None:
     lines.append("- Largest difference between the two non-local flows: "
                  + ", ".join(f"{k} {v:.1e}" for k, v in worst.items())
                  + " (omega_p in Omega_0, R_c and W in R_s, the torque relative).")
+    lines += paper_report()
     (HERE / "nonlocal_cost.md").write_text("\n".join(lines) + "\n")
 
     def draw(ax):
@@ -161,4 +236,4 @@ def report() -> None:
 
 
 if __name__ == "__main__":
-    resumable.main(cases, CASES_DIR, run_and_store, report, sys.argv)
+    resumable.main(all_cases, CASES_DIR, run_and_store, report, sys.argv)

@@ -504,6 +504,8 @@ def cost(rows, lines):
         lines += ["", f"Median ratio {np.median(ratios):.1f}, range {min(ratios):.1f} to {max(ratios):.1f} over "
                   f"{len(ratios)} cases (target: 5)."]
     lines += ["", "### On the paper scenes' default meshes (P2, graded: 3 d along the band), from rest", "",
+              "The meshes of these scenes before benchmarks/default_answer (0.5 d at the disc's edge), g of degree "
+              "2. The scenes as shipped, with g of degree 1 (the default) and 2: benchmarks/nonlocal_cost.md.", "",
               "| scene | rheology | converged | dofs | Newton | wall s | regime | omega_p | diagnosis |",
               "|---|---|---|---|---|---|---|---|---|"]
     for r in (r for r in rows if "default" in r["groups"]):
@@ -554,8 +556,9 @@ def write_report(rows: list[dict], machine: dict) -> None:
              "benchmarks/nonlocal_study/ (one JSON per solve) and benchmarks/nonlocal_annulus.json. Model: Kamrin & "
              "Koval (PRL 108, 178301, 2012), Henann & Kamrin (PNAS 110, 6730, 2013), steady, glass beads "
              "(mu_s = 0.3819, b = (mu_2 - mu_s)/I_0 = 0.9377, A = 0.48); docs/model.md gives the equations and "
-             "the regularisations. P1 unless a table says P2; centripetal pressure off except in its own table "
-             "(section 5).",
+             "the regularisations. P1 unless a table says P2 (where the fluidity g is P2 as well: these cases "
+             "were solved before g became P1 under P2 Omega by default; benchmarks/nonlocal_cost.md compares both "
+             "on the paper scenes as shipped); centripetal pressure off except in its own table (section 5).",
              f"Machine: Python {machine['python']}, {machine['platform']}; {len(rows)} cases, "
              f"{sum(r['converged'] for r in rows)} converged.", ""]
     verification(lines)

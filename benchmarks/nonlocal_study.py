@@ -34,9 +34,15 @@ FORMER_MESH = {"mesh.disc_edge_size": 0.5, "mesh.band_guide": "expected", "solve
 
 
 def _load(path, changes: dict):
+    """The case's scene, as its stored result was solved: FORMER_MESH, and the fluidity of Omega's own degree
+    (every stored case predates the default of one degree below under P2 Omega, solvers.fluidity)."""
     import fem_couette
+    from fem_couette.model.scene import replace
 
-    return fem_couette.load_scene(ROOT / path, {**FORMER_MESH, **changes})
+    scene = fem_couette.load_scene(ROOT / path, {**FORMER_MESH, **changes})
+    if "solver.fluidity_degree" in changes:
+        return scene
+    return replace(scene, **{"solver.fluidity_degree": scene.solver.degree})
 R_S_JOP = 0.09
 SIZES = {"size": 4.0, "band_size": 1.0, "surface_size": 1.5, "disc_edge_size": 0.5}
 # cells of h everywhere (h / 2 at the disc edge): the wide non-local zone lies in cells of h, not 4 h
