@@ -210,7 +210,8 @@ TOLERANCE_CASES = (("jop_H0.5_w0.16", ("precession", "surface_centre"), (1e-2, 1
                    ("jop_H0.7_w0.16", ("precession", "surface_centre"), (1e-2, 3e-3)),
                    ("jop_H0.9_w0.16", ("precession", "axis_centre"), (1e-2, 3e-3)))
 LADDER = (-2.0, -1.5, -1.0, -0.5, 0.0, 0.5, 1.0)  # graded levels
-UNIFORM = (12, 24, 48, 96)  # cells per side, P2
+UNIFORM = (12, 24, 48, 96, 192, 384)  # cells per side, P2 (to 384: at 96 none met the tighter tolerances, and
+# a comparison needs the uniform mesh that does)
 # the error bars that --tolerance trusts (solver.error_estimate), and the record key of each one's runs
 ESTIMATES = (("two-level", "tolerance"), ("enriched", "tolerance_enriched"))
 
