@@ -304,13 +304,18 @@ def test_warm_start_from_a_nonlocal_solution():
 
 def test_a_failed_solve_names_what_to_try():
     """fluidity.hint: a finer mesh where the cells along the band are coarser than about a grain (the default
-    graded mesh, 3 d), else a warm start (the continuation's path turned back on a fine mesh)."""
+    graded mesh, 3 d), else a warm start (the continuation's path turned back on a fine mesh); the default
+    fluidity degree where g has Omega's degree (2 or more)."""
     from fem_couette.solvers import fluidity
 
     jop = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {"physics.centripetal_pressure": False,
                                                                          "material.rheology": "nonlocal"})
     assert "mesh.band_size = 1" in fluidity.hint(jop)
     assert "warm start" in fluidity.hint(replace(jop, **{"mesh.band_size": 1.0}))
+    assert "solver.fluidity_degree" not in fluidity.hint(jop)  # the default: g one degree below Omega
+    assert "solver.fluidity_degree = 0" in fluidity.hint(replace(jop, **{"solver.fluidity_degree": 2}))
+    assert "solver.fluidity_degree" not in fluidity.hint(replace(jop, **{"solver.degree": 1,
+                                                                         "solver.fluidity_degree": 1}))
 
 
 def test_a_local_solve_takes_a_solution_as_its_start():

@@ -225,11 +225,17 @@ FOLD_HINT = ("The continuation's path turned back or stalled on cells of a grain
              "sweep does for you)")
 
 
+# a fluidity of Omega's own degree 2 failed on two paper scenes' graded meshes where the default converged
+DEGREE_HINT = ("; with solver.fluidity_degree = 0, g one degree below Omega (the default), the paper scenes' "
+               "graded meshes converged where g of Omega's degree did not (docs/model.md)")
+
+
 def hint(scene: Scene) -> str:
     """What to try after a failed non-local solve: a finer mesh where the cells along the band are coarser
-    than about a grain, else a warm start."""
+    than about a grain, else a warm start; and the default fluidity degree where g has Omega's degree >= 2."""
     coarse = scene.mesh.kind == "graded" and not scene.mesh.file and scene.mesh.band_size > 1.5
-    return RESOLUTION_HINT if coarse else FOLD_HINT
+    degree = DEGREE_HINT if scene.solver.degree > 1 and fluidity_degree(scene) == scene.solver.degree else ""
+    return (RESOLUTION_HINT if coarse else FOLD_HINT) + degree
 
 
 def converge(problem: FluidityProblem, newton: Newton, log=None) -> ContinuationResult:
