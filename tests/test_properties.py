@@ -476,7 +476,10 @@ def test_show_set_anything(assignments):
                 value = tomllib.loads(f"v = {raw}")["v"]
             except tomllib.TOMLDecodeError:
                 value = raw
-            assert _same(shown["scene"][section][name], _expected(key, value)), (key, raw)
+            expected = _expected(key, value)
+            if key == "mesh.file" and isinstance(value, str) and value:  # relative to the scene file
+                expected = str(base.parent / Path(value).expanduser())
+            assert _same(shown["scene"][section][name], expected), (key, raw)
 
 
 # ------------------------------------------------------------------------------------------- 4. solve, invalid
