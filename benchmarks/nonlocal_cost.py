@@ -49,16 +49,15 @@ def cases() -> list[dict]:
     return out
 
 
-PAPER_SCENES = ("paper_open", "paper_transition", "paper_closed")
 FLUIDITY_DEGREES = (1, 2)  # of g under P2 Omega: the default (one below Omega's) and the former (Omega's own)
 
 
 def paper_cases() -> list[dict]:
     """The three paper scenes as shipped (P2 on their graded mesh: 3 d along the band, 8 d far from it, 0.05 d
-    at the disc's edge), under the non-local model: issue 17, item 6's "each paper scene on its default mesh".
+    at the disc's edge; nonlocal_study.PAPER_SCENES), under the non-local model: issue 17, item 6's "each paper scene on its default mesh".
     Their error-bar refinement (solver.tolerances) is left out: fem_couette.solve is one solve."""
     return [{"name": f"{name}_shipped", "kind": "paper", "scene": f"demos/scenes/{name}.toml",
-             "changes": {"material.rheology": "nonlocal"}} for name in PAPER_SCENES]
+             "changes": {"material.rheology": "nonlocal"}} for name in study.PAPER_SCENES]
 
 
 def _timed(scene):
@@ -77,6 +76,15 @@ def _timed(scene):
             "torque": q.torque, "regime": q.regime}
 
 
+def _with_local(spec: dict, scene) -> dict:
+    """The case's row so far: its spec and the timed local solve of ``scene`` (after an untimed one)."""
+    from fem_couette.model.scene import replace
+
+    local = replace(scene, **{"material.rheology": "local"})
+    _timed(local)  # once untimed: the process's first solve also loads the compiled forms
+    return {**spec, "local": _timed(local)}
+
+
 def solve_paper_case(spec: dict) -> dict:
     """A paper scene's local solve and its non-local solves by the default path, the fluidity of each degree
     of FLUIDITY_DEGREES, in one process."""
@@ -84,25 +92,21 @@ def solve_paper_case(spec: dict) -> dict:
     from fem_couette.model.scene import replace
 
     scene = fem_couette.load_scene(study.ROOT / spec["scene"], spec["changes"])
-    local = replace(scene, **{"material.rheology": "local"})
-    _timed(local)  # once untimed: the process's first solve also loads the compiled forms
-    row = {**spec, "local": _timed(local)}
+    row = _with_local(spec, scene)
     for degree in FLUIDITY_DEGREES:
         row[f"fluidity_P{degree}"] = _timed(replace(scene, **{"solver.fluidity_degree": degree}))
     return row
 
 
 def solve_case(spec: dict) -> dict:
-    """The case's local solve and its two non-local solves (continuations, then pseudo-transient)."""
-    from fem_couette.model.scene import replace
+    """The case's local solve and its two non-local solves (continuations, then pseudo-transient); a paper
+    case's, solve_paper_case."""
     from fem_couette.solvers import fluidity
 
     if spec.get("kind") == "paper":
         return solve_paper_case(spec)
     scene = study._load(spec["scene"], spec["changes"])
-    local = replace(scene, **{"material.rheology": "local"})
-    _timed(local)  # once untimed: the process's first solve also loads the compiled forms
-    row = {**spec, "local": _timed(local)}
+    row = _with_local(spec, scene)
     for label, flag in (("continuation", False), ("pseudo_transient", True)):
         fluidity.PSEUDO_TRANSIENT = flag
         try:
@@ -114,9 +118,8 @@ def solve_case(spec: dict) -> dict:
 
 def run_and_store(spec: dict) -> str:
     row, wall = resumable.store(CASES_DIR, spec["name"], lambda: solve_case(spec))
-    keys = (("local",) + tuple(f"fluidity_P{d}" for d in FLUIDITY_DEGREES) if spec.get("kind") == "paper"
-            else ("local", "continuation", "pseudo_transient"))
-    summary = " ".join(f"{k} {row[k].get('newton_iterations', 'failed')}" for k in keys)
+    summary = " ".join(f"{k} {v.get('newton_iterations', 'failed')}" for k, v in row.items()
+                       if isinstance(v, dict) and "converged" in v)  # every solve of the row
     return f"{spec['name']}: {summary} ({wall:.0f} s)"
 
 
