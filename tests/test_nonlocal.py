@@ -285,7 +285,9 @@ def test_a_slow_or_fast_drive_starts_from_the_reference_drive():
 def test_warm_start_from_a_nonlocal_solution():
     """solve(scene, initial=a non-local Solution) of a finer mesh and a faster drive: one Newton stage at the
     target regularisation, and the same flow as the solve from rest on that mesh (to the solves' algebraic
-    accuracy: measured, the cold solve's walls balance to 3e-6 of the torque, the warm one's to 2e-7)."""
+    accuracy: the walls' imbalance, or round-off. Measured: the walls balanced to 3e-6 of the torque when the
+    pseudo-time steps stopped at their round-off floor after any step; since they stop there only after a step
+    that settled, both balance to 1.4e-10 and differ by 4.7e-10 of the torque, the reactions' round-off)."""
     coarse = fem_couette.solve(replace(SCENE, **{"mesh.cells": [50, 2]}))
     target = replace(SCENE, **{"mesh.cells": [100, 2],
                                "drive.inner_wall_angular_velocity": 2 * SCENE.drive.inner_wall_angular_velocity})
@@ -294,10 +296,11 @@ def test_warm_start_from_a_nonlocal_solution():
     assert len(warm.continuation.stages) == 1 and warm.continuation.iterations < cold.continuation.iterations / 3
     # to the algebraic accuracy of the two solves: each one's imbalance between the inner and the outer wall
     imbalance = max(abs(s.quantities.torque_inner_wall + s.quantities.torque_wall) for s in (warm, cold))
-    assert abs(warm.quantities.torque - cold.quantities.torque) <= 2 * imbalance
+    roundoff = 1e-9 * abs(cold.quantities.torque)  # of the reaction sums, whose terms carry eta ~ 1e12 Pa s
+    assert abs(warm.quantities.torque - cold.quantities.torque) <= 2 * imbalance + roundoff
     points = np.column_stack([np.linspace(SCENE.geometry.inner_radius, SCENE.geometry.outer_radius, 50),
                               np.full(50, SCENE.geometry.fill_height / 2)])
-    relative = imbalance / abs(cold.quantities.torque)
+    relative = (imbalance + roundoff) / abs(cold.quantities.torque)
     assert np.allclose(evaluate(warm.omega, points), evaluate(cold.omega, points), rtol=0,
                        atol=10 * relative * target.drive.inner_wall_angular_velocity)
 

@@ -101,3 +101,29 @@ def test_the_pseudo_transient_path_and_the_continuations_reach_one_flow(monkeypa
     assert abs(a.surface_centre - b.surface_centre) <= 1e-6
     assert abs(a.surface_width - b.surface_width) <= 1e-6
     assert abs(a.precession - b.precession) <= 1e-6
+
+
+def test_a_diverging_smoothing_stage_stops_early_and_is_halved(monkeypatch):
+    """paper_transition as shipped (P2 Omega, P1 g): its smoothing stage 5.1e-4 -> 1.8e-4 leaves its
+    pseudo-time path; the divergence test stops it before its budget, its halves converge, and the flow is the
+    one reached when the stage may run its whole budget (no divergence test)."""
+    scene = fem_couette.load_scene(ROOT / "demos" / "scenes" / "paper_transition.toml",
+                                   {"material.rheology": "nonlocal"})
+    lines: list[str] = []
+    default = fem_couette.solve(scene, log=lines.append)
+    stopped = [k for k, line in enumerate(lines) if "pseudo-transient, smoothing" in line and "DIVERGED_DTOL" in line]
+    assert stopped, lines
+    failed = next(s for s in default.continuation.stages if s.reason == "DIVERGED_DTOL")
+    assert failed.iterations < fluidity.SMOOTHING_BUDGET
+    assert failed.residuals[-1] > pseudo_transient.DIVERGENCE * min(failed.residuals)
+    halves = lines[stopped[0] + 1:stopped[0] + 3]
+    assert all("pseudo-transient, smoothing" in line and "CONVERGED" in line for line in halves), lines
+
+    monkeypatch.setattr(pseudo_transient, "DIVERGENCE", float("inf"))
+    whole = fem_couette.solve(scene)
+    assert not any(s.reason == "DIVERGED_DTOL" for s in whole.continuation.stages)
+    a, b = default.quantities, whole.quantities
+    assert abs(a.torque - b.torque) <= 1e-6 * abs(b.torque)
+    assert abs(a.surface_centre - b.surface_centre) <= 1e-6
+    assert abs(a.surface_width - b.surface_width) <= 1e-6
+    assert abs(a.precession - b.precession) <= 1e-6

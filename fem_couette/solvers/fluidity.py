@@ -309,8 +309,13 @@ PSEUDO_TRANSIENT_START = 1e-2
 PSEUDO_TRANSIENT_START_BUDGET = 50
 PSEUDO_TRANSIENT_BUDGET = 100  # steps per stage, then the continuations take over
 PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
-SMOOTHING_DECADES = 1.0  # decades of delta per stage (one stage from SMOOTHING_START failed at A = 0.1)
-SMOOTHING_BUDGET = 50  # steps of a smoothing stage (those that converged took up to 32), then it is halved
+# decades of delta per stage. One stage from SMOOTHING_START failed at A = 0.1. Measured with the steps' divergence
+# test (pseudo_transient.DIVERGENCE), 0.5 against 1: 1200 against 1354 steps over the 11 cases of
+# benchmarks/nonlocal_cost.py (0.0016 rad/s: 191 against 349; the others within 10 either way) and 355 against
+# 388 over the three paper scenes (paper_open 106 against 142; paper_closed 128 against 123)
+SMOOTHING_DECADES = 0.5
+SMOOTHING_BUDGET = 50  # steps of a smoothing stage (those that converged took up to 32), then it is halved;
+# a stage that diverges stops sooner (pseudo_transient.DIVERGENCE)
 SMOOTHING_CUTS = 3  # halvings in a row of a smoothing stage before the continuations take over
 NEWTON_TAU = 1e10  # the smoothing's stages start as Newton: damped only after repeated shortened steps
 
@@ -328,7 +333,8 @@ def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: Cont
     """From the first stage's flow: eps down to its target in pseudo-transient stages of
     PSEUDO_TRANSIENT_DECADES decades each (solvers.pseudo_transient, at the wide smoothing), then delta down to
     its target in stages of SMOOTHING_DECADES decades that start as Newton; a delta stage that fails within
-    SMOOTHING_BUDGET steps is halved in log(delta), at most SMOOTHING_CUTS times in a row. Whether it
+    SMOOTHING_BUDGET steps (or diverges: pseudo_transient.DIVERGENCE) is halved in log(delta), at most
+    SMOOTHING_CUTS times in a row. Whether it
     converged: if not, the state, eps and delta are the last converged stage's, for the continuations to go on
     from.
 
@@ -338,7 +344,8 @@ def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: Cont
     Newton iterations, but failed at A = 0.1, where three stages converged (76 + 31 + 1 steps); at A = 0.48 and
     H/R_s = 0.5 three stages took 35 steps against 39 for the jump. On the paper scenes' graded meshes (P2 Omega,
     P1 g) the stage from 2.3e-3 to 3.9e-4 failed in 50 steps on paper_open and paper_transition, and its halves
-    converged in 7 + 6 and 8 + 6, where the continuations from there had stalled (paper_open, at 1.6e-4)."""
+    converged in 7 + 6 and 8 + 6, where the continuations from there had stalled (paper_open, at 1.6e-4); in
+    stages of half a decade (SMOOTHING_DECADES) paper_open's converged without a cut."""
     scene = problem.scene
     scale = drive_scale(scene)
     start, target = float(problem.eps.value), scene.physics.regularisation_size * scale

@@ -9,12 +9,15 @@ method: a small, damped step follows the pseudo-time path, on which ||F|| may ri
 the switched evolution relaxation (Mulder & van Leer, J. Comput. Phys. 59, 1985), tau_{k+1} = tau_k
 max(2, ||F_k|| / ||F_{k+1}||) after a full step; it halves after a shortened step and shrinks tenfold after
 a rejected one (the field is then left where it was). As tau grows the step becomes Newton's, and the last
-steps converge quadratically (Kelley & Keyes, SIAM J. Numer. Anal. 35, 1998).
+steps converge quadratically (Kelley & Keyes, SIAM J. Numer. Anal. 35, 1998). A stage whose ||F|| has grown
+to DIVERGENCE times the least it reached has left the path: it stops (DIVERGED_DTOL) rather than spend its
+budget.
 
 The steps reuse a :class:`~fem_couette.solvers.newton.Newton`'s residual, Jacobian, linear solver, its
-convergence test (absolute ``atol``, or round-off after a step) and its Ctrl-C handling
-(``Newton.interrupts_held``); the result is a
-``Stage`` like a Newton solve's.
+convergence test (absolute ``atol``, or ||F|| at round-off, Newton.roundoff_floor, after a step: here once
+the last full step was below SETTLED too, or after two steps from the floor) and its Ctrl-C handling
+(``Newton.interrupts_held``); the result is a ``Stage`` like a Newton solve's. Below the floor ||F|| is
+noise, so the line search measures growth from the floor.
 """
 
 from __future__ import annotations
@@ -30,6 +33,19 @@ ACCEPTED_GROWTH = 1.2  # ||F|| may grow by this factor in one step (a monotone t
 LINE_SEARCH_CUTS = 8  # halvings of lambda before a step is rejected
 GROWTH = 2.0  # the least factor on tau after a full step
 TAU_MAX = 1e14  # tau beyond this is Newton's step to round-off
+# ||F|| / its least value in the stage beyond which the steps have left the path. Measured on the non-local
+# model's stages (14 cases of benchmarks/nonlocal_cost.py): a failed smoothing stage's ||F|| rose steadily,
+# 13 % a step, to 5-40 times its least value by the budget of 50 steps, while stages that converged rose
+# to at most 2-3 times; at 3 a failed stage stopped after 22-29 steps, at 4 after 24-45 (paper_closed: 20
+# steps more), and at 2 a converging eps stage stopped (284 steps in all against 96)
+DIVERGENCE = 3.0
+# ||lambda du||_inf / ||u||_inf of the last step below which ||F|| at round-off (Newton.roundoff_floor) means
+# converged; a larger step there converges after one more step from the floor. The floor scales with ||J||_inf,
+# which the rigid zones' viscosities set, so the fluid rows can still move at it: measured (Jop's cell, P1, h =
+# 2 d), a last smoothing stage that started below the floor stopped after one step of 1.2e-5 ||u||, and one
+# more Newton correction moved W by 1.5e-5 R_s and the torque by 4.6e-6 relative; stages that ended with steps
+# of 4e-7 ||u|| moved by 1e-9
+SETTLED = 1e-6
 
 
 def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> Stage:
@@ -53,6 +69,7 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
         return b.norm()
 
     tau, reason, steps = tau0, None, 0
+    floor, settled, from_floor = 0.0, False, 0  # round-off's ||F||; the last step below SETTLED; steps from the floor
     with newton.interrupts_held():  # a Ctrl-C is raised on leaving it, on every rank together
         try:
             fnorm = residual_norm(x)
@@ -70,10 +87,16 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
                 if steps >= budget:
                     reason = PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT
                     break
+                if fnorm > DIVERGENCE * max(min(residuals), floor):
+                    reason = PETSc.SNES.ConvergedReason.DIVERGED_DTOL
+                    break
                 snes.computeJacobian(x, A, A)
-                if steps > 0 and fnorm <= newton.roundoff_floor():
+                floor = newton.roundoff_floor()
+                at_floor = fnorm <= floor
+                if steps > 0 and at_floor and (settled or from_floor >= 2):
                     reason = ROUNDOFF
                     break
+                from_floor += at_floor
                 diagonal = A.getDiagonal()
                 diagonal.abs()
                 diagonal.scale(1.0 / tau)
@@ -86,15 +109,19 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
                 for _ in range(LINE_SEARCH_CUTS + 1):
                     trial.waxpy(-step, du, x)
                     candidate = residual_norm(trial)
-                    if math.isfinite(candidate) and candidate <= ACCEPTED_GROWTH * fnorm:
+                    # below the floor ||F|| is round-off: it cannot tell a better field from a worse one
+                    if math.isfinite(candidate) and candidate <= ACCEPTED_GROWTH * max(fnorm, floor):
                         accepted = True
                         break
                     step *= 0.5
                 if accepted:
+                    settled = step == 1.0 and (du.norm(PETSc.NormType.NORM_INFINITY)
+                                               <= SETTLED * x.norm(PETSc.NormType.NORM_INFINITY))
                     trial.copy(x)
                     fnorm = candidate
                     tau = min(tau * max(GROWTH, residuals[-1] / fnorm), TAU_MAX) if step == 1.0 else tau * 0.5
                 else:
+                    settled = False
                     fnorm = residual_norm(x)  # b holds F(x) again for the next step
                     tau *= 0.1
                 residuals.append(fnorm)
