@@ -50,6 +50,8 @@ SLOW = {"mesh": {"kind": "uniform", "cells": [40, 20]}, "solver": {"degree": 2},
         "physics": {"regularisation_size": 1e-6}}
 FAILING = {"mesh": {"kind": "uniform", "cells": [8, 4]}, "solver": {"degree": 1, "max_iterations": 1, "max_cuts": 0},
            "physics": {"regularisation_size": 1e-3}}
+# cli.main's line for a signal that came after the result was complete in its folder (exit 130/143 all the same)
+WRITTEN = "after its result was written, complete, to"
 USER_FILES = {"scene_notes.txt": b"my notes\n", "state.pvsm": b"<ParaView state/>\n",
               "sub/data.csv": b"1,2,3\n"}
 
@@ -306,11 +308,34 @@ def test_signal_ends_with_one_line(tmp_path, command, signum):
         return
     assert code == 128 + signum, stderr
     _one_line(stderr, "interrupted" if signum == signal.SIGINT else "terminated", signal.Signals(signum).name)
-    if before is not None:
-        assert _snapshot(out) == before
+    if WRITTEN in stderr:  # the signal came after the result was committed, before the last checkpoint
+        _complete(out)
+    elif before is not None:
+        assert _snapshot(out) == before, stderr
     else:
-        assert not out.exists()
+        assert not out.exists(), stderr
     assert not list(tmp_path.rglob(f"{folders.STAGE_PREFIX}*"))
+
+
+def test_a_signal_as_the_result_is_moved_in_reports_it_written(tmp_path, monkeypatch, capsys):
+    """A Ctrl-C that comes while the result's files are moved into --out (here: as the last one has moved) is
+    delivered once the folder records the result as its own: exit 130, the one line says the result was
+    written, complete, and it is. It used to be raised between the moves and that record, and the line said
+    the folder held what it held before, beside a complete result."""
+    out = tmp_path / "out"
+    moved = folders.commit
+
+    def commit_then_signal(*args, **kwargs):
+        names = moved(*args, **kwargs)
+        signal.raise_signal(signal.SIGINT)
+        return names
+
+    monkeypatch.setattr(folders, "commit", commit_then_signal)
+    code = cli.main(["solve", str(_scene(tmp_path)), "--out", str(out), "--quiet"])
+    stderr = capsys.readouterr().err
+    assert code == 130, stderr
+    _one_line(stderr, "interrupted", WRITTEN, "SIGINT")
+    _complete(out)
 
 
 def test_signal_during_reproduce_is_one_line(tmp_path):
@@ -525,7 +550,10 @@ def test_signal_under_mpiexec_stops_every_rank_together(tmp_path, signum):
         return
     assert code == 128 + signum, stderr
     _one_line(stderr, signal.Signals(signum).name)
-    assert not out.exists()
+    if WRITTEN in stderr:  # the signal came after the result was committed, before the last checkpoint
+        _complete(out)
+    else:
+        assert not out.exists(), stderr
 
 
 # ------------------------------------------------------------------------------ 10. size of a run

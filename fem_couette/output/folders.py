@@ -507,11 +507,14 @@ class OutputFolder:
             if foreign:
                 raise OutputFolderError(f"{self.path / foreign[0]} exists and was not written by fem-couette; "
                                         "move it away (fem-couette never replaces a file it did not write)")
-            self.files |= set(names)
-            _write_marker(self.path, self.files)
-            commit(stage, self.path, record, self.owns)
-            self.stages.remove(stage)
-            self.committed = True
+            # a signal during the moves is delivered once the folder knows it holds the result: one that came
+            # between the moves and ``committed`` was reported as "the folder holds what it held before"
+            with interrupt_deferred():
+                self.files |= set(names)
+                _write_marker(self.path, self.files)
+                commit(stage, self.path, record, self.owns)
+                self.stages.remove(stage)
+                self.committed = True
         if collective:
             checkpoint(self.comm)
             self._collective(move)
