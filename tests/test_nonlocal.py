@@ -349,9 +349,16 @@ def test_a_paper_scene_converges_on_its_shipped_mesh():
     """Issue 17, item 6: paper_open as shipped (P2 Omega on its graded mesh: 3 d along the band, 8 d far from
     it) under the non-local model converges from rest, with the default fluidity of degree 1 (with a P2 one it
     failed after its eps stage crawled: benchmarks/nonlocal_cost.md), and its flow is open like the local one's
-    (omega_p at the creep that eps allows)."""
-    scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {"material.rheology": "nonlocal"})
+    (omega_p at the creep that eps allows). Converged, not only stopped: one more Newton correction (the error
+    bars' algebraic part) moves R_c, W (in R_s) and the relative torque by less than 1e-7 (measured 5e-9, 1e-8
+    and 1e-8; 8e-6, 1e-6 and 1e-5 when the centripetal pressure's re-solves stopped at the round-off floor after
+    one step)."""
+    scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {"material.rheology": "nonlocal",
+                                                                         "solver.error_bars": True})
     sol = fem_couette.solve(scene)
     assert sol.fields["fluidity"].function_space.element.basix_element.degree == 1
     assert sol.omega.function_space.element.basix_element.degree == 2
     assert sol.quantities.regime == "open" and abs(sol.quantities.precession) < 1e-3, sol.quantities
+    algebraic = sol.qoi["_algebraic"]
+    assert algebraic["surface_centre"] < 1e-7 and algebraic["surface_width"] < 1e-7, algebraic
+    assert algebraic["torque"] < 1e-7 * abs(sol.quantities.torque), algebraic

@@ -421,6 +421,16 @@ def warm_start(problem: FluidityProblem, newton: Newton, source, result: Continu
     return stage.converged
 
 
+def resolve(problem: FluidityProblem, newton: Newton):
+    """A re-solve at the current eps and delta from the current (nearly converged) state, such as after an
+    update of the centripetal pressure: pseudo-time steps that start as Newton (NEWTON_TAU), whose round-off
+    stop needs a settled step (pseudo_transient.SETTLED). Measured on paper_open: SNES's one-iteration
+    re-solves, stopped at the round-off floor after any step, left an algebraic error (one more Newton
+    correction) of 1.1e-6 R_s in W and 3.9e-6 in the torque."""
+    return pseudo_transient.solve(newton, NEWTON_TAU, 2 * problem.scene.solver.max_iterations,
+                                  float(problem.eps.value))
+
+
 def _solve_at_target(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log, label: str):
     """One solve from the current state at the scene's target eps (and the problem's delta, built at its
     target), with twice the stage budget, recorded in ``result``: pseudo-time steps that start as Newton

@@ -363,7 +363,8 @@ def _converge_nonlocal_centripetal(problem, newton, centripetal: _NonlocalCentri
     centripetal.problem = problem
     eps = float(problem.eps.value)
     counts.centripetal_fixed_point += _converge_centripetal(newton, centripetal, result, problem.scene,
-                                                            counts.centripetal_fixed_point, eps, final=True)
+                                                            counts.centripetal_fixed_point, eps, final=True,
+                                                            resolve=lambda: fluidity.resolve(problem, newton))
 
 
 def _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0, comm):
@@ -680,10 +681,13 @@ def guided_section(scene: Scene, comm, source: Solution) -> SectionMesh | None:
     return graded_mesh(scene, comm, band_guides(source) or None)
 
 
-def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, final, max_iterations=100) -> int:
+def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, final, max_iterations=100,
+                          resolve=None) -> int:
     """Relaxed Picard on P_c (Aitken): P_c from Omega, Newton at fixed P_c, until P_c changes by less than
     1e-4 (between continuation stages) or torque_tolerance (at the end) times the pressure scale
-    phi rho_s (g H + U^2), U the fastest wall's rim speed (Omega_0 R_s in Jop's cell). Returns the Newton re-solves it took (``done``: those before it)."""
+    phi rho_s (g H + U^2), U the fastest wall's rim speed (Omega_0 R_s in Jop's cell). Returns the Newton
+    re-solves it took (``done``: those before it). ``resolve``: the re-solve, a callable returning a Stage
+    (default: newton.solve(eps_value, resume=True))."""
     m, g = scene.material, scene.geometry
     reach = {"bottom_disc": g.disc_radius, "bottom_ring": g.outer_radius, "wall": g.outer_radius,
              "inner_wall": g.inner_radius}  # the largest radius of each wall
@@ -696,7 +700,7 @@ def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, f
         change = centripetal.update()
         if change <= tolerance:
             return solves
-        stage = newton.solve(eps_value, resume=True)
+        stage = newton.solve(eps_value, resume=True) if resolve is None else resolve()
         result.stages.append(stage)
         solves += 1
         if not stage.converged:
