@@ -364,15 +364,18 @@ def scores(rows: list[dict]) -> list[dict]:
 
 
 def _enriched_entry(data: dict, name: str) -> dict:
-    """The discretisation part of one quantity's bar under solver.error_estimate = "enriched": the enriched
-    estimate, or the two-level one where its solve failed (as a solve falls back), and whether it failed
-    (None: no enriched estimate stored)."""
+    """The discretisation and regularisation parts of one quantity's bar under solver.error_estimate =
+    "enriched": the enriched estimate, or the two-level one where its solve failed (as a solve falls back), and
+    whether it failed (None: no enriched estimate stored)."""
     rich = data.get("enriched")
     if rich is None:
-        return {"enriched": None, "enriched_failed": None}
+        return {"enriched": None, "enriched_failed": None, "enriched_regularisation": None}
     failed = "failed" in rich
-    return {"enriched": data["bars"][name]["discretisation"] if failed else rich["discretisation"][name],
-            "enriched_failed": failed}
+    if failed:  # the two-level bar the solve falls back to
+        discretisation, regularisation = (data["bars"][name][k] for k in ("discretisation", "regularisation"))
+    else:
+        discretisation, regularisation = rich["discretisation"][name], rich["regularisation"][name]
+    return {"enriched": discretisation, "enriched_failed": failed, "enriched_regularisation": regularisation}
 
 
 def _fraction(entries, key):
@@ -522,12 +525,24 @@ def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
         lines.append(f"| {name} | {len(eff)} | {inside}/{len(eff)} = {inside / max(len(eff), 1):.0%} | "
                      f"{sum(x < 1 / 3 for x in eff)} | {np.median(eff):.2f} | {a}/{n} = {a / max(n, 1):.0%} |")
     lines += ["", "![effectivity of the enriched estimate](error_estimates_enriched.png)"]
-    under = sorted((e["scene"], e["level"], e["value"], e["true"]) for e in resolved if e["quantity"] == "precession"
-                   and not e["enriched_failed"] and e["enriched"] is not None and e["enriched"] / e["true"] < 1 / 3)
+    under = sorted((e["scene"], e["level"], e["value"], e["true"], e["enriched_regularisation"]) for e in resolved
+                   if e["quantity"] == "precession" and not e["enriched_failed"] and e["enriched"] is not None
+                   and e["enriched"] / e["true"] < 1 / 3)
     if under:
+        creep = [u for u in under if u[4] is not None and u[4] > 3 * u[3]]
         lines += ["", "Where the enriched precession is under 1/3 of the true error (scene, level: omega_p, its true "
-                  "error): " + "; ".join(f"{scene}, {level}: {value:.1e}, {true:.1e}" for scene, level, value, true
-                                          in under) + "."]
+                  "discretisation error, its estimated regularisation error): "
+                  + "; ".join(f"{scene}, {level}: {value:.1e}, {true:.1e}, {reg:.1e}" if reg is not None else
+                              f"{scene}, {level}: {value:.1e}, {true:.1e}, -" for scene, level, value, true, reg
+                              in under) + ".",
+                  "", f"In {len(creep)} of these {len(under)} the estimated regularisation error is more than 3 times "
+                  "the true discretisation error: there omega_p is the creep of the regularised plug above the disc "
+                  "(open regime), which vanishes with eps (its estimated regularisation error is "
+                  + (f"{min(u[4] / abs(u[2]) for u in creep):.2f}-{max(u[4] / abs(u[2]) for u in creep):.2f}"
+                     if creep else "-")
+                  + " times omega_p itself). The error bar as a whole (discretisation + regularisation) is larger "
+                  "than the true discretisation error in each; the effectivity above scores the discretisation part "
+                  "alone, and so counts these as failures."]
     return lines
 
 
