@@ -4,8 +4,8 @@
     python benchmarks/nonlocal_cost.py --report   # benchmarks/nonlocal_cost.{md,png} from the stored cases
 
 Each case is one scene of paper/NONLOCAL.md's study (benchmarks/nonlocal_study.py's cases, the same names)
-solved three times in one process, in turn: the local mu(I) law on the same mesh (after an untimed solve of it) (the reference of the cost
-ratio, issue 17 item 6: target 5x), the non-local model with solvers.fluidity.PSEUDO_TRANSIENT = False (the
+solved three times in one process, in turn: the local mu(I) law on the same mesh (after an untimed solve of it,
+the median of LOCAL_REPEATS timed ones: the reference of the cost ratio, issue 17 item 6: target 5x), the non-local model with solvers.fluidity.PSEUDO_TRANSIENT = False (the
 continuations in eps and delta alone, as before) and with it True (the default: pseudo-transient stages,
 falling back to the continuations where they fail). Reported: Newton iterations (a pseudo-transient step is
 one Jacobian and one factorisation, as a Newton iteration) and wall time of fem_couette.solve, set-up
@@ -76,13 +76,20 @@ def _timed(scene):
             "torque": q.torque, "regime": q.regime}
 
 
+LOCAL_REPEATS = 3  # timed local solves of a case, their median the ratios' reference
+
+
 def _with_local(spec: dict, scene) -> dict:
-    """The case's row so far: its spec and the timed local solve of ``scene`` (after an untimed one)."""
+    """The case's row so far: its spec and the local solve of ``scene``, timed LOCAL_REPEATS times (after an
+    untimed one), wall_s their median. One timing of it varied by 30-50 % between two runs an hour apart, where
+    the non-local solve's varied by 15 %: the ratio carried the noise of its denominator."""
     from fem_couette.model.scene import replace
 
     local = replace(scene, **{"material.rheology": "local"})
     _timed(local)  # once untimed: the process's first solve also loads the compiled forms
-    return {**spec, "local": _timed(local)}
+    runs = [_timed(local) for _ in range(LOCAL_REPEATS)]
+    times = [r["wall_s"] for r in runs]
+    return {**spec, "local": {**runs[-1], "wall_s": statistics.median(times), "wall_s_each": times}}
 
 
 def solve_paper_case(spec: dict) -> dict:
@@ -172,7 +179,8 @@ def report() -> None:
              f"({len(rows)} cases; {platform.machine()}, {platform.python_version()}). Each case solved in one "
              "process, in turn: local law, non-local by the continuations alone, non-local by the default path "
              "(solvers.fluidity.converge). Ratio: wall time of the non-local fem_couette.solve (its own local "
-             f"start included) over the local solve's. Target (issue 17, item 6): {TARGET:g}x.", "",
+             f"start included) over the local solve's (the median of {LOCAL_REPEATS} timed solves where the "
+             f"record has them, wall_s_each). Target (issue 17, item 6): {TARGET:g}x.", "",
              "| case | dofs | Newton local | continuations | pseudo-transient | wall s local | continuations | "
              "pseudo-transient | ratio continuations | ratio pseudo-transient | d omega_p / Omega_0 | "
              "d R_c / R_s | d W / R_s | d torque / torque |", "|" + "---|" * 14]
