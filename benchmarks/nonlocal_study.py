@@ -43,6 +43,8 @@ def _load(path, changes: dict):
     if "solver.fluidity_degree" in changes:
         return scene
     return replace(scene, **{"solver.fluidity_degree": scene.solver.degree})
+
+
 R_S_JOP = 0.09
 SIZES = {"size": 4.0, "band_size": 1.0, "surface_size": 1.5, "disc_edge_size": 0.5}
 # cells of h everywhere (h / 2 at the disc edge): the wide non-local zone lies in cells of h, not 4 h

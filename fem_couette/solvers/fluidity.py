@@ -334,9 +334,8 @@ def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: Cont
     PSEUDO_TRANSIENT_DECADES decades each (solvers.pseudo_transient, at the wide smoothing), then delta down to
     its target in stages of SMOOTHING_DECADES decades that start as Newton; a delta stage that fails within
     SMOOTHING_BUDGET steps (or diverges: pseudo_transient.DIVERGENCE) is halved in log(delta), at most
-    SMOOTHING_CUTS times in a row. Whether it
-    converged: if not, the state, eps and delta are the last converged stage's, for the continuations to go on
-    from.
+    SMOOTHING_CUTS times in a row. Whether it converged: if not, the state, eps and delta are the last
+    converged stage's, for the continuations to go on from.
 
     Measured on Jop's cell (P1; benchmarks/nonlocal_cost.md compares the whole path with the continuations
     alone): one eps stage of 4 decades failed in the closed regime (H/R_s = 0.8) where two of 2 decades
@@ -423,7 +422,8 @@ def warm_start(problem: FluidityProblem, newton: Newton, source, result: Continu
 
 def resolve(problem: FluidityProblem, newton: Newton):
     """A re-solve at the current eps and delta from the current (nearly converged) state, such as after an
-    update of the centripetal pressure: pseudo-time steps that start as Newton (NEWTON_TAU), whose round-off
+    update of the centripetal pressure or a warm start: at most twice solver.max_iterations pseudo-time steps
+    that start as Newton (NEWTON_TAU), whose round-off
     stop needs a settled step (pseudo_transient.SETTLED). Measured on paper_open: SNES's one-iteration
     re-solves, stopped at the round-off floor after any step, left an algebraic error (one more Newton
     correction) of 1.1e-6 R_s in W and 3.9e-6 in the torque."""
@@ -438,11 +438,10 @@ def _solve_at_target(problem: FluidityProblem, newton: Newton, result: Continuat
     h = 2 d): the drive's stages took 19 + 13 steps against 38 + 60 (failed) + 13 + 23 Newton iterations."""
     scene = problem.scene
     problem.eps.value = scene.physics.regularisation_size * drive_scale(scene)
-    budget = 2 * scene.solver.max_iterations
     if PSEUDO_TRANSIENT:
-        stage = pseudo_transient.solve(newton, NEWTON_TAU, budget, float(problem.eps.value))
+        stage = resolve(problem, newton)
     else:
-        with newton.iteration_budget(budget):
+        with newton.iteration_budget(2 * scene.solver.max_iterations):
             stage = newton.solve(float(problem.eps.value))
     result.stages.append(stage)
     if log:
