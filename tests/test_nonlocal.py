@@ -21,6 +21,7 @@ from scipy.optimize import brentq
 import fem_couette
 from fem_couette.analysis.annular import nonlocal_annulus
 from fem_couette.discretisation.sampling import evaluate
+from fem_couette.errors import ConvergenceError
 from fem_couette.model.rheology import Fluidity, local_slope
 from fem_couette.model.scene import SceneError, replace
 
@@ -191,7 +192,7 @@ def test_bad_nonlocal_keys_are_refused(key, value, needle):
         replace(SCENE, **{key: value})
 
 
-def test_the_centripetal_pressure_of_the_nonlocal_flow_matches_the_1d_reference():
+def test_the_centripetal_pressure_of_the_nonlocal_flow_matches_the_1d_reference(monkeypatch):
     """A fast inner cylinder (3 rad/s) with the centripetal pressure: P rises by phi rho_s int Omega^2 r dr, 2 %
     of P across the band, and the torque by 1.4 % (the 1D solutions with and without it). The 2D fixed point
     runs on the non-local Omega (the local flow's narrower band gives a P_c 8e-3 P off) and matches the 1D one
@@ -231,6 +232,24 @@ def test_the_centripetal_pressure_of_the_nonlocal_flow_matches_the_1d_reference(
     warm = fem_couette.solve(scene, initial=neighbour)
     assert warm.quantities.torque == pytest.approx(sol.quantities.torque, rel=1e-8)
     assert pressure_error(warm) < 1e-4
+
+    # a fixed point that fails after a converged warm start: the path from rest, as after a failed warm start
+    from fem_couette.solvers import steady
+
+    original, calls = steady._converge_nonlocal_centripetal, []
+
+    def failing_first(*args, **kwargs):
+        calls.append(args)
+        if len(calls) == 1:
+            raise ConvergenceError("Newton failed in centripetal-pressure fixed point iteration 1 (made to fail)")
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(steady, "_converge_nonlocal_centripetal", failing_first)
+    lines: list[str] = []
+    again = fem_couette.solve(scene, initial=neighbour, log=lines.append)
+    assert len(calls) == 2 and any("the continuation from the local start" in line for line in lines), lines
+    assert again.quantities.torque == pytest.approx(sol.quantities.torque, rel=1e-8)
+    assert pressure_error(again) < 1e-4
 
 
 def test_the_spin_up_refuses_the_nonlocal_model():

@@ -271,8 +271,9 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
 def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, section=None, guide=None) -> Solution:
     """The non-local fluidity model's steady state (solvers.fluidity): the local mu(I) solve on the same mesh
     (its time is the setup's), then the mixed (Omega, g) Newton: from ``initial`` where it is a non-local
-    Solution (warm_start), else from the local flow down the continuations in eps and delta (converge), for a
-    slow or fast drive at the reference drive first (reference_drive, change_drive)."""
+    Solution (warm_start; where that or the centripetal fixed point after it fails, as below), else from the
+    local flow down the continuations in eps and delta (converge), for a slow or fast drive at the reference
+    drive first (reference_drive, change_drive)."""
     t_start = time.perf_counter()
     local_scene = replace(scene, **{"material.rheology": "local"})
     if section is None:
@@ -293,9 +294,19 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
         events0 = _event_times()
         result = ContinuationResult()
         if fluidity.warm_start(problem, newton, warm, result, log):
-            _converge_nonlocal_centripetal(problem, newton, centripetal, result, counts)
-            return _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start,
-                                      events0, comm)
+            try:
+                _converge_nonlocal_centripetal(problem, newton, centripetal, result, counts)
+            except ConvergenceError as err:
+                # as a failed warm start: the path from rest, from the local flow's P_c (measured with a warm
+                # start of Omega re-solved from g, paper_transition on cells twice as fine: the warm stage
+                # converged, the fixed point's fifth re-solve stopped DIVERGED_DTOL at the round-off floor, and
+                # the path from rest converged)
+                if log:
+                    log(f"non-local warm start: {str(err).split(';')[0]}")
+                centripetal.start_from(local.omega)  # not None: the fixed point ran
+            else:
+                return _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0,
+                                          t_start, events0, comm)
         if log:
             log("non-local warm start failed: the continuation from the local start")
     faster = fluidity.reference_drive(scene)  # a slow or fast drive starts from the reference drive's flow
