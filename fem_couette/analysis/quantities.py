@@ -30,7 +30,9 @@ class Quantities:
     surface_centre: float | None = _q("R_s", "r_c of the fit Omega/Omega_0 = 1/2 + 1/2 erf((r_c - r)/W) on the "
                                       "free surface (not for closed flows)")
     surface_width: float | None = _q("R_s", "W of the same fit")
-    axis_centre: float | None = _q("R_s", "z_c of the same fit along the axis in z (not for open flows)")
+    axis_centre: float | None = _q("R_s", "z_c of the same fit along the axis in z (not for open flows); where "
+                                   "Omega/Omega_0 stays above 1/2 up to the free surface (a top that precesses "
+                                   "slowly), z_c > H: the fit's 1/2 crossing, extrapolated above the surface")
     axis_width: float | None = _q("R_s", "W of the fit along the axis")
     torque: float | None = _q("N m", "the torque the driving wall (the disc of a split bottom, else the fastest "
                               "wall) exerts on the grains, 2 pi F(Omega; w_wall), the reaction of its Dirichlet "
