@@ -48,6 +48,20 @@ def annulus_bars():
     return out
 
 
+def test_a_solve_from_its_own_result_has_the_same_bars(annulus_bars):
+    """solve(scene, initial=its own Solution), what `fem-couette solve --initial DIR` does with DIR a result of
+    the same scene: Newton has nothing left to do (no iteration, so no factorisation of its own to reuse for the
+    algebraic part's correction: PETSc stopped with "Not for unassembled matrix"); the bars are made all the
+    same, and they are the first solve's."""
+    first = annulus_bars[16]
+    again = error_bars.attach(fem_couette.solve(first.scene, initial=first))
+    assert again.continuation.iterations == 0
+    for name in ("torque", "surface_centre", "surface_width"):
+        a, b = getattr(first.error_bars, name), getattr(again.error_bars, name)
+        assert b.value == pytest.approx(a.value, rel=1e-9) and b.error == pytest.approx(a.error, rel=1e-6), name
+        assert b.algebraic is not None and b.algebraic <= 1e-6 * b.error, (name, b)
+
+
 def test_annulus_torque_bar_covers_the_closed_form(annulus_bars):
     """The exact torque lies within value +- error, and the bar is informative: less than 10 times the true
     error (measured 3.8 and 5.8: the torque converges faster than the h^p the estimate assumes), and smaller on

@@ -307,12 +307,14 @@ class Newton:
         """One more Newton correction of the converged field: du = J^-1 F(u) with the last Jacobian's
         factorisation (a residual and a back substitution, no new LU), or with ``fresh`` the Jacobian at u
         (one assembly and LU more), as a dolfinx Function; u - du is the next iterate. Its effect on a
-        quantity estimates the algebraic (Newton) error."""
+        quantity estimates the algebraic (Newton) error. Fresh also where the last solve took no iteration (a
+        start that had converged already, such as a solve from its own result): it factorised nothing, and
+        the linear solver may have no matrix at all (PETSc's "Not for unassembled matrix")."""
         du = dolfinx.fem.Function(self.u.function_space)
         residual = du.x.petsc_vec.duplicate()
         x = self.u.x.petsc_vec.copy()
         self.snes.computeFunction(x, residual)
-        if fresh:
+        if fresh or self.snes.getIterationNumber() == 0:
             A = self.problem.A
             self.snes.computeJacobian(x, A, A)
             self.snes.getKSP().setOperators(A, A)
