@@ -324,6 +324,19 @@ def test_warm_start_from_a_nonlocal_solution():
                        atol=10 * relative * target.drive.inner_wall_angular_velocity)
 
 
+def test_a_solve_from_a_nonlocal_solution_starts_its_local_solve_from_the_local_flow():
+    """A non-local Solution keeps its local solve's Omega (local_omega), and a solve from it starts its own local
+    solve there, not from the non-local Omega (from whose wider band local Newton failed twice in 30 iterations
+    on paper_transition before its continuation): on the same scene, no local Newton iteration (16 from the
+    non-local Omega), and the same flow."""
+    scene = replace(SCENE, **{"mesh.cells": [50, 2]})
+    sol = fem_couette.solve(scene)
+    assert sol.local_omega is not None and sol.local_omega is not sol.omega
+    again = fem_couette.solve(scene, initial=sol)
+    assert again.qoi["local"]["newton_iterations"] == 0
+    assert again.quantities.torque == pytest.approx(sol.quantities.torque, rel=1e-9)
+
+
 def test_a_failed_solve_names_what_to_try():
     """fluidity.hint: a finer mesh where the cells along the band are coarser than about a grain (the default
     graded mesh, 3 d), else a warm start (the continuation's path turned back on a fine mesh); the default

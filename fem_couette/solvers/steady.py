@@ -89,6 +89,7 @@ class Solution:
     fields: dict = field(default_factory=dict)  # more fields for solution.xdmf (the non-local model's g, mu, g_loc)
     error_bars: object = None  # studies.error_bars.ErrorBars, where estimated
     tolerance_steps: int = 0  # meshes solved by studies.error_bars.solve_to_tolerance (0: not asked for)
+    local_omega: dolfinx.fem.Function | None = None  # the non-local model's: the Omega of its local mu(I) solve
 
     @property
     def quantities(self) -> Quantities:
@@ -275,7 +276,8 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     local flow down the continuations in eps and delta (converge), for a slow or fast drive at the reference
     drive first (reference_drive, change_drive)."""
     t_start = time.perf_counter()
-    local_scene = replace(scene, **{"material.rheology": "local"})
+    # no error bars of its own: the local flow is a start and a pressure here
+    local_scene = replace(scene, **{"material.rheology": "local", "solver.error_bars": False})
     if section is None:
         section, _ = build_section(local_scene, comm, log, guide)
     timings, counts = Timings(), Counts()
@@ -283,7 +285,9 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     t0 = time.perf_counter()
     warm = initial if isinstance(initial, Solution) and "fluidity" in initial.fields else None
     if isinstance(initial, Solution):
-        initial = initial.omega
+        # the local solve starts from a non-local Solution's own local flow: from its non-local Omega, whose
+        # band is wider, local Newton failed twice (30 iterations each) before its continuation (paper_transition)
+        initial = initial.omega if initial.local_omega is None else initial.local_omega
     local = solve(local_scene, comm, log, initial, section)
     pressure, centripetal = _nonlocal_pressure(scene, section, local)
     if warm is not None:  # a converged non-local flow of a neighbouring scene or mesh: straight to the target
@@ -396,7 +400,7 @@ def _nonlocal_solution(scene, section, local, problem, newton, result, timings, 
             {k: v for k, v in qoi.items() if k not in ("fluidity", "local")}, scene, fresh=True)
         qoi["_error_bars_s"] = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     return Solution(scene, section, problem.omega, problem.pressure, problem.viscosity(), result, qoi, timings,
-                    counts, None, fluidity.fields(problem))
+                    counts, None, fluidity.fields(problem), local_omega=local.omega)
 
 
 def _nonlocal_measure(problem, newton) -> dict:
