@@ -328,13 +328,15 @@ def test_a_solve_from_a_nonlocal_solution_starts_its_local_solve_from_the_local_
     """A non-local Solution keeps its local solve's Omega (local_omega), and a solve from it starts its own local
     solve there, not from the non-local Omega (from whose wider band local Newton failed twice in 30 iterations
     on paper_transition before its continuation): on the same scene, no local Newton iteration (16 from the
-    non-local Omega), and the same flow."""
+    non-local Omega), and the same flow; a local scene's solve from it starts there too."""
     scene = replace(SCENE, **{"mesh.cells": [50, 2]})
     sol = fem_couette.solve(scene)
     assert sol.local_omega is not None and sol.local_omega is not sol.omega
     again = fem_couette.solve(scene, initial=sol)
     assert again.qoi["local"]["newton_iterations"] == 0
     assert again.quantities.torque == pytest.approx(sol.quantities.torque, rel=1e-9)
+    # and so does a local solve from it
+    assert fem_couette.solve(replace(scene, **{"material.rheology": "local"}), initial=sol).continuation.iterations == 0
 
 
 def test_a_failed_solve_names_what_to_try():

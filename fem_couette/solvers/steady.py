@@ -229,8 +229,8 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     """
     if scene.material.rheology == "nonlocal":
         return solve_nonlocal(scene, comm, log, initial, section, guide)
-    if isinstance(initial, Solution):
-        initial = initial.omega
+    if isinstance(initial, Solution):  # a non-local Solution's local flow (solve_nonlocal says why)
+        initial = initial.omega if initial.local_omega is None else initial.local_omega
     PETSc.Log.begin()
     timings, counts = Timings(), Counts()
     t_start = time.perf_counter()
@@ -284,10 +284,9 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     timings.mesh = time.perf_counter() - t_start
     t0 = time.perf_counter()
     warm = initial if isinstance(initial, Solution) and "fluidity" in initial.fields else None
-    if isinstance(initial, Solution):
-        # the local solve starts from a non-local Solution's own local flow: from its non-local Omega, whose
-        # band is wider, local Newton failed twice (30 iterations each) before its continuation (paper_transition)
-        initial = initial.omega if initial.local_omega is None else initial.local_omega
+    # the local solve starts from a non-local Solution's own local flow (solve does that): from its non-local
+    # Omega, whose band is wider, local Newton failed twice (30 iterations each) before its continuation
+    # (paper_transition)
     local = solve(local_scene, comm, log, initial, section)
     pressure, centripetal = _nonlocal_pressure(scene, section, local)
     if warm is not None:  # a converged non-local flow of a neighbouring scene or mesh: straight to the target
