@@ -7,8 +7,8 @@ Each case is one scene of paper/NONLOCAL.md's study (benchmarks/nonlocal_study.p
 solved three times in one process, in turn: the local mu(I) law on the same mesh (after an untimed solve of it,
 the median of LOCAL_REPEATS timed ones: the reference of the cost ratio, issue 17 item 6: target 5x), the
 non-local model with solvers.fluidity.PSEUDO_TRANSIENT = False (the continuations in eps and delta alone, as
-before) and with it True (the default: pseudo-transient stages,
-falling back to the continuations where they fail). Reported: Newton iterations (a pseudo-transient step is
+before) and with it True (the default: pseudo-transient stages, falling back to the continuations where they
+fail). Reported: Newton iterations (a pseudo-transient step is
 one Jacobian and one factorisation, as a Newton iteration) and wall time of fem_couette.solve, set-up
 included, and how far the two non-local flows are apart (both converged to the same tolerances). Then the three
 paper scenes as shipped (P2, graded), each solved with the local law and with the non-local model's fluidity of
@@ -56,7 +56,8 @@ FLUIDITY_DEGREES = (1, 2)  # of g under P2 Omega: the default (one below Omega's
 def paper_cases() -> list[dict]:
     """The three paper scenes as shipped (P2 on their graded mesh: 3 d along the band, 8 d far from it, 0.05 d
     at the disc's edge; nonlocal_study.PAPER_SCENES), under the non-local model: issue 17, item 6's "each paper
-    scene on its default mesh". Their error-bar refinement (solver.tolerances) is left out: fem_couette.solve is one solve."""
+    scene on its default mesh". Their error-bar refinement (solver.tolerances) is left out: fem_couette.solve
+    is one solve."""
     return [{"name": f"{name}_shipped", "kind": "paper", "scene": f"demos/scenes/{name}.toml",
              "changes": {"material.rheology": "nonlocal"}} for name in study.PAPER_SCENES]
 

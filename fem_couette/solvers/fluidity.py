@@ -423,10 +423,9 @@ def warm_start(problem: FluidityProblem, newton: Newton, source, result: Continu
 def resolve(problem: FluidityProblem, newton: Newton):
     """A re-solve at the current eps and delta from the current (nearly converged) state, such as after an
     update of the centripetal pressure or a warm start: at most twice solver.max_iterations pseudo-time steps
-    that start as Newton (NEWTON_TAU), whose round-off
-    stop needs a settled step (pseudo_transient.SETTLED). Measured on paper_open: SNES's one-iteration
-    re-solves, stopped at the round-off floor after any step, left an algebraic error (one more Newton
-    correction) of 1.1e-6 R_s in W and 3.9e-6 in the torque."""
+    that start as Newton (NEWTON_TAU), whose round-off stop needs a settled step (pseudo_transient.SETTLED).
+    Measured on paper_open: SNES's one-iteration re-solves, stopped at the round-off floor after any step, left
+    an algebraic error (one more Newton correction) of 1.1e-6 R_s in W and 3.9e-6 in the torque."""
     return pseudo_transient.solve(newton, NEWTON_TAU, 2 * problem.scene.solver.max_iterations,
                                   float(problem.eps.value))
 

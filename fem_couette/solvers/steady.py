@@ -229,7 +229,9 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
     """
     if scene.material.rheology == "nonlocal":
         return solve_nonlocal(scene, comm, log, initial, section, guide)
-    if isinstance(initial, Solution):  # a non-local Solution's local flow (solve_nonlocal says why)
+    # from a non-local Solution, its own local flow: from its non-local Omega, whose band is wider, local Newton
+    # failed twice (30 iterations each) before its continuation (paper_transition)
+    if isinstance(initial, Solution):
         initial = initial.omega if initial.local_omega is None else initial.local_omega
     PETSc.Log.begin()
     timings, counts = Timings(), Counts()
@@ -284,10 +286,7 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     timings.mesh = time.perf_counter() - t_start
     t0 = time.perf_counter()
     warm = initial if isinstance(initial, Solution) and "fluidity" in initial.fields else None
-    # the local solve starts from a non-local Solution's own local flow (solve does that): from its non-local
-    # Omega, whose band is wider, local Newton failed twice (30 iterations each) before its continuation
-    # (paper_transition)
-    local = solve(local_scene, comm, log, initial, section)
+    local = solve(local_scene, comm, log, initial, section)  # from a Solution's local flow (solve says why)
     pressure, centripetal = _nonlocal_pressure(scene, section, local)
     if warm is not None:  # a converged non-local flow of a neighbouring scene or mesh: straight to the target
         problem, newton = fluidity.build(scene, section, pressure)
