@@ -21,6 +21,7 @@ from conftest import COARSE, coarse_scene, toml_document
 
 import fem_couette
 from fem_couette import cli
+from fem_couette._backend import MPI
 from fem_couette.model.scene import SceneError
 from fem_couette.output import files as io
 from fem_couette.output import folders
@@ -331,6 +332,40 @@ def test_failed_case_is_a_row_not_a_crash(tmp_path, monkeypatch):
     assert "<Time " not in (out / "sweep.xdmf").read_text()
     counter = Counter(monkeypatch)
     assert sweep.run(scene, [("geometry.fill_height", [0.045, 0.0495])], out) == rows and counter.calls == 0
+
+
+@pytest.mark.parametrize("rheology", ["nonlocal", "local"])
+def test_a_nonlocal_chain_goes_cold_after_a_failed_warm_start(tmp_path, monkeypatch, rheology):
+    """After a non-local case whose warm start failed (warm_fallback), the rest of its chain starts from rest,
+    under the cold keys, and a resumed run walks the same chain; a local chain stays warm. The solves are
+    stand-ins (records only): what is tested is the chain's choice of starts."""
+    scene = coarse_scene(**{"material.rheology": rheology})
+    cases = sweep.plan(scene, _vary("geometry.fill_height=0.5:0.65:0.05*R_s", scene))
+    solved = []
+
+    def stand_in(case, key, start, source, comm):
+        solved.append(case.index)
+        record = chain.make_record(case.scene, key, start)
+        record.update(converged=True, warm_fallback=start is not None and case.index == 1)
+        return record, None, True
+
+    monkeypatch.setattr(chain, "solve_case", stand_in)
+    monkeypatch.setattr(chain, "load_field", lambda path, comm: object())  # the stored neighbour's field
+    out = tmp_path / rheology
+    (out / "cases").mkdir(parents=True)  # as sweep.run makes it
+    rows = chain.run_chain(cases, out, MPI.COMM_WORLD, lambda row, new: None)
+    assert solved == [0, 1, 2, 3]
+    expected_warm = [False, True, False, False] if rheology == "nonlocal" else [False, True, True, True]
+    assert [r["warm"] for r in rows] == expected_warm
+    assert [r["key"] for r in rows] == [sweep.case_key(c.scene, r["from"]) for c, r in zip(cases, rows)]
+    if rheology == "nonlocal":
+        assert rows[1]["from"] == rows[0]["key"] and rows[2]["from"] is None and rows[3]["from"] is None
+
+    # resumed: every case is found under the key the uninterrupted run stored it under, none is solved again
+    solved.clear()
+    again = chain.run_chain(cases, out, MPI.COMM_WORLD, lambda row, new: None)
+    assert solved == [] and [r["key"] for r in again] == [r["key"] for r in rows]
+    assert [r["key"] for r in chain.stored_rows(cases, out, MPI.COMM_WORLD)] == [r["key"] for r in rows]
 
 
 def test_two_processes_equal_serial(reference, tmp_path):

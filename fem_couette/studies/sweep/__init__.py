@@ -11,7 +11,9 @@ case before it along the last key; the first case of a row from the first case o
 on: the neighbour always differs in one key by one step), transferred onto its own mesh and solved directly
 at the target regularisation (``fem_couette.solve(scene, initial=...)``, which falls back to the full
 continuation by itself). The first case of a chain starts from rest; ``warm=False`` (``--cold``) starts every
-case from rest. A neighbour that did not converge gives no start: the next case starts from rest.
+case from rest. A neighbour that did not converge gives no start: the next case starts from rest. After a
+non-local case whose warm start failed (its path from rest ran after it: warm_fallback), the rest of the chain
+starts from rest (studies.sweep.chain says why).
 
 Store. Every finished case is written atomically to OUT/cases/KEY/ (solution.xdmf + .h5 with the P1 fields of
 ``fem-couette solve``, results.json as there, case.json: this case's row, omega.npz: the Omega dofs and their

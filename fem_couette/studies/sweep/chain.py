@@ -39,14 +39,36 @@ def solve_case(case: Case, key: str, start: str | None, source, comm) -> tuple[d
     return make_record(case.scene, key, start, sol, wall), sol, True
 
 
+def _start(case: Case, found: dict) -> str | None:
+    """The key of the stored neighbour that ``case`` starts from, or None (from rest): none where the
+    neighbour did not converge, or where the chain has gone cold (``_gone_cold``)."""
+    p = case.previous
+    if p is None or p not in found:
+        return None
+    key, converged, cold = found[p]
+    return key if converged and not cold else None
+
+
+def _gone_cold(case: Case, record: dict, found: dict) -> bool:
+    """Whether the rest of the chain after ``case`` starts from rest: after a non-local case whose warm start
+    failed (its record's warm_fallback: the path from rest ran after it), and after every case that was
+    solved from rest for that reason. Measured (benchmarks/nonlocal_warm_starts.md): a non-local warm start
+    across a change of mesh (H, the drive, the cell sizes) failed in 6 of 6 cases, and its failed steps came on
+    top of the path from rest, so that each later case of such a chain would pay them again. Read from the
+    records, so that a resumed sweep goes cold where the uninterrupted one did."""
+    p = case.previous
+    inherited = p is not None and p in found and found[p][2]
+    return inherited or (case.scene.material.rheology == "nonlocal" and bool(record.get("warm_fallback")))
+
+
 def run_chain(cases: list[Case], out: Path, comm, report) -> list[dict]:
-    """Run the cases in order, each from its neighbour's field where it has one; report(row, solved) after
-    each. Keeps in memory only the fields that a later case of the chain still starts from."""
+    """Run the cases in order, each from its neighbour's field where it has one (``_start``); report(row,
+    solved) after each. Keeps in memory only the fields that a later case of the chain still starts from."""
     needed = Counter(c.previous for c in cases if c.previous is not None)
-    fields, found, rows = {}, {}, []  # found: index -> (key, converged)
+    fields, found, rows = {}, {}, []  # found: index -> (key, converged, gone cold)
     for case in cases:
         p = case.previous
-        start = found[p][0] if p is not None and p in found and found[p][1] else None
+        start = _start(case, found)
         key = case_key(case.scene, start)
         record = stored_record(out, key, comm)
         sol, solved, keep = None, False, True
@@ -70,7 +92,7 @@ def run_chain(cases: list[Case], out: Path, comm, report) -> list[dict]:
             rows.append(row)
             report(row, solved)
         checkpoint(comm)  # under mpiexec: a Ctrl-C between cases, on every rank together
-        found[case.index] = (key, bool(record["converged"]))
+        found[case.index] = (key, bool(record["converged"]), _gone_cold(case, record, found))
         if needed[case.index] and sol is not None and sol.converged:
             # a non-local Solution carries its fluidity too: the neighbour then starts from both (steady.solve)
             fields[case.index] = sol if sol.fields else sol.omega
@@ -86,12 +108,11 @@ def stored_rows(cases: list[Case], out: Path, comm) -> list[dict]:
     """The rows of the cases found in the store, walking each chain as run_chain does, without solving."""
     found, rows = {}, []
     for case in cases:
-        p = case.previous
-        start = found[p][0] if p is not None and p in found and found[p][1] else None
+        start = _start(case, found)
         record = stored_record(out, case_key(case.scene, start), comm)
         if record is None and start is not None and not (out / "cases" / start / "omega.npz").exists():
             record = stored_record(out, case_key(case.scene, None), comm)
         if record is not None:
-            found[case.index] = (record["key"], bool(record["converged"]))
+            found[case.index] = (record["key"], bool(record["converged"]), _gone_cold(case, record, found))
             rows.append(make_row(case, record))
     return rows
