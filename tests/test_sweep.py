@@ -214,6 +214,29 @@ def test_plan_validates_every_case_first():
         sweep.plan(scene, [])
 
 
+@pytest.mark.parametrize("scene_file", ["paper_open", "fenistein2004", "annular_shear"])
+def test_warm_fallback_is_a_stage_above_the_target_of_the_fastest_wall(scene_file):
+    """A case's warm_fallback: a warm case one of whose stages ran above the target eps, which is relative to
+    the fastest wall (scene.drive_scale), also in the cells whose disc is at rest (Fenistein's, the annulus)."""
+    from types import SimpleNamespace
+
+    from fem_couette.model.scene import drive_scale
+    from fem_couette.solvers.newton import ContinuationResult, Stage
+
+    scene = fem_couette.load_scene(ROOT / "demos" / "scenes" / f"{scene_file}.toml")
+    target = scene.physics.regularisation_size * drive_scale(scene)
+
+    def record(start, *eps):
+        stages = [Stage(e, True, 3, "CONVERGED_FNORM_ABS", []) for e in eps]
+        sol = SimpleNamespace(quantities=SimpleNamespace(row=dict), error_bars=None, converged=True, dofs=1,
+                              continuation=ContinuationResult(stages))
+        return chain.make_record(scene, "k", start, sol)
+
+    assert not record("start", target, target)["warm_fallback"]  # straight to the target: the warm start held
+    assert record("start", 100 * target, target)["warm_fallback"]  # the path from rest after it
+    assert not record(None, 100 * target, target)["warm_fallback"]  # a cold case has no warm start to fail
+
+
 def test_case_keys_name_the_scene_and_the_start():
     a, b = coarse_scene(), coarse_scene(**{"geometry.fill_height": 0.05})
     cold = sweep.case_key(a, None)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene
+from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, drive_scale
 from fem_couette.output import files as io
 from fem_couette.output import folders
 from fem_couette.studies.sweep.plan import Case
@@ -47,7 +47,9 @@ def make_record(scene: Scene, key: str, start: str | None, sol=None, wall: float
               "converged": False, "newton_iterations": None, "wall_s": wall, "diagnosis": diagnosis}
     if sol is not None:
         stages = sol.continuation.stages
-        target = scene.physics.regularisation_size * abs(scene.drive.disc_angular_velocity)
+        # eps is relative to the fastest wall (drive_scale), not to the disc: in Fenistein's and the annular
+        # cell the disc is at rest, and every stage, the warm start's own too, was above a target of 0
+        target = scene.physics.regularisation_size * drive_scale(scene)
         record.update(sol.quantities.row())
         if sol.error_bars is not None:
             record.update({f"{name}_error": getattr(sol.error_bars, name).error for name in ERROR_BAR_QUANTITIES})
