@@ -8,9 +8,11 @@ land on the same field, and as tau grows the steps must become Newton's (fast co
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import fem_couette
 from fem_couette._backend import MPI, dolfinx, ufl
@@ -97,6 +99,28 @@ def test_the_pseudo_transient_path_and_the_continuations_reach_one_flow(monkeypa
 
     a, b = default.quantities, fallback.quantities
     # (omega_p is in units of the drive, R_c and W in R_s; measured here: 1e-8, 8e-9, 4e-9 and 6e-10 relative)
+    assert abs(a.torque - b.torque) <= 1e-6 * abs(b.torque)
+    assert abs(a.surface_centre - b.surface_centre) <= 1e-6
+    assert abs(a.surface_width - b.surface_width) <= 1e-6
+    assert abs(a.precession - b.precession) <= 1e-6
+
+
+def test_a_failed_eps_stage_is_halved_and_reaches_the_same_flow(monkeypatch):
+    """The two-grain cell's eps stage (1.6e-3 -> 1.6e-5 of the drive) takes 43 steps. With a budget of 30 it
+    fails; its halves (at the geometric mean, then the target) converge without the continuations, to the
+    default path's flow."""
+    scene = jop_cell_on_cells_of_two_grains()
+    default = fem_couette.solve(scene)
+    monkeypatch.setattr(fluidity, "PSEUDO_TRANSIENT_BUDGET", 30)
+    lines: list[str] = []
+    halved = fem_couette.solve(scene, log=lines.append)
+    start, failed, half, target = halved.continuation.stages[:4]
+    assert failed.reason == "DIVERGED_MAX_IT" and failed.iterations == 30, lines
+    assert half.converged and target.converged, lines
+    assert half.eps == pytest.approx(math.sqrt(start.eps * failed.eps), rel=1e-12)
+    assert target.eps == failed.eps and half.method == target.method == "pseudo-transient"
+    assert not any("path failed" in line for line in lines)
+    a, b = halved.quantities, default.quantities
     assert abs(a.torque - b.torque) <= 1e-6 * abs(b.torque)
     assert abs(a.surface_centre - b.surface_centre) <= 1e-6
     assert abs(a.surface_width - b.surface_width) <= 1e-6

@@ -307,7 +307,7 @@ PSEUDO_TRANSIENT_START = 1e-2
 # its steps: it took 16-26 in those 11 cases; paper_closed on its default mesh (P2, 3 d along the band) failed
 # in 100, then converged from the former start (148 iterations): the budget is what a failure costs
 PSEUDO_TRANSIENT_START_BUDGET = 50
-PSEUDO_TRANSIENT_BUDGET = 100  # steps per stage, then the continuations take over
+PSEUDO_TRANSIENT_BUDGET = 100  # steps per eps stage, then it is halved (STAGE_CUTS)
 PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
 # decades of delta per stage. One stage from SMOOTHING_START failed at A = 0.1. Measured with the steps' divergence
 # test (pseudo_transient.DIVERGENCE), 0.5 against 1: 1200 against 1354 steps over the 11 cases of
@@ -316,7 +316,12 @@ PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
 SMOOTHING_DECADES = 0.5
 SMOOTHING_BUDGET = 50  # steps of a smoothing stage (those that converged took up to 32), then it is halved;
 # a stage that diverges stops sooner (pseudo_transient.DIVERGENCE)
-SMOOTHING_CUTS = 3  # halvings in a row of a smoothing stage before the continuations take over
+# halvings in a row of a failed stage (eps or delta) before the continuations take over. An eps stage too: on
+# paper_transition at H + 0.005 R_s the eps stage (1.6e-3 -> 1.6e-5) ran out of its budget, and the continuations
+# then took 388 Newton iterations (506 in all, 33 s, omega_p's algebraic error 3.1e-6), where its halves took 30 +
+# 28 steps (225 in all, 12 s, 1.2e-9); with g P2, paper_open and paper_closed converged (663 and 685 steps) where
+# the continuations had failed
+STAGE_CUTS = 3
 NEWTON_TAU = 1e10  # the smoothing's stages start as Newton: damped only after repeated shortened steps
 
 
@@ -332,10 +337,11 @@ def _stages(start: float, target: float, decades: float) -> list[float]:
 def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log=None) -> bool:
     """From the first stage's flow: eps down to its target in pseudo-transient stages of
     PSEUDO_TRANSIENT_DECADES decades each (solvers.pseudo_transient, at the wide smoothing), then delta down to
-    its target in stages of SMOOTHING_DECADES decades that start as Newton; a delta stage that fails within
-    SMOOTHING_BUDGET steps (or diverges: pseudo_transient.DIVERGENCE) is halved in log(delta), at most
-    SMOOTHING_CUTS times in a row. Whether it converged: if not, the state, eps and delta are the last
-    converged stage's, for the continuations to go on from.
+    its target in stages of SMOOTHING_DECADES decades that start as Newton; a stage that fails within its
+    budget (PSEUDO_TRANSIENT_BUDGET steps for eps, SMOOTHING_BUDGET for delta) or diverges
+    (pseudo_transient.DIVERGENCE) is halved in log(eps) or log(delta), at most STAGE_CUTS times in a row.
+    Whether it converged: if not, the state, eps and delta are the last converged stage's, for the
+    continuations to go on from.
 
     Measured on Jop's cell (P1; benchmarks/nonlocal_cost.md compares the whole path with the continuations
     alone): one eps stage of 4 decades failed in the closed regime (H/R_s = 0.8) where two of 2 decades
@@ -369,8 +375,8 @@ def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: Cont
         problem.state.x.array[:] = good
         problem.state.x.scatter_forward()
         constant.value = before
-        if parameter == "delta" and cuts < SMOOTHING_CUTS:
-            # half the stage in log(delta), then its other half
+        if cuts < STAGE_CUTS:
+            # half the stage in log(eps) or log(delta), then its other half
             cuts += 1
             plan[:0] = [(parameter, math.sqrt(before * value), tau), (parameter, value, tau)]
             continue
