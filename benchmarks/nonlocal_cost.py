@@ -8,11 +8,11 @@ solved three times in one process, in turn: the local mu(I) law on the same mesh
 the median of LOCAL_REPEATS timed ones: the reference of the cost ratio, issue 17 item 6: target 5x), the
 non-local model with solvers.fluidity.PSEUDO_TRANSIENT = False (the continuations in eps and delta alone, as
 before) and with it True (the default: pseudo-transient stages, falling back to the continuations where they
-fail). Reported: Newton iterations (a pseudo-transient step is
-one Jacobian and one factorisation, as a Newton iteration) and wall time of fem_couette.solve, set-up
-included, and how far the two non-local flows are apart (both converged to the same tolerances). Then the three
-paper scenes as shipped (P2, graded), each solved with the local law and with the non-local model's fluidity of
-degree 1 (the default under P2 Omega) and 2 (``paper_cases``).
+fail). Reported: Newton iterations (a pseudo-transient step is one Jacobian and one factorisation, as a Newton
+iteration) and wall time of fem_couette.solve, set-up included, and how far the two non-local flows are apart
+(both converged to the same tolerances). Then the three paper scenes as shipped (P2, graded), each solved with
+the local law and with the non-local model's fluidity of degree 1 (the default under P2 Omega) and 2
+(``paper_cases``).
 Resumable: one JSON per case (benchmarks/resumable.py).
 """
 

@@ -93,12 +93,11 @@ def sweeps() -> list[dict]:
     from unittest import mock
 
     import fem_couette
-    from fem_couette.model.scene import replace
     from fem_couette.studies import sweep
     from fem_couette.studies.sweep import chain
 
-    scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {"material.rheology": "nonlocal"})
-    scene = replace(scene, **{"solver.tolerances": {}})
+    scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml",
+                                   {"material.rheology": "nonlocal", "solver.tolerances": {}})
     vary = [sweep.parse_vary(SWEEP_HEIGHTS, scene)]
     out = []
     for round_ in range(SWEEP_ROUNDS):
