@@ -216,9 +216,10 @@ def test_nonlocal_tolerance_is_met_against_the_1d_reference():
 def test_nonlocal_bars_carry_every_part_and_estimate_the_smoothing():
     """Jop's cell under the non-local model (P1, cells of 2 grains): each quantity's bar has its three parts
     and their sum; the regularisation part includes the smoothing delta's, whose estimate
-    |q(4 delta) - q(delta)| / (4^2 - 1) is within a factor 3 of the change from delta to delta / 16 (the
-    delta -> 0 limit, on the same mesh) in R_c, W and the torque. omega_p is left out: its change (2e-8) is
-    at the level of its algebraic error (4e-8)."""
+    |q(4 delta) - q(delta)| / (4^1 - 1) is within a factor 3 of the change from delta to delta / 16 (the
+    delta -> 0 limit, on the same mesh) in R_c, W and the torque (measured 1.8, 2.0, 1.5; with the order 2
+    assumed before, 0.36, 0.39, 0.30). omega_p is left out: its change (4e-8) falls faster with delta (27
+    times per factor 4), and the order 1 over-estimates it 8 times (a safe side, and 1e-4 of its bar)."""
     from test_pseudo_transient import jop_cell_on_cells_of_two_grains
 
     scene = jop_cell_on_cells_of_two_grains()

@@ -302,8 +302,8 @@ def test_a_slow_or_fast_drive_starts_from_the_reference_drive():
 
 
 def test_warm_start_from_a_nonlocal_solution():
-    """solve(scene, initial=a non-local Solution) of a finer mesh and a faster drive: one Newton stage at the
-    target regularisation, and the same flow as the solve from rest on that mesh (to the solves' algebraic
+    """solve(scene, initial=a non-local Solution) of a finer mesh and a faster drive: one stage at the target
+    regularisation (and the polish), and the same flow as the solve from rest on that mesh (to the solves' algebraic
     accuracy: the walls' imbalance, or round-off. Measured: the walls balanced to 3e-6 of the torque when the
     pseudo-time steps stopped at their round-off floor after any step; since they stop there only after a step
     that settled, both balance to 1.4e-10 and differ by 4.7e-10 of the torque, the reactions' round-off)."""
@@ -312,7 +312,9 @@ def test_warm_start_from_a_nonlocal_solution():
                                "drive.inner_wall_angular_velocity": 2 * SCENE.drive.inner_wall_angular_velocity})
     warm = fem_couette.solve(target, initial=coarse)
     cold = fem_couette.solve(target)
-    assert len(warm.continuation.stages) == 1 and warm.continuation.iterations < cold.continuation.iterations / 3
+    # the warm stage, then the polish every non-local solve ends with (pseudo_transient.polish)
+    assert [s.method for s in warm.continuation.stages] == ["pseudo-transient", "polish"]
+    assert warm.continuation.iterations < cold.continuation.iterations / 3
     # to the algebraic accuracy of the two solves: each one's imbalance between the inner and the outer wall
     imbalance = max(abs(s.quantities.torque_inner_wall + s.quantities.torque_wall) for s in (warm, cold))
     roundoff = 1e-9 * abs(cold.quantities.torque)  # of the reaction sums, whose terms carry eta ~ 1e12 Pa s

@@ -16,6 +16,7 @@ import pytest
 
 import fem_couette
 from fem_couette._backend import MPI, dolfinx, ufl
+from fem_couette.model.scene import replace
 from fem_couette.solvers import fluidity, pseudo_transient
 from fem_couette.solvers.newton import Newton
 
@@ -151,3 +152,50 @@ def test_a_diverging_smoothing_stage_stops_early_and_is_halved(monkeypatch):
     assert abs(a.surface_centre - b.surface_centre) <= 1e-6
     assert abs(a.surface_width - b.surface_width) <= 1e-6
     assert abs(a.precession - b.precession) <= 1e-6
+
+
+def test_a_polish_converges_a_loose_state_and_keeps_a_converged_one():
+    """Full Newton steps (pseudo_transient.polish) from a state stopped at ||F|| <= 1e-4: each kept step lowers
+    ||F||, and after at most three the field is Newton's to 1e-10; from that field a polish moves nothing beyond
+    round-off."""
+    F, u, bc = nonlinear_poisson()
+    reference = Newton(F, u, [bc], atol=1e-12, max_iterations=50)
+    assert reference.solve().converged
+    exact = u.x.array.copy()
+    u.x.array[:] = 0.0
+    bc.set(u.x.array)
+    newton = Newton(F, u, [bc], atol=1e-4, max_iterations=50)
+    assert pseudo_transient.solve(newton, tau0=1.0, budget=100).converged
+    assert np.max(np.abs(u.x.array - exact)) > 1e-7  # a loose state, or the test proves nothing
+    newton.atol = 0.0  # only round-off stops the polish
+    stage = pseudo_transient.polish(newton)
+    assert stage.converged and 1 <= stage.iterations <= pseudo_transient.POLISH_STEPS, stage
+    r = stage.residuals
+    assert len(r) >= 3 and all(b < a for a, b in zip(r, r[1:])), r
+    assert np.max(np.abs(u.x.array - exact)) < 1e-10
+
+    polished = u.x.array.copy()
+    again = pseudo_transient.polish(newton)
+    assert again.converged
+    assert np.max(np.abs(u.x.array - polished)) < 1e-13 * np.max(np.abs(polished))
+
+
+def test_the_nonlocal_solve_is_polished_where_its_round_off_stop_came_early(monkeypatch):
+    """The two-grain cell with a round-off floor 1000 times too high (Newton.roundoff_floor, loose by three
+    decades on Jop's cell at A = 0.1: pseudo_transient.POLISH_STEPS): the stages stop early, and the solve's
+    polish (its last stage, full Newton steps) brings W and the torque to within a tenth of their unpolished
+    distance from the solve with the true floor (measured 3e-3 and 5e-2), and their algebraic parts (one more
+    Newton correction) down at least tenfold (measured 300 and 35 times)."""
+    scene = replace(jop_cell_on_cells_of_two_grains(), **{"solver.error_bars": True})
+    reference = fem_couette.solve(scene).quantities
+    floor = Newton.roundoff_floor
+    monkeypatch.setattr(Newton, "roundoff_floor", lambda self: 1e3 * floor(self))
+    polished = fem_couette.solve(scene)
+    last = polished.continuation.stages[-1]
+    assert last.method == "polish" and last.converged and len(last.residuals) >= 2, last
+    monkeypatch.setattr(fluidity, "polish", lambda *args, **kwargs: None)
+    loose = fem_couette.solve(scene)
+    for name in ("surface_width", "torque"):
+        a, b, c = (getattr(s, name) for s in (polished.quantities, loose.quantities, reference))
+        assert abs(a - c) <= 0.1 * abs(b - c), (name, a, b, c)
+        assert polished.qoi["_algebraic"][name] <= 0.1 * loose.qoi["_algebraic"][name], name

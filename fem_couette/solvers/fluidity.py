@@ -436,6 +436,16 @@ def resolve(problem: FluidityProblem, newton: Newton):
                                   float(problem.eps.value))
 
 
+def polish(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log=None) -> None:
+    """Full Newton steps from the converged state while they lower ||F|| (pseudo_transient.polish says why),
+    recorded in ``result``; the collapsed Omega and g follow."""
+    stage = pseudo_transient.polish(newton, eps=float(problem.eps.value))
+    result.stages.append(stage)
+    problem.split()
+    if log:
+        log(f"non-local, Newton polish: {stage.reason} after {stage.iterations} Newton iterations")
+
+
 def _solve_at_target(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log, label: str):
     """One solve from the current state at the scene's target eps (and the problem's delta, built at its
     target), with twice the stage budget, recorded in ``result``: pseudo-time steps that start as Newton

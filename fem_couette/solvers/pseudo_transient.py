@@ -46,6 +46,13 @@ DIVERGENCE = 3.0
 # more Newton correction moved W by 1.5e-5 R_s and the torque by 4.6e-6 relative; stages that ended with steps
 # of 4e-7 ||u|| moved by 1e-9
 SETTLED = 1e-6
+# Full Newton steps that polish a converged state (polish): at most this many. Measured on the non-local model
+# (Jop's cell, A = 0.1, P1, h = d): the last smoothing stage stopped at ||F|| = 9.1e-8, under its round-off floor
+# of 2.4e-7 (64 eps ||J|| ||u|| is loose there by three decades: an earlier stage reached 3.2e-11), with an
+# algebraic error (one more Newton correction) of 4.4e-5 R_s in W. Two Newton steps lowered ||F|| to 5.4e-9 and
+# moved W by 4.37e-5 and then 1.4e-7 (one more correction: 2e-10); the third raised ||F|| and was dropped. On the
+# three paper scenes 0, 3 and 1 steps were kept, which moved no quantity by more than 5e-9
+POLISH_STEPS = 3
 
 
 def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> Stage:
@@ -138,4 +145,60 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
     if not converged:
         newton.reset()  # as after a failed Newton solve: no failure state kept in the linear solver
     return stage
+
+
+def polish(newton: Newton, budget: int = POLISH_STEPS, eps: float = math.nan) -> Stage:
+    """Full Newton steps u <- u - J(u)^-1 F(u) from a converged state, each kept only where it lowers ||F||:
+    at most ``budget``, stopping at the first that does not (ROUNDOFF: ||F|| is then round-off) or at atol.
+
+    Why: the stages' round-off stop (64 eps ||J||_inf ||u||_inf, Newton.roundoff_floor) can be met far above
+    the residual's actual round-off, where the stiff rows of the rigid zones set ||J||_inf, and a stage that
+    ends there with damped steps leaves an algebraic error; where the state is at round-off already, the
+    first step does not lower ||F|| and is dropped, the state unchanged (POLISH_STEPS gives the measurement).
+    Each step, dropped ones included, costs a Jacobian and a factorisation and is counted in the Stage. The
+    result is always converged: a state that was."""
+    problem = newton.problem
+    snes = newton.snes
+    x, b, A = problem.x, problem.b, problem.A
+    du, trial = x.duplicate(), x.duplicate()
+    ksp = snes.getKSP()
+    dolfinx.fem.petsc.assign(newton.u, x)
+
+    def residual_norm(vector) -> float:
+        snes.computeFunction(vector, b)
+        return b.norm()
+
+    reason, steps, residuals = PETSc.SNES.ConvergedReason.CONVERGED_ITS, 0, []
+    with newton.interrupts_held():
+        try:
+            fnorm = residual_norm(x)
+            residuals.append(fnorm)
+            while steps < budget:
+                if newton.interrupt_requested():
+                    reason = INTERRUPTED
+                    break
+                if fnorm <= newton.atol:
+                    reason = PETSc.SNES.ConvergedReason.CONVERGED_FNORM_ABS
+                    break
+                snes.computeJacobian(x, A, A)
+                ksp.setOperators(A, A)
+                ksp.solve(b, du)  # b = F(x)
+                steps += 1
+                trial.waxpy(-1.0, du, x)
+                candidate = residual_norm(trial)
+                if not (math.isfinite(candidate) and candidate < fnorm):
+                    reason = ROUNDOFF
+                    break
+                trial.copy(x)
+                fnorm = candidate
+                residuals.append(fnorm)
+        except PETSc.Error:  # a failed factorisation: the state stays the last accepted one
+            reason = ROUNDOFF
+            newton.reset()
+        finally:
+            dolfinx.fem.petsc.assign(x, newton.u)
+            newton.u.x.scatter_forward()
+            for vector in (du, trial):
+                vector.destroy()
+    return Stage(eps, reason != INTERRUPTED, steps, reason_name(reason), residuals, method="polish")
 

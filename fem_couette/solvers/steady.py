@@ -308,7 +308,7 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
                 centripetal.start_from(local.omega)  # not None: the fixed point ran
             else:
                 return _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0,
-                                          t_start, events0, comm)
+                                          t_start, events0, comm, log)
         if log:
             log("non-local warm start failed: the continuation from the local start")
     faster = fluidity.reference_drive(scene)  # a slow or fast drive starts from the reference drive's flow
@@ -331,7 +331,7 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
         problem, newton = fluidity.change_drive(problem, scene, section, pressure, result, log)
     _converge_nonlocal_centripetal(problem, newton, centripetal, result, counts)
     return _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0,
-                              comm)
+                              comm, log)
 
 
 class _NonlocalCentripetal:
@@ -380,8 +380,11 @@ def _converge_nonlocal_centripetal(problem, newton, centripetal: _NonlocalCentri
                                                             resolve=lambda: fluidity.resolve(problem, newton))
 
 
-def _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0, comm):
-    """The Solution of a converged non-local problem: quantities, torques, the fluidity's fields, timings."""
+def _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0, comm,
+                       log=None):
+    """The Solution of a converged non-local problem, polished by full Newton steps first (fluidity.polish):
+    quantities, torques, the fluidity's fields, timings."""
+    fluidity.polish(problem, newton, result, log)
     timings.solve = time.perf_counter() - t0
     t0 = time.perf_counter()
     qoi = _nonlocal_measure(problem, newton)

@@ -14,10 +14,11 @@ apart because they have different cures:
   tangent of the fine solve's Newton system (steady.regularisation_limit: one factorisation, no second solve);
   for the non-local model (and a local solve run without error bars, which has no tangent) the secant of the
   coarse solve again at ``REGULARISATION_FACTOR`` eps (warm), |q_H(k eps) - q_H(eps)| / (k - 1), plus that of
-  its smoothing delta of |mu - mu_s| and (mu - mu_s)^+, whose effect goes as delta^2 (SMOOTHING_ORDER), a third
-  warm solve at k delta: |q_H(k delta) - q_H(delta)| / (k^2 - 1). Not the tangents there: on Jop's cell (P1,
-  cells of 2 grains) they differed from the secants of solves at 2 eps and 2 delta by factors of 1.3-4 and in
-  one sign (the band's centre in eps), the non-local flow being far from linear in eps, nor as delta^2 at delta;
+  its smoothing delta of |mu - mu_s| and (mu - mu_s)^+, a third warm solve at k delta:
+  |q_H(k delta) - q_H(delta)| / (k^p - 1) with p = SMOOTHING_ORDER = 1 (delta^2 only as delta -> 0: its comment).
+  Not the tangents there: on Jop's cell (P1, cells of 2 grains) they differed from the secants of solves at 2
+  eps and 2 delta by factors of 1.3-4 and in one sign (the band's centre in eps), the non-local flow being far
+  from linear in eps or in delta at the solve's values;
 - algebraic: one more Newton correction of the fine field (the last Jacobian's factorisation, one residual;
   for the non-local model the Jacobian at the converged state): e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
 
@@ -66,11 +67,17 @@ ENRICHED_FACTOR = 10.0
 # on 8 meshes of benchmarks/error_estimates (open, two-band and closed, 0.0016 to 3.2 rad/s), 1-2 Newton
 # iterations earlier
 ENRICHED_RTOLS = (1e-2, 1e-3)
-# The non-local smoothing delta's effect goes as delta^2: |x| and x^+ are changed by O(delta) only within
-# |mu - mu_s| < delta, a layer of width O(delta). Measured on Jop's cell (P1, h = 2 d, 0.16 rad/s): the changes
-# from delta to 4 delta are 20-26 times those from delta / 4 to delta (4^2 = 16), in omega_p, R_c, W and the
-# torque (tests/test_error_bars.py checks the estimate against the change to delta / 16)
-SMOOTHING_ORDER = 2.0
+# The order in delta assumed by the non-local smoothing's part. |x| and x^+ are changed by O(delta) only within
+# |mu - mu_s| < delta, a layer of width O(delta), so delta^2 as delta -> 0; at the solves' delta the quantities
+# are not there yet. Measured with polished solves (solvers.pseudo_transient.polish), the change from delta to
+# 4 delta over that from delta / 4 to delta: 4.9-6.4 in R_c, W and the torque on Jop's cell (P1, h = 2 d,
+# 0.16 rad/s), 2.9-7.8 in R_c, W, omega_p and the torque on paper_open and paper_transition as shipped (and
+# 8-14 one step closer to 0), against 4^2 = 16 for delta^2 (the 20-26 measured before were the delta / 4
+# solve's algebraic error: its round-off stop had come early). Scored against q(delta) - q(delta / 16) on those
+# 10 cases, |q(4 delta) - q(delta)| / (4^p - 1) with p = 1 was within [1/3, 3] in 8 (omega_p over-estimated 8-9
+# times: it falls faster, 27 times per factor 4 on the two-grain cell), with p = 2 in 7, and its 3 others
+# under-estimates, down to 0.18 (an order assumed too high under-estimates; too low, it errs wide)
+SMOOTHING_ORDER = 1.0
 QUANTITIES = ERROR_BAR_QUANTITIES
 METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g} h (warm solve), p the degree, at most "
           f"{SINGULAR_ORDER:g} on a no-slip bottom; regularisation eps |dq/deps| (the tangent of the Newton solve); "
