@@ -208,26 +208,24 @@ RECOVER_ITERATIONS = 6  # a stage this easy lets a cut step grow back (at 10: mo
 STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut (a failure cost 30 before)
 
 
-# Where a solve on cells coarser than a grain along the band fails. Measured on the paper scenes' graded meshes
-# (3 d along the band, 8 d far from it; benchmarks/nonlocal_cost.md): with a P2 fluidity under P2 Omega 2 of 3
-# failed, with the default P1 fluidity all 3 converged; cells of a grain (the sizes below) are what Henann &
-# Kamrin's mesh independence asks for.
+# Where a solve on cells coarser than a grain along the band fails. Cells of a grain (the sizes below) are what
+# Henann & Kamrin's mesh independence asks for; the paper scenes' graded meshes (3 d along the band, 8 d far from
+# it) converge with the default P1 fluidity under P2 Omega (benchmarks/nonlocal_cost.md).
 RESOLUTION_HINT = ("The non-local model needs cells of about a grain where the fluidity varies (Henann & Kamrin: "
                    "d/3 to d); with larger cells, refine the mesh, e.g. mesh.band_size = 1, mesh.size = 4, "
                    "mesh.surface_size = 1.5, mesh.disc_edge_size = 0.5 (in grain diameters)")
-# Measured in paper/NONLOCAL.md on cells of a grain: the continuation's path can turn back (a stage that
-# converges only for ever smaller steps), at A = 0.1 (the pseudo-transient smoothing stage failed there too, then
-# the continuations). Jop's cell at H/R_s = 0.84, which failed with the continuations alone, converges by the
-# pseudo-transient path (160 steps and iterations, h = 1 d)
-FOLD_HINT = ("The continuation's path turned back or stalled on cells of a grain or finer: known at A = 0.1 and "
-             "on cells of d/2 from rest (paper/NONLOCAL.md); "
-             "try a warm start from a neighbouring solution (fem_couette.solve(scene, initial=solution), which a "
-             "sweep does for you)")
+# Measured in paper/NONLOCAL.md's hard cases on cells of a grain: Jop's cell with d = 2 mm (H = 22 d) fails from
+# rest, its first pseudo-transient stage (DIVERGED_DTOL) and then Newton from the former start; A = 0.1, which
+# failed with the continuations alone, converges by the pseudo-transient path, as does H/R_s = 0.84
+FOLD_HINT = ("The path from rest stalled on cells of a grain or finer: known in Jop's cell with d = 2 mm "
+             "(paper/NONLOCAL.md's hard cases); try a warm start from a neighbouring solution "
+             "(fem_couette.solve(scene, initial=solution), which a sweep does for you)")
 
 
-# a fluidity of Omega's own degree 2 failed on two paper scenes' graded meshes where the default converged
+# with a fluidity of Omega's own degree 2 the paper scenes' graded meshes took 1.8-5.4 times the steps of the
+# default P1 fluidity (benchmarks/nonlocal_cost.md), and failed on two of them before a failed eps stage was halved
 DEGREE_HINT = ("; with solver.fluidity_degree = 0, g one degree below Omega (the default), the paper scenes' "
-               "graded meshes converged where g of Omega's degree did not (docs/model.md)")
+               "graded meshes converged in up to 5 times fewer steps than with g of Omega's degree (docs/model.md)")
 
 
 def hint(scene: Scene) -> str:
