@@ -8,6 +8,10 @@ Cost: cases of benchmarks/nonlocal_cost.py (the same scenes and names), each sol
 fem_couette.solve and given its error bars by studies.error_bars.attach, in one process, in turn; the ratio is
 the estimate's wall time over the solve's (issue 18's target: at most 1.5). Resumable: one JSON per case.
 
+Polish: the algebraic part (one more Newton correction) with and without the solve's last stage, full Newton
+steps kept where they lower ||F|| (solvers.pseudo_transient.polish): the three paper scenes as shipped and the
+hard cases of paper/NONLOCAL.md at A = 0.1 and 1, each solved both ways in one process, in turn.
+
 Effectivity: no new solve. The two-level estimate |q_h - q_2h| / (2^p - 1) (p = 1 for P1, what
 studies.error_bars.assumed_order gives) of the stored P1 meshes of paper/NONLOCAL.md's objectivity group
 (Jop's cell, d = 1 mm, 0.016 rad/s, uniform cells of h = 2, 1.4, 1, 0.7, 0.5 grains; benchmarks/nonlocal_study/),
@@ -42,14 +46,59 @@ OBJECTIVITY = "jop_nonlocal_u{h}{degree}_disc_angular_velocity0.016_fill_height0
 PAIRS = (("1", "2"), ("0.7", "1.4"), ("0.5", "1"))  # (h, 2h), P1
 
 
+def polish_cases() -> list[dict]:
+    """The paper scenes as shipped (nonlocal_cost.paper_cases) and the hard cases at A = 0.1 and 1."""
+    hard = [c for c in study.cases() if c["group"] == "hard" and "nonlocal_amplitude" in c["name"]]
+    return [{**c, "name": f"polish_{c['name']}", "kind": "polish"} for c in nonlocal_cost.paper_cases() + hard]
+
+
 def cases() -> list[dict]:
-    return [c for c in nonlocal_cost.cases() if c["name"] in COST_CASES]
+    return [c for c in nonlocal_cost.cases() if c["name"] in COST_CASES] + polish_cases()
+
+
+def _polish_scene(spec: dict):
+    import fem_couette
+    from fem_couette.model.scene import replace
+
+    if "group" not in spec:  # a paper scene as shipped (not one of paper/NONLOCAL.md's study)
+        scene = fem_couette.load_scene(study.ROOT / spec["scene"], spec["changes"])
+    else:
+        scene = study._load(spec["scene"], spec["changes"])
+    return replace(scene, **{"solver.error_bars": True})
+
+
+def solve_polish_case(spec: dict) -> dict:
+    """The case solved with the polish off (fluidity.polish a no-op) and on, in turn: Newton iterations, the
+    polish's steps, wall time, the quantities and their algebraic parts."""
+    import fem_couette
+    from fem_couette.solvers import fluidity
+
+    scene, row = _polish_scene(spec), dict(spec)
+    polish = fluidity.polish
+    for label in ("off", "on"):
+        if label == "off":
+            fluidity.polish = lambda *args, **kwargs: None
+        t0 = time.perf_counter()
+        try:
+            sol = fem_couette.solve(scene)
+        finally:
+            fluidity.polish = polish
+        last = sol.continuation.stages[-1]
+        row[label] = {"wall_s": time.perf_counter() - t0, "newton_iterations": sol.continuation.iterations,
+                      "polish_steps": last.iterations if label == "on" else 0,
+                      "polish_kept": len(last.residuals) - 1 if label == "on" else 0,
+                      "polish_reason": last.reason if label == "on" else None,
+                      "values": {name: getattr(sol.quantities, name) for name in QUANTITIES},
+                      "algebraic": {name: sol.qoi["_algebraic"][name] for name in QUANTITIES}}
+    return row
 
 
 def solve_case(spec: dict) -> dict:
     import fem_couette
     from fem_couette.studies import error_bars
 
+    if spec.get("kind") == "polish":
+        return solve_polish_case(spec)
     scene = study._load(spec["scene"], spec["changes"])
     t0 = time.perf_counter()
     sol = fem_couette.solve(scene)
@@ -63,6 +112,8 @@ def solve_case(spec: dict) -> dict:
 
 def run_and_store(spec: dict) -> str:
     row, wall = resumable.store(CASES_DIR, spec["name"], lambda: solve_case(spec))
+    if spec.get("kind") == "polish":
+        return f"{spec['name']}: polish kept {row['on']['polish_kept']} of {row['on']['polish_steps']} ({wall:.0f} s)"
     return f"{spec['name']}: estimate / solve {row['error_bars_s'] / row['solve_s']:.2f} ({wall:.0f} s)"
 
 
@@ -86,8 +137,35 @@ def effectivities() -> list[dict]:
     return out
 
 
+def polish_report(rows: list[dict]) -> list[str]:
+    """The section on the polish: per case, its steps and time both ways and the algebraic parts."""
+    lines = ["", "## The algebraic part, with and without the polish", "",
+             "Each case solved from rest with error bars (solver.error_bars), the polish off, then on (the default), "
+             "in one process. The polish: the solve's last stage, at most "
+             "solvers.pseudo_transient.POLISH_STEPS full Newton steps, each kept only where it lowers ||F||. "
+             "Algebraic: |q(u - J^-1 F(u)) - q(u)|, one more Newton correction (R_s for the centre and width, "
+             "relative for the torque and the precession's |value|).", "",
+             "| case | Newton iterations off / on | polish steps (kept) | wall s off / on | quantity | value off | "
+             "value on | algebraic off | algebraic on |", "|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        off, on = row["off"], row["on"]
+        first = True
+        for name in QUANTITIES:
+            if off["values"][name] is None:
+                continue
+            scale = abs(off["values"][name]) if name in ("torque", "precession") else 1.0
+            head = (f"| {row['name'].removeprefix('polish_')} | {off['newton_iterations']} / {on['newton_iterations']} | "
+                    f"{on['polish_steps']} ({on['polish_kept']}) | {off['wall_s']:.2f} / {on['wall_s']:.2f} |"
+                    if first else "| | | | |")
+            first = False
+            lines.append(f"{head} {name} | {off['values'][name]:.9g} | {on['values'][name]:.9g} | "
+                         f"{off['algebraic'][name] / scale:.1e} | {on['algebraic'][name] / scale:.1e} |")
+    return lines
+
+
 def report() -> None:
-    rows = resumable.load(cases(), CASES_DIR)
+    every = resumable.load(cases(), CASES_DIR)
+    rows = [r for r in every if r.get("kind") != "polish"]
     lines = ["# Error bars of the non-local model", "",
              f"Generated by `python benchmarks/nonlocal_error_bars.py --report` ({platform.machine()}, "
              f"{platform.python_version()}). The method: studies.error_bars (docs/studies.md#error-bars): two levels "
@@ -133,6 +211,7 @@ def report() -> None:
                   f"({', '.join(sorted({c['quantity'] for c in kept if c not in within})) or 'none'} outside). "
                   "One cell, one rate and one rheology's P1 sequence: an indication, not issue 18's 40-scene "
                   "measurement (benchmarks/error_estimates.md, local law)."]
+    lines += polish_report([r for r in every if r.get("kind") == "polish"])
     (HERE / "nonlocal_error_bars.md").write_text("\n".join(lines) + "\n")
 
     def draw(ax):
