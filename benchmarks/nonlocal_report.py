@@ -106,11 +106,12 @@ def verification(lines):
     data = json.loads(path.read_text())
     lines += ["- Annular shear without gravity against the independent 1D solution (analysis.annular, a "
               "finite-volume boundary-value problem in r), from benchmarks/nonlocal_annulus.md:", "",
-              "| P | cells across | max Omega error / Omega_i | max g error / max g | torque error (relative) |",
-              "|---|---|---|---|---|"]
+              "| P (Omega) | P (g) | cells across | max Omega error / Omega_i | max g error / max g | torque error "
+              "(relative) |", "|---|---|---|---|---|---|"]
     for r in data["accuracy"]:
-        lines.append(f"| {r['degree']} | {r['cells']} | {r['omega_error']:.2e} | {r['fluidity_error']:.2e} | "
-                     f"{r['torque_error']:.1e} |")
+        # rows without fluidity_degree predate g one degree below Omega under P2: g had Omega's degree
+        lines.append(f"| {r['degree']} | {r.get('fluidity_degree', r['degree'])} | {r['cells']} | {r['omega_error']:.2e} | "
+                     f"{r['fluidity_error']:.2e} | {r['torque_error']:.1e} |")
     rates = data["widths"]
     lines += ["", f"  In that cell the width of the sheared layer against the wall's rate: local W ~ rate^"
               f"{rates['local']['exponent']:.3f} +- {rates['local']['error']:.3f}, non-local "
