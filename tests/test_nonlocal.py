@@ -326,6 +326,28 @@ def test_warm_start_from_a_nonlocal_solution():
                        atol=10 * relative * target.drive.inner_wall_angular_velocity)
 
 
+def test_a_warm_start_is_given_up_after_its_budget_for_the_path_from_rest(monkeypatch):
+    """A warm start that has not converged within fluidity.WARM_START_BUDGET pseudo-time steps is given up (the
+    failed ones took 38-60 steps before the path from rest, the converged ones 2-13 but one: the budget's
+    comment), and the solve goes on from rest to the cold solve's flow, the failed stage first among its stages
+    (its steps were left out of the solve's count before). With a budget of 1 step, the annulus' warm start of
+    test_warm_start_from_a_nonlocal_solution (4 steps) fails after 1."""
+    from fem_couette.solvers import fluidity
+
+    coarse = fem_couette.solve(replace(SCENE, **{"mesh.cells": [50, 2]}))
+    target = replace(SCENE, **{"mesh.cells": [100, 2],
+                               "drive.inner_wall_angular_velocity": 2 * SCENE.drive.inner_wall_angular_velocity})
+    cold = fem_couette.solve(target)
+    monkeypatch.setattr(fluidity, "WARM_START_BUDGET", 1)
+    lines: list[str] = []
+    warm = fem_couette.solve(target, initial=coarse, log=lines.append)
+    first = warm.continuation.stages[0]
+    assert not first.converged and first.iterations == 1 and first.reason == "DIVERGED_MAX_IT", first
+    assert "non-local warm start failed: the continuation from the local start" in lines
+    assert warm.converged
+    assert math.isclose(warm.quantities.torque, cold.quantities.torque, rel_tol=1e-8)
+
+
 def test_a_solve_from_a_nonlocal_solution_starts_its_local_solve_from_the_local_flow():
     """A non-local Solution keeps its local solve's Omega (local_omega), and a solve from it starts its own local
     solve there, not from the non-local Omega (from whose wider band local Newton failed twice in 30 iterations

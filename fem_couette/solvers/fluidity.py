@@ -407,10 +407,20 @@ def continuation_path(problem: FluidityProblem, newton: Newton, result: Continua
         raise ConvergenceError(f"{str(err).split('. Try')[0]}. {hint(scene)}") from None
 
 
+# Pseudo-time steps a warm start may take before it counts as failed (then the path from rest). Measured: the warm
+# starts that converged took 2 (the same scene), 9-13 (A x 1.1) and 4 (the annulus on cells twice as fine, the
+# polish included) steps, and one 40 (an error bar's coarse level of Jop's cell at H/R_s = 0.7); those that failed
+# took 38-60 of their budget of 60 before the path from rest (benchmarks/nonlocal_warm_starts.md: H + 0.005 R_s,
+# the drive x 1.2, cells twice as fine; 4 of 5 coarse levels of benchmarks/nonlocal_error_bars; a --tolerance step
+# of paper_open), a third of that solve's own steps and more
+WARM_START_BUDGET = 20
+
+
 def warm_start(problem: FluidityProblem, newton: Newton, source, result: ContinuationResult, log=None) -> bool:
     """Newton at the target eps and delta from ``source`` (a converged non-local Solution of a neighbouring
     scene or of a coarser mesh: any section that stretches onto this one, discretisation.transfer), Omega and g
-    both scaled by the ratio of the drives. Whether it converged; if not, the state is left for a fresh start."""
+    both scaled by the ratio of the drives, at most WARM_START_BUDGET steps. Whether it converged; if not, the
+    state is left for a fresh start."""
     ratio = drive_scale(problem.scene) / drive_scale(source.scene)
     transfer(source.omega, problem.omega)
     transfer(source.fields["fluidity"], problem.fluidity)
@@ -418,19 +428,19 @@ def warm_start(problem: FluidityProblem, newton: Newton, source, result: Continu
     problem.state.x.array[problem.maps[1]] = ratio * problem.fluidity.x.array
     problem.state.x.scatter_forward()
     problem.bc.set(problem.state.x.array)
-    stage = _solve_at_target(problem, newton, result, log, "non-local warm start")
+    stage = _solve_at_target(problem, newton, result, log, "non-local warm start", WARM_START_BUDGET)
     if stage.converged:
         problem.split()
     return stage.converged
 
 
-def resolve(problem: FluidityProblem, newton: Newton):
+def resolve(problem: FluidityProblem, newton: Newton, budget: int | None = None):
     """A re-solve at the current eps and delta from the current (nearly converged) state, such as after an
-    update of the centripetal pressure or a warm start: at most twice solver.max_iterations pseudo-time steps
-    that start as Newton (NEWTON_TAU), whose round-off stop needs a settled step (pseudo_transient.SETTLED).
+    update of the centripetal pressure or a warm start: at most ``budget`` (else twice solver.max_iterations)
+    pseudo-time steps that start as Newton (NEWTON_TAU), whose round-off stop needs a settled step (pseudo_transient.SETTLED).
     Measured on paper_open: SNES's one-iteration re-solves, stopped at the round-off floor after any step, left
     an algebraic error (one more Newton correction) of 1.1e-6 R_s in W and 3.9e-6 in the torque."""
-    return pseudo_transient.solve(newton, NEWTON_TAU, 2 * problem.scene.solver.max_iterations,
+    return pseudo_transient.solve(newton, NEWTON_TAU, budget or 2 * problem.scene.solver.max_iterations,
                                   float(problem.eps.value))
 
 
@@ -444,17 +454,18 @@ def polish(problem: FluidityProblem, newton: Newton, result: ContinuationResult,
         log(f"non-local, Newton polish: {stage.reason} after {stage.iterations} Newton iterations")
 
 
-def _solve_at_target(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log, label: str):
+def _solve_at_target(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log, label: str,
+                     budget: int | None = None):
     """One solve from the current state at the scene's target eps (and the problem's delta, built at its
-    target), with twice the stage budget, recorded in ``result``: pseudo-time steps that start as Newton
+    target), with ``budget`` steps (else twice solver.max_iterations), recorded in ``result``: pseudo-time steps that start as Newton
     (NEWTON_TAU), or Newton itself where PSEUDO_TRANSIENT is off. Measured on Jop's cell at 0.0016 rad/s (P1,
     h = 2 d): the drive's stages took 19 + 13 steps against 38 + 60 (failed) + 13 + 23 Newton iterations."""
     scene = problem.scene
     problem.eps.value = scene.physics.regularisation_size * drive_scale(scene)
     if PSEUDO_TRANSIENT:
-        stage = resolve(problem, newton)
+        stage = resolve(problem, newton, budget)
     else:
-        with newton.iteration_budget(2 * scene.solver.max_iterations):
+        with newton.iteration_budget(budget or 2 * scene.solver.max_iterations):
             stage = newton.solve(float(problem.eps.value))
     result.stages.append(stage)
     if log:
