@@ -51,3 +51,17 @@ def test_a_band_narrower_than_the_samples_is_resolved(width):
     assert abs(alone[1] - width) > 0.1 * width  # unresolved: the width is not measured
     found = resolved_band(x, sample(x), sample, 1.0)
     assert abs(found[0] - centre) < 1e-6 and abs(found[1] - width) < 1e-6 * max(1.0, width / 1e-6), found
+
+
+@pytest.mark.parametrize("width", [2e-3, 2e-4, 0.05])
+def test_the_fits_budget_changes_no_fit(monkeypatch, width):
+    """fit_band's Levenberg-Marquardt budget (qoi.LM_EVALUATIONS, 200) against the former 2000: the same centre
+    and width, bit for bit, for a resolved band (converged well within either) and for steps narrower than the
+    samples (which run out of either, and are redone by the bounded fit from the same start)."""
+    from fem_couette.analysis import qoi
+
+    x = np.linspace(0.0, 1.0, 65)
+    profile = erf_profile(x, 0.3141, width)
+    shipped = fit_band(x, profile, 1.0)
+    monkeypatch.setattr(qoi, "LM_EVALUATIONS", 2000)
+    assert fit_band(x, profile, 1.0) == shipped

@@ -40,6 +40,9 @@ def erf_profile(x, centre, width):
     return 0.5 + 0.5 * erf((centre - x) / width)
 
 
+LM_EVALUATIONS = 200  # fit_band's Levenberg-Marquardt budget (its comment gives the measurement)
+
+
 def fit_band(x: np.ndarray, profile: np.ndarray, scale: float) -> tuple[float, float]:
     """Least-squares fit of ``erf_profile`` to a normalised profile; returns (centre, width).
 
@@ -68,9 +71,13 @@ def fit_band(x: np.ndarray, profile: np.ndarray, scale: float) -> tuple[float, f
         slope = np.exp(-u * u) / (math.sqrt(math.pi) * width)  # d profile / d centre
         return np.column_stack([slope, -slope * u * width])  # d / d log(width) = width d / d width
 
-    # MINPACK's lmder through leastsq: the same iterations as least_squares(method="lm"), half its overhead
+    # MINPACK's lmder through leastsq: the same iterations as least_squares(method="lm"), half its overhead.
+    # maxfev: the fits that converged took at most 69 evaluations (595 fits, the 80 meshes of
+    # benchmarks/error_estimates; 35 on the annulus, the cells' demo scenes, both rheologies), and one that runs
+    # out is redone below from the same start, whatever it reached. At 2000 the annulus' sub-grain local band ran
+    # it out four times per solve's quantities, 0.2 s of its 0.25 s
     q, _, _, _, status = leastsq(log_residual, [centre0, math.log(width0)], Dfun=log_jacobian, full_output=True,
-                                 diag=[1.0 / scale, 1.0], maxfev=2000, **tolerances)
+                                 diag=[1.0 / scale, 1.0], maxfev=LM_EVALUATIONS, **tolerances)
     centre, width = float(q[0]), math.exp(q[1])
     if status in (1, 2, 3, 4) and lower[0] <= centre <= upper[0] and lower[1] <= width <= upper[1]:
         return centre, width
