@@ -73,8 +73,9 @@ ENRICHED_RTOLS = (1e-2, 1e-3)
 # 4 delta over that from delta / 4 to delta: 4.9-6.4 in R_c, W and the torque on Jop's cell (P1, h = 2 d,
 # 0.16 rad/s), 2.9-7.8 in R_c and W on paper_open and paper_transition as shipped (and 11-14 one step closer to
 # 0; omega_p 3 and 30, the torque of paper_transition -8.7, paper_open's omega_p and torque not monotone in
-# delta), against 4^2 = 16 for delta^2 (the 20-26 measured before were the delta / 4 solve's algebraic error: its
-# round-off stop had come early). Scored against q(delta) - q(delta / 16) on 10 of those (paper_open's omega_p
+# delta), against 4^2 = 16 for delta^2. The 20-26 that chose order 2 were measured on an earlier path; today's
+# gives 4.9-6.4 with or without the polish, and the test's reference (the delta / 16 solve) had stopped early:
+# polished, its R_c moved by 4.5e-7. Scored against q(delta) - q(delta / 16) on 10 of those (paper_open's omega_p
 # and torque left out), |q(4 delta) - q(delta)| / (4^p - 1) with p = 1 was within [1/3, 3] in 8 (omega_p
 # over-estimated 8-9 times: it falls faster, 27 times per factor 4 on the two-grain cell), with p = 2 in 7, and
 # its 3 others under-estimates, down to 0.18 (an order assumed too high under-estimates; too low, it errs wide)
