@@ -122,7 +122,7 @@ def report(rows: list[dict], sweep_runs: list[dict]) -> None:
              "converged non-local Solution; where the warm start fails, the path from rest follows in the same "
              "solve) and from rest, in one process, in turn. Steps: pseudo-time steps and Newton iterations of the "
              "non-local solve, its local start not included.", "",
-             "| scene | target | dofs | warm start | its steps | warm: steps (a failed start's not counted), s | "
+             "| scene | target | dofs | warm start | its steps | warm: steps (a failed start's included), s | "
              "from rest: steps, s | warm / rest "
              "time | d omega_p | d torque (relative) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -146,7 +146,7 @@ def report(rows: list[dict], sweep_runs: list[dict]) -> None:
               "folder, in turn, twice: from rest (`--cold`); warm, the default (after a case whose non-local warm "
               "start failed, the rest of the chain starts from rest); warm throughout (that rule off). Per case: "
               "how it started (cold, warm, warm + fallback: the warm start failed and the path from rest followed), "
-              "steps (a failed start's not counted) and wall s.", "",
+              "steps (a failed start's included) and wall s.", "",
               "| round | sweep | cases: start, steps, s | s of solves | / cold |", "|---|---|---|---|---|"]
     for run in sweep_runs:
         cold = next(r for r in sweep_runs if r["round"] == run["round"] and r["policy"] == "cold")

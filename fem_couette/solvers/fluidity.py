@@ -437,7 +437,8 @@ def warm_start(problem: FluidityProblem, newton: Newton, source, result: Continu
 def resolve(problem: FluidityProblem, newton: Newton, budget: int | None = None):
     """A re-solve at the current eps and delta from the current (nearly converged) state, such as after an
     update of the centripetal pressure or a warm start: at most ``budget`` (else twice solver.max_iterations)
-    pseudo-time steps that start as Newton (NEWTON_TAU), whose round-off stop needs a settled step (pseudo_transient.SETTLED).
+    pseudo-time steps that start as Newton (NEWTON_TAU), whose round-off stop needs a settled step
+    (pseudo_transient.SETTLED).
     Measured on paper_open: SNES's one-iteration re-solves, stopped at the round-off floor after any step, left
     an algebraic error (one more Newton correction) of 1.1e-6 R_s in W and 3.9e-6 in the torque."""
     return pseudo_transient.solve(newton, NEWTON_TAU, budget or 2 * problem.scene.solver.max_iterations,
@@ -457,15 +458,16 @@ def polish(problem: FluidityProblem, newton: Newton, result: ContinuationResult,
 def _solve_at_target(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log, label: str,
                      budget: int | None = None):
     """One solve from the current state at the scene's target eps (and the problem's delta, built at its
-    target), with ``budget`` steps (else twice solver.max_iterations), recorded in ``result``: pseudo-time steps that start as Newton
-    (NEWTON_TAU), or Newton itself where PSEUDO_TRANSIENT is off. Measured on Jop's cell at 0.0016 rad/s (P1,
+    target), with ``budget`` steps (else twice solver.max_iterations), recorded in ``result``: pseudo-time
+    steps that start as Newton (NEWTON_TAU), or Newton itself where PSEUDO_TRANSIENT is off. Measured on Jop's cell at 0.0016 rad/s (P1,
     h = 2 d): the drive's stages took 19 + 13 steps against 38 + 60 (failed) + 13 + 23 Newton iterations."""
     scene = problem.scene
     problem.eps.value = scene.physics.regularisation_size * drive_scale(scene)
+    budget = budget or 2 * scene.solver.max_iterations
     if PSEUDO_TRANSIENT:
         stage = resolve(problem, newton, budget)
     else:
-        with newton.iteration_budget(budget or 2 * scene.solver.max_iterations):
+        with newton.iteration_budget(budget):
             stage = newton.solve(float(problem.eps.value))
     result.stages.append(stage)
     if log:

@@ -55,6 +55,12 @@ SETTLED = 1e-6
 POLISH_STEPS = 3
 
 
+def _residual_norm(snes, vector, b) -> float:
+    """||F(vector)||, F left in ``b``."""
+    snes.computeFunction(vector, b)
+    return b.norm()
+
+
 def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> Stage:
     """At most ``budget`` pseudo-time steps from newton.u, starting at tau = ``tau0`` (in units of each
     unknown's own diagonal: tau0 = 1 damps the first step by half, a large tau0 starts as Newton).
@@ -71,15 +77,11 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
     dolfinx.fem.petsc.assign(newton.u, x)
     residuals: list[float] = []
 
-    def residual_norm(vector) -> float:
-        snes.computeFunction(vector, b)
-        return b.norm()
-
     tau, reason, steps = tau0, None, 0
     floor, settled, from_floor = 0.0, False, 0  # round-off's ||F||; the last step below SETTLED; steps from the floor
     with newton.interrupts_held():  # a Ctrl-C is raised on leaving it, on every rank together
         try:
-            fnorm = residual_norm(x)
+            fnorm = _residual_norm(snes, x, b)
             residuals.append(fnorm)
             while reason is None:
                 if newton.interrupt_requested():
@@ -115,7 +117,7 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
                 step, accepted = 1.0, False
                 for _ in range(LINE_SEARCH_CUTS + 1):
                     trial.waxpy(-step, du, x)
-                    candidate = residual_norm(trial)
+                    candidate = _residual_norm(snes, trial, b)
                     # below the floor ||F|| is round-off: it cannot tell a better field from a worse one
                     if math.isfinite(candidate) and candidate <= ACCEPTED_GROWTH * max(fnorm, floor):
                         accepted = True
@@ -129,7 +131,7 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
                     tau = min(tau * max(GROWTH, residuals[-1] / fnorm), TAU_MAX) if step == 1.0 else tau * 0.5
                 else:
                     settled = False
-                    fnorm = residual_norm(x)  # b holds F(x) again for the next step
+                    fnorm = _residual_norm(snes, x, b)  # b holds F(x) again for the next step
                     tau *= 0.1
                 residuals.append(fnorm)
         except PETSc.Error as err:  # a failed factorisation
@@ -164,14 +166,10 @@ def polish(newton: Newton, budget: int = POLISH_STEPS, eps: float = math.nan) ->
     ksp = snes.getKSP()
     dolfinx.fem.petsc.assign(newton.u, x)
 
-    def residual_norm(vector) -> float:
-        snes.computeFunction(vector, b)
-        return b.norm()
-
     reason, steps, residuals = PETSc.SNES.ConvergedReason.CONVERGED_ITS, 0, []
     with newton.interrupts_held():
         try:
-            fnorm = residual_norm(x)
+            fnorm = _residual_norm(snes, x, b)
             residuals.append(fnorm)
             while steps < budget:
                 if newton.interrupt_requested():
@@ -185,7 +183,7 @@ def polish(newton: Newton, budget: int = POLISH_STEPS, eps: float = math.nan) ->
                 ksp.solve(b, du)  # b = F(x)
                 steps += 1
                 trial.waxpy(-1.0, du, x)
-                candidate = residual_norm(trial)
+                candidate = _residual_norm(snes, trial, b)
                 if not (math.isfinite(candidate) and candidate < fnorm):
                     reason = ROUNDOFF
                     break

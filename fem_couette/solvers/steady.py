@@ -288,7 +288,7 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     warm = initial if isinstance(initial, Solution) and "fluidity" in initial.fields else None
     local = solve(local_scene, comm, log, initial, section)  # from a Solution's local flow (solve says why)
     pressure, centripetal = _nonlocal_pressure(scene, section, local)
-    failed, events0 = ([], 0.0), None  # a failed warm start's stages and seconds; the PETSc events before it
+    failed_stages, failed_s, events0 = [], 0.0, None  # a failed warm start's; the PETSc events before it
     if warm is not None:  # a converged non-local flow of a neighbouring scene or mesh: straight to the target
         problem, newton = fluidity.build(scene, section, pressure)
         timings.setup = time.perf_counter() - t0
@@ -313,7 +313,7 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
         if log:
             log("non-local warm start failed: the continuation from the local start")
         # its steps and time are the solve's (counted and timed as such), the set-up is the rest
-        failed = (result.stages, time.perf_counter() - t0)
+        failed_stages, failed_s = result.stages, time.perf_counter() - t0
         t0 = time.perf_counter() - timings.setup
     faster = fluidity.reference_drive(scene)  # a slow or fast drive starts from the reference drive's flow
     start_scene = scene if faster is None else faster
@@ -327,12 +327,12 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     problem, newton = fluidity.build(start_scene, section, pressure)
     fluidity.start_from_local(problem, start_local.omega, start_local.viscosity)
     timings.setup = time.perf_counter() - t0
-    t0 = time.perf_counter() - failed[1]
+    t0 = time.perf_counter() - failed_s
     if events0 is None:
         PETSc.Log.begin()
         events0 = _event_times()
     result = fluidity.converge(problem, newton, log)
-    result.stages[:0] = failed[0]
+    result.stages[:0] = failed_stages
     if faster is not None:
         problem, newton = fluidity.change_drive(problem, scene, section, pressure, result, log)
     _converge_nonlocal_centripetal(problem, newton, centripetal, result, counts)
