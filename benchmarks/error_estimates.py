@@ -378,6 +378,35 @@ def _enriched_entry(data: dict, name: str) -> dict:
     return {"enriched": discretisation, "enriched_failed": failed, "enriched_regularisation": regularisation}
 
 
+H_P_ORDERS = (0.5, 6.0)  # the range of s that h_p_combined solves for
+
+
+def h_p_combined(entry: dict) -> float | None:
+    """The two-level and the enriched estimate combined (enriched_report says why): s solves
+    ((H/h)^s - 1) / (1 - (2/3)^(2 s)) = |q_h - q_H| / |q_h - q_h^3| within H_P_ORDERS, and
+    e_h = |q_h - q_H| / ((H/h)^s - 1)."""
+    difference, enriched, ratio = entry["difference"], entry["enriched"], entry["ratio"]
+    if difference is None or enriched is None:
+        return None
+    if enriched == 0:
+        return difference / (ratio ** 2 - 1)
+
+    def gap(s):
+        return (ratio ** s - 1) / (1 - (2 / 3) ** (2 * s)) - difference / enriched
+
+    low, high = H_P_ORDERS
+    if gap(low) >= 0:
+        s = low
+    elif gap(high) <= 0:
+        s = high
+    else:
+        for _ in range(60):  # bisection: gap increases with s
+            middle = 0.5 * (low + high)
+            low, high = (middle, high) if gap(middle) < 0 else (low, middle)
+        s = 0.5 * (low + high)
+    return difference / (ratio ** s - 1)
+
+
 def _fraction(entries, key):
     good = [e for e in entries if e[key] is not None and e["true"] > 0 and 1 / 3 <= e[key] / e["true"] <= 3]
     return len(good), len([e for e in entries if e[key] is not None])
@@ -513,8 +542,11 @@ def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
              f"report's records name ({_methods(levels)}). Its solve failed on {len(failed)} of {len(levels)} meshes (a solve then falls back to the "
              "two-level estimate, and so is it scored here). Its cost over the solve: median "
              f"{np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f}, where it converged (target: 1.5).", "",
+             "Covers: the estimate is at least the true error (the bar contains the converged value). h-p: "
+             "both estimates combined (h_p_combined; not shipped, it would cost both).", "",
              "| quantity | cases | enriched (fallback included) in [1/3, 3] | under (< 1/3) | median effectivity | "
-             "two-level (shipped) in [1/3, 3] |", "|---|---|---|---|---|---|"]
+             "covers | two-level (shipped) in [1/3, 3] | covers | h-p in [1/3, 3] | covers | median |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in QUANTITIES:
         group = [e for e in resolved if e["quantity"] == name and e["enriched_failed"] is not None]
         if not group:
@@ -522,8 +554,24 @@ def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
         eff = [e["enriched"] / e["true"] for e in group if e["enriched"] is not None]
         inside = sum(1 / 3 <= x <= 3 for x in eff)
         a, n = _fraction(group, "two_level")
+        covers = sum(e["two_level"] >= e["true"] for e in group if e["two_level"] is not None)
+        combined = [h_p_combined(e) / e["true"] for e in group if not e["enriched_failed"]
+                    and h_p_combined(e) is not None]
         lines.append(f"| {name} | {len(eff)} | {inside}/{len(eff)} = {inside / max(len(eff), 1):.0%} | "
-                     f"{sum(x < 1 / 3 for x in eff)} | {np.median(eff):.2f} | {a}/{n} = {a / max(n, 1):.0%} |")
+                     f"{sum(x < 1 / 3 for x in eff)} | {np.median(eff):.2f} | {sum(x >= 1 for x in eff)} | "
+                     f"{a}/{n} = {a / max(n, 1):.0%} | {covers} | "
+                     f"{sum(1 / 3 <= x <= 3 for x in combined)}/{len(combined)} | {sum(x >= 1 for x in combined)} | "
+                     f"{np.median(combined):.2f} |")
+    lines += ["", "The enriched bars almost never contain the converged value: the degree p + 1 solution's own error "
+              "has the sign of the degree p one's and a good part of its size wherever the velocity jump at the "
+              "disc's edge or an unresolved yield surface limits both degrees alike, so |q_h - q_h^(p+1)| = "
+              "(1 - c) e_h with 0 < c < 1. The h-p column tries to measure c: if q converges as h^s under "
+              "refinement, the p-version's rate on a fixed mesh is twice the h-version's (Babuska & Suri, SIAM J. "
+              "Numer. Anal. 24, 1987), c = (p / (p + 1))^(2 s), and the two estimates' ratio |q_h - q_H| / "
+              "|q_h - q_h^(p+1)| = ((H/h)^s - 1) / (1 - c) gives s (kept within [0.5, 6]) and then e_h = "
+              "|q_h - q_H| / ((H/h)^s - 1). It brings the medians near 1 and covers more cases, but the two-level "
+              "difference's mesh noise comes with it: fewer cases within [1/3, 3] for omega_p and the surface "
+              "centre, at the cost of both estimates (about 1.9 times the solve)."]
     lines += ["", "![effectivity of the enriched estimate](error_estimates_enriched.png)"]
     under = sorted((e["scene"], e["level"], e["value"], e["true"], e["enriched_regularisation"]) for e in resolved
                    if e["quantity"] == "precession" and not e["enriched_failed"] and e["enriched"] is not None
@@ -550,8 +598,11 @@ def _true_errors(row: dict, ref: dict) -> dict:
     return {n: abs(row[n] - v) if row.get(n) is not None and v is not None else math.inf for n, v in ref.items()}
 
 
-def _fastest(rows: list[dict], ref: dict, tolerance: float) -> float | None:
-    ok = [r for r in rows if "failed" not in r and max(_true_errors(r, ref).values()) <= tolerance]
+def _fastest(rows: list[dict], ref: dict, tolerance: float | dict) -> float | None:
+    """The least time of the fixed meshes whose true errors are within ``tolerance`` (one for every quantity,
+    or one each)."""
+    bound = tolerance if isinstance(tolerance, dict) else dict.fromkeys(ref, tolerance)
+    ok = [r for r in rows if "failed" not in r and all(e <= bound[n] for n, e in _true_errors(r, ref).items())]
     return min((r["wall_s"] for r in ok), default=None)
 
 
@@ -559,9 +610,12 @@ def tolerance_report(by_name: dict) -> list[str]:
     lines = ["## --tolerance against fixed meshes (same run)", "",
              "The oracle is the fastest of the graded levels " + ", ".join(f"{v:g}" for v in LADDER) + " whose true "
              "errors (against the scene's reference above) are all within the tolerance, known only afterwards; "
-             "uniform: P2 on " + ", ".join(f"{n} x {n}" for n in UNIFORM) + " cells, the fastest that meets it.", "",
+             "uniform: P2 on " + ", ".join(f"{n} x {n}" for n in UNIFORM) + " cells, the fastest that meets it; "
+             "uniform, same errors: the fastest of them whose true errors are all within those the --tolerance "
+             "solve reached (mostly well inside the tolerance: the same accuracy, a work-precision comparison).", "",
              "| scene | quantities | tolerance | estimate | --tolerance wall s | meshes | true errors | met | oracle s "
-             "| ratio | uniform s | ratio |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| ratio | uniform s | ratio | uniform s, same errors | ratio |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, names, _ in TOLERANCE_CASES:
         path = CASES_DIR / f"tolerance_{name}.json"
         if not path.exists() or name not in by_name or not by_name[name].get("ok"):
@@ -572,15 +626,21 @@ def tolerance_report(by_name: dict) -> list[str]:
             tol = run["tolerance"]
             oracle, uniform = _fastest(data["ladder"], ref, tol), _fastest(data["uniform"], ref, tol)
             cells = [f"{name}", ", ".join(names), f"{tol:g}", estimate, f"{run['wall_s']:.2f}"]
+            same = None
             if "failed" in run:
                 cells += ["-", f"failed: {run['failed'][:120]}", "no"]
             else:
                 true = _true_errors(run, ref)
                 cells += [str(run["steps"]), ", ".join(f"{v:.1e}" for v in true.values()),
                           "yes" if max(true.values()) <= tol else "NO"]
+                same = _fastest(data["uniform"], ref, true)
             for t in (oracle, uniform):
                 cells += ["none meets it" if t is None else f"{t:.2f}",
                           "-" if t is None else f"{run['wall_s'] / t:.2f}"]
+            slowest = max(r["wall_s"] for r in data["uniform"])
+            cells += ([f"none to {UNIFORM[-1]} x {UNIFORM[-1]}", f"< {run['wall_s'] / slowest:.3f}"]
+                      if same is None and "failed" not in run else
+                      ["-", "-"] if same is None else [f"{same:.2f}", f"{run['wall_s'] / same:.3f}"])
             lines.append("| " + " | ".join(cells) + " |")
     return lines + [""]
 
