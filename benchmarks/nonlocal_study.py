@@ -105,7 +105,9 @@ def cases() -> list[dict]:
         for ratio in TRANSITION_FINE:
             out.append(case("transition", "jop", rheology, 1.0, **{"geometry.fill_height": ratio * R_S_JOP,
                                                                    "drive.disc_angular_velocity": 0.16}))
-    for rate in (1e-3, 3.2):  # hard cases of the non-local model (the local law's are benchmarks/hard_cases)
+    # hard cases of the non-local model (the local law's are benchmarks/hard_cases); 0.5 rad/s lies between the
+    # drives that start from their own local flow and 3.2 (solvers.fluidity.FAST_FACTOR)
+    for rate in (1e-3, 0.5, 3.2):
         out.append(case("hard", "jop", "nonlocal", 1.0, **{"drive.disc_angular_velocity": rate}))
     for ratio in (0.39, 0.84):
         out.append(case("hard", "jop", "nonlocal", 1.0, **{"geometry.fill_height": ratio * R_S_JOP}))

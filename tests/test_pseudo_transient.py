@@ -128,6 +128,33 @@ def test_a_failed_eps_stage_is_halved_and_reaches_the_same_flow(monkeypatch):
     assert abs(a.precession - b.precession) <= 1e-6
 
 
+def test_a_path_that_fails_at_its_own_drive_is_tried_again_from_the_reference_drive(monkeypatch):
+    """The two-grain cell at 0.5 rad/s (I_drive = 4.9e-4, above fluidity.FAST_FACTOR x the reference's 1e-4):
+    from the reference drive (the default) it converges; started at its own drive (FAST_FACTOR at its former
+    10) the path from rest fails (measured: the first pseudo-transient stage, then Newton from the former
+    start), and the solve goes again from the reference drive, its failed stages counted, to the same flow."""
+    from fem_couette.model.rheology import drive_inertial_number
+
+    scene = replace(jop_cell_on_cells_of_two_grains(), **{"drive.disc_angular_velocity": 0.5})
+    assert fluidity.FAST_FACTOR * fluidity.START_INERTIAL_NUMBER < drive_inertial_number(scene) < 1e-3
+    lines: list[str] = []
+    default = fem_couette.solve(scene, log=lines.append)
+    assert not any("failed" in line for line in lines), lines
+    monkeypatch.setattr(fluidity, "FAST_FACTOR", 10.0)
+    lines = []
+    again = fem_couette.solve(scene, log=lines.append)
+    assert sum("again from the reference drive" in line for line in lines) == 1, lines
+    first = again.continuation.stages[0]
+    assert not first.converged and first.method == "pseudo-transient", lines
+    assert again.continuation.iterations > default.continuation.iterations
+    # the stages after the failed ones are the default path's, at the reference drive and then the drive
+    assert [s.iterations for s in again.continuation.stages[-len(default.continuation.stages):]] == [
+        s.iterations for s in default.continuation.stages]
+    a, b = again.quantities, default.quantities
+    assert abs(a.torque - b.torque) <= 1e-9 * abs(b.torque)
+    assert abs(a.surface_width - b.surface_width) <= 1e-9 and abs(a.surface_centre - b.surface_centre) <= 1e-9
+
+
 def test_a_diverging_smoothing_stage_stops_early_and_is_halved(monkeypatch):
     """paper_transition as shipped (P2 Omega, P1 g): its smoothing stage 5.1e-4 -> 1.8e-4 leaves its
     pseudo-time path; the divergence test stops it before its budget, its halves converge, and the flow is the

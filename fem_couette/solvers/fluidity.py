@@ -214,12 +214,14 @@ STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut
 RESOLUTION_HINT = ("The non-local model needs cells of about a grain where the fluidity varies (Henann & Kamrin: "
                    "d/3 to d); with larger cells, refine the mesh, e.g. mesh.band_size = 1, mesh.size = 4, "
                    "mesh.surface_size = 1.5, mesh.disc_edge_size = 0.5 (in grain diameters)")
-# Measured in paper/NONLOCAL.md's hard cases on cells of a grain: Jop's cell with d = 2 mm (H = 22 d) fails from
-# rest, its first pseudo-transient stage (DIVERGED_DTOL) and then Newton from the former start; A = 0.1, which
-# failed with the continuations alone, converges by the pseudo-transient path, as does H/R_s = 0.84
-FOLD_HINT = ("The path from rest stalled on cells of a grain or finer: known in Jop's cell with d = 2 mm "
-             "(paper/NONLOCAL.md's hard cases); try a warm start from a neighbouring solution "
-             "(fem_couette.solve(scene, initial=solution), which a sweep does for you)")
+# Measured in paper/NONLOCAL.md's hard cases on cells of a grain: every one converges from rest. Jop's cell with
+# d = 2 mm (H = 22 d, I_drive = 6.2e-4) failed from its own drive (its first pseudo-transient stage DIVERGED_DTOL,
+# then Newton from the former start) and converges from the reference drive (FAST_FACTOR); A = 0.1, which failed
+# with the continuations alone, converges by the pseudo-transient path, as does H/R_s = 0.84. A drive near the
+# reference one is where the path from the local flow is known to work
+FOLD_HINT = ("The path from rest stalled on cells of a grain or finer, which no case of paper/NONLOCAL.md's hard "
+             "cases does; try a warm start from a neighbouring solution (fem_couette.solve(scene, initial="
+             "solution), which a sweep does for you), such as the same cell at a slower drive")
 
 
 # with a fluidity of Omega's own degree 2 the paper scenes' graded meshes took 1.8-5.4 times the steps of the
@@ -236,7 +238,8 @@ def hint(scene: Scene) -> str:
     return (RESOLUTION_HINT if coarse else FOLD_HINT) + degree
 
 
-def converge(problem: FluidityProblem, newton: Newton, log=None) -> ContinuationResult:
+def converge(problem: FluidityProblem, newton: Newton, log=None,
+             result: ContinuationResult | None = None) -> ContinuationResult:
     """From the start to the target regularisation eps and smoothing delta.
 
     First pseudo-time steps from the linear start at eps = PSEUDO_TRANSIENT_START (times the drive; at most
@@ -248,7 +251,7 @@ def converge(problem: FluidityProblem, newton: Newton, log=None) -> Continuation
     viscous fluid and mu = |gamma_dot| / g+ well conditioned everywhere, then the same path."""
     scene = problem.scene
     s, scale = scene.solver, drive_scale(scene)
-    result = ContinuationResult()
+    result = ContinuationResult() if result is None else result  # the caller's: its stages survive a failure
     smoothing = problem.model.smoothing
     wide = SMOOTHING_START * problem.smoothing_target / scene.physics.fluidity_smoothing
     smoothing.value = max(wide, problem.smoothing_target)
@@ -479,13 +482,21 @@ def _solve_at_target(problem: FluidityProblem, newton: Newton, result: Continuat
 DRIVE_KEYS = ("disc_angular_velocity", "ring_angular_velocity", "wall_angular_velocity",
               "inner_wall_angular_velocity")
 START_INERTIAL_NUMBER = 1e-4  # I_drive of the reference drive that a slow or fast one starts from
-FAST_FACTOR = 10.0  # a drive above FAST_FACTOR x the reference's starts from the reference too
+# A drive above FAST_FACTOR x the reference's starts from the reference too. Measured on Jop's cell (P1, cells of a
+# grain, H/R_s 0.3-0.9): from its own drive the path converged up to I_drive = 2.9e-4 (0.3 rad/s, d = 0.5 mm) and at
+# 3.4e-4 once (d = 1.1 mm), and failed in all 10 cases from 3.4e-4 (0.35 rad/s) to 6.8e-4 (0.35-0.7 rad/s at d =
+# 0.5 mm; d = 1.2-2 mm at 0.16 rad/s; H/R_s 0.3 and 0.7), where from the reference drive all 10 converged (81-204
+# steps); at 10 (the former value) all of them failed. Between 1e-4 and 3e-4, 12 of 12 converged from their own
+# drive, in 75-218 steps (from the reference: 91-200 in 3 of them, neither faster). A start that fails anyway is
+# retried from the reference drive (solvers.steady.solve_nonlocal)
+FAST_FACTOR = 3.0
 RATE_STEP = 10.0  # the largest drive ratio between two stages of the continuation in the drive
 
 
-def reference_drive(scene: Scene) -> Scene | None:
+def reference_drive(scene: Scene, always: bool = False) -> Scene | None:
     """The scene with every wall's angular velocity scaled by one factor to I_drive = START_INERTIAL_NUMBER,
-    or None where I_drive is between that and FAST_FACTOR times it (the solve then starts at its own drive).
+    or None where I_drive is between that and FAST_FACTOR times it (the solve then starts at its own drive);
+    ``always``: None only where I_drive is the reference's (the retry of a start that failed at its own drive).
 
     Why: the start (``start_from_local``) is the local law's flow. Its band narrows as the drive slows
     (W ~ Omega_0^0.31) while the non-local band does not: below I_drive ~ 1e-4 (Jop's cell at 0.016 rad/s and
@@ -493,7 +504,9 @@ def reference_drive(scene: Scene) -> Scene | None:
     non-local one's (Jop's cell at 3.2 rad/s and H/R_s = 0.9 failed from it). The non-local flow changes
     little with the drive, so the reference drive's solution, scaled, is a good start (``change_drive``)."""
     current = drive_inertial_number(scene)
-    if START_INERTIAL_NUMBER <= current <= FAST_FACTOR * START_INERTIAL_NUMBER:
+    if always and math.isclose(current, START_INERTIAL_NUMBER, rel_tol=1e-9):
+        return None
+    if not always and START_INERTIAL_NUMBER <= current <= FAST_FACTOR * START_INERTIAL_NUMBER:
         return None
     factor = START_INERTIAL_NUMBER / current
     return replace(scene, **{f"drive.{k}": getattr(scene.drive, k) * factor for k in DRIVE_KEYS})

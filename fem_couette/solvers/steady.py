@@ -276,7 +276,8 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     (its time is the setup's), then the mixed (Omega, g) Newton: from ``initial`` where it is a non-local
     Solution (warm_start; where that or the centripetal fixed point after it fails, as below), else from the
     local flow down the continuations in eps and delta (converge), for a slow or fast drive at the reference
-    drive first (reference_drive, change_drive)."""
+    drive first (reference_drive, change_drive), and so again for any other drive where the path from its own
+    drive failed."""
     t_start = time.perf_counter()
     # no error bars of its own: the local flow is a start and a pressure here
     local_scene = replace(scene, **{"material.rheology": "local", "solver.error_bars": False})
@@ -315,25 +316,48 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
         # its steps and time are the solve's (counted and timed as such), the set-up is the rest
         failed_stages, failed_s = result.stages, time.perf_counter() - t0
         t0 = time.perf_counter() - timings.setup
+
+    def start(drive_scene):
+        """The problem at ``drive_scene`` (the scene, or its reference drive) from the local flow there."""
+        start_local = local if drive_scene is scene else solve(
+            replace(drive_scene, **{"material.rheology": "local"}), comm, log, None, section)
+        if centripetal is not None and drive_scene is not scene:
+            # the start's own P_c (start_from_local divides its stress by P): measured, the target drive's P_c at
+            # the reference drive failed from the start (Jop's cell, H/R_s = 0.6, 3.2 rad/s); the drive's stages
+            # keep it, and the fixed point at the target converges it on the non-local flow
+            centripetal.start_from(start_local.omega)
+        started = fluidity.build(drive_scene, section, pressure)
+        fluidity.start_from_local(started[0], start_local.omega, start_local.viscosity)
+        return started
+
     faster = fluidity.reference_drive(scene)  # a slow or fast drive starts from the reference drive's flow
-    start_scene = scene if faster is None else faster
-    start_local = local if faster is None else solve(replace(faster, **{"material.rheology": "local"}), comm, log,
-                                                      None, section)
-    if centripetal is not None and faster is not None:
-        # the start's own P_c (start_from_local divides its stress by P): measured, the target drive's P_c at
-        # the reference drive failed from the start (Jop's cell, H/R_s = 0.6, 3.2 rad/s); the drive's stages
-        # keep it, and the fixed point at the target converges it on the non-local flow
-        centripetal.start_from(start_local.omega)
-    problem, newton = fluidity.build(start_scene, section, pressure)
-    fluidity.start_from_local(problem, start_local.omega, start_local.viscosity)
+    drive_scene = scene if faster is None else faster
+    problem, newton = start(drive_scene)
     timings.setup = time.perf_counter() - t0
     t0 = time.perf_counter() - failed_s
     if events0 is None:
         PETSc.Log.begin()
         events0 = _event_times()
-    result = fluidity.converge(problem, newton, log)
-    result.stages[:0] = failed_stages
-    if faster is not None:
+    result = ContinuationResult(stages=list(failed_stages))  # every stage the solve took, failed ones included
+    try:
+        fluidity.converge(problem, newton, log, result)
+    except ConvergenceError:
+        # from the scene's own drive the window of drives the local start suits has no sharp edge
+        # (fluidity.FAST_FACTOR): a start that failed there is tried again from the reference drive
+        retry = fluidity.reference_drive(scene, always=True) if drive_scene is scene else None
+        if retry is None:
+            raise
+        if log:
+            log(f"non-local: the path from rest at the scene's drive failed; again from the reference drive "
+                f"(I_drive = {fluidity.START_INERTIAL_NUMBER:g})")
+        t1 = time.perf_counter()
+        drive_scene = retry
+        problem, newton = start(retry)
+        setup_s = time.perf_counter() - t1  # its local solve and start are set-up, as the first ones were
+        timings.setup += setup_s
+        t0 += setup_s
+        fluidity.converge(problem, newton, log, result)
+    if drive_scene is not scene:
         problem, newton = fluidity.change_drive(problem, scene, section, pressure, result, log)
     _converge_nonlocal_centripetal(problem, newton, centripetal, result, counts)
     return _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0,
