@@ -99,6 +99,78 @@ def test_centripetal_fixed_point_contracts_at_the_froude_number(monkeypatch, ome
     assert changes[1] < 2 * froude * changes[0], (changes, froude)
 
 
+def test_a_centripetal_update_can_be_taken_back_in_part():
+    """CentripetalPressure.shorten(f): P_c <- P_c - (1 - f) w r takes back part of the last relaxed step (what
+    the non-local fixed point does when its re-solve fails), and the next Aitken step starts from w f."""
+    sol = fem_couette.solve(coarse_scene(**{"physics.centripetal_pressure": True,
+                                            "drive.disc_angular_velocity": 3.2}))
+    g, m = sol.scene.geometry, sol.scene.material
+    pressure = CentripetalPressure(sol.omega, m.volume_fraction, m.grain_density, g.outer_radius,
+                                   g.fill_height, g.outer_radius / 40)
+    before = pressure.field.x.array.copy()
+    pressure.update()  # the first step of a loop is a full one
+    full = pressure.field.x.array.copy()
+    assert np.max(np.abs(full - before)) > 0
+    pressure.shorten(0.25)
+    scale = np.max(np.abs(full))
+    assert np.max(np.abs(pressure.field.x.array - (before + 0.25 * (full - before)))) <= 1e-12 * scale
+    assert pressure._relaxation == pytest.approx(0.25)
+
+
+class _Loop:
+    """Stand-ins for the centripetal loop's collaborators (steady._converge_centripetal): a flow of three
+    values, a P_c whose updates change by ``changes`` in turn, and re-solves that converge as ``outcomes`` say,
+    each leaving the flow it started from + 1 (what it saw is recorded)."""
+
+    def __init__(self, changes, outcomes):
+        from types import SimpleNamespace
+
+        self.u = SimpleNamespace(x=SimpleNamespace(array=np.zeros(3), scatter_forward=lambda: None))
+        self.changes, self.outcomes, self.seen, self.shortened = list(changes), list(outcomes), [], []
+
+    def restart(self):
+        pass
+
+    def update(self):
+        return self.changes.pop(0)
+
+    def shorten(self, factor):
+        self.shortened.append(factor)
+
+    def resolve(self):
+        from fem_couette.solvers.newton import Stage
+
+        self.seen.append(self.u.x.array.copy())
+        self.u.x.array[:] += 1.0
+        converged = self.outcomes.pop(0)
+        return Stage(0.0, converged, 1, "CONVERGED_ROUNDOFF" if converged else "DIVERGED_DTOL", [1.0])
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_the_centripetal_loop_halves_an_update_its_re_solve_failed_on(quiet):
+    """steady._converge_centripetal with cuts: a re-solve that fails is tried again from the last converged flow
+    with the P_c update halved; where the update had left the residual at round-off (``settled``), the loop
+    ends on the last converged flow instead; where every halving fails too, it raises."""
+    from fem_couette.errors import ConvergenceError
+    from fem_couette.solvers.newton import ContinuationResult
+    from fem_couette.solvers.steady import _converge_centripetal
+
+    scene = coarse_scene(**{"physics.centripetal_pressure": True})
+    loop = _Loop(changes=[1.0, 1e-30], outcomes=[False, True])
+    solves = _converge_centripetal(loop, loop, ContinuationResult(), scene, 0, 1e-4, True, resolve=loop.resolve,
+                                   settled=lambda: quiet, cuts=2)
+    if quiet:  # the one failed re-solve, and the flow it started from
+        assert solves == 1 and loop.shortened == [] and np.all(loop.u.x.array == 0.0)
+    else:  # the second re-solve starts from the converged flow under the halved update, and converges
+        assert solves == 2 and loop.shortened == [0.5] and np.all(loop.seen[1] == 0.0)
+        assert np.all(loop.u.x.array == 1.0)
+    failing = _Loop(changes=[1.0], outcomes=[False, False, False])
+    with pytest.raises(ConvergenceError, match="fixed point iteration 3"):
+        _converge_centripetal(failing, failing, ContinuationResult(), scene, 0, 1e-4, True, resolve=failing.resolve,
+                              settled=lambda: False, cuts=2)
+    assert failing.shortened == [0.5, 0.5] and all(np.all(seen == 0.0) for seen in failing.seen)
+
+
 def test_warm_start_with_the_centripetal_pressure_equals_the_cold_solve():
     """A warm start (from H 2 % higher) solves the same problem as the continuation from rest, in fewer Newton
     iterations: the centripetal pressure starts from that of the initial field (at 3.2 rad/s, Froude 0.09)."""

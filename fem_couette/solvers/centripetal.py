@@ -85,5 +85,13 @@ class CentripetalPressure:
             if denominator > 0:
                 self._relaxation = float(np.clip(-self._relaxation * numerator / denominator, 0.05, 1.5))
         self._residual = residual
-        self.field.x.array[:] += self._relaxation * residual
+        self._step = self._relaxation * residual
+        self.field.x.array[:] += self._step
         return comm.allreduce(float(np.max(np.abs(residual), initial=0.0)), op=MPI.MAX)
+
+    def shorten(self, factor: float = 0.5) -> None:
+        """Take back part of the last update: P_c <- P_c - (1 - factor) w r, the relaxation scaled alike (the
+        step that a re-solve could not follow, solvers.steady._converge_centripetal)."""
+        self.field.x.array[:] -= (1.0 - factor) * self._step
+        self._step *= factor
+        self._relaxation *= factor

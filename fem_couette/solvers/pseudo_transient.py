@@ -61,6 +61,14 @@ def _residual_norm(snes, vector, b) -> float:
     return b.norm()
 
 
+def at_roundoff(newton: Newton, factor: float = 1.0) -> bool:
+    """Whether ||F(newton.u)|| is within ``factor`` times the round-off floor (Newton.roundoff_floor, of the last
+    Jacobian), where no step can tell a better field from a worse one."""
+    problem = newton.problem
+    dolfinx.fem.petsc.assign(newton.u, problem.x)
+    return _residual_norm(newton.snes, problem.x, problem.b) <= factor * newton.roundoff_floor()
+
+
 def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> Stage:
     """At most ``budget`` pseudo-time steps from newton.u, starting at tau = ``tau0`` (in units of each
     unknown's own diagonal: tau0 = 1 damps the first step by half, a large tau0 starts as Newton).

@@ -16,7 +16,7 @@ from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
 from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, drive_scale, replace, scale_mesh_sizes, walls
-from fem_couette.solvers import fluidity
+from fem_couette.solvers import fluidity, pseudo_transient
 from fem_couette.solvers.boundary import stress_torque_form, torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
 from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
@@ -379,6 +379,9 @@ class _NonlocalCentripetal:
     def restart(self) -> None:
         self.pressure.restart()
 
+    def shorten(self, factor: float = 0.5) -> None:
+        self.pressure.shorten(factor)
+
     def update(self) -> float:
         self.problem.split()
         self.holder.interpolate(self.problem.omega)
@@ -407,7 +410,10 @@ def _converge_nonlocal_centripetal(problem, newton, centripetal: _NonlocalCentri
     eps = float(problem.eps.value)
     counts.centripetal_fixed_point += _converge_centripetal(newton, centripetal, result, problem.scene,
                                                             counts.centripetal_fixed_point, eps, final=True,
-                                                            resolve=lambda: fluidity.resolve(problem, newton))
+                                                            resolve=lambda: fluidity.resolve(problem, newton),
+                                                            settled=lambda: pseudo_transient.at_roundoff(
+                                                                newton, CENTRIPETAL_SETTLED),
+                                                            cuts=CENTRIPETAL_CUTS)
 
 
 def _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0, comm,
@@ -727,13 +733,31 @@ def guided_section(scene: Scene, comm, source: Solution) -> SectionMesh | None:
     return graded_mesh(scene, comm, band_guides(source) or None)
 
 
+# Where a re-solve of the non-local fixed point fails after an update of P_c that left ||F|| within this many
+# round-off floors, the loop ends on the last converged flow. Measured on paper_open as shipped at 1 rad/s (H/R_s =
+# 0.4): the second update raised ||F|| from 1.7e-7 to 2.1e-7 against a floor of 1.9e-7; the re-solve from there
+# wandered between 1.7e-7 and 3.1e-7 for 30 steps and then rose to 6e-7 (DIVERGED_DTOL), the P_c change being
+# below what the steps resolve. Not a stop of its own: where the re-solves converge, the loop goes on to its
+# tolerance (stopped at the first update within 2 floors, Jop's cell on cells of 2 grains at 0.5 rad/s ended 2.9e-6
+# R_s off in W, the floor being loose there)
+CENTRIPETAL_SETTLED = 2.0
+# Halvings of a P_c update whose re-solve failed (from the last converged flow), before the fixed point fails.
+# Measured on paper_open as shipped at 3.2 rad/s (H/R_s = 0.6): the re-solve after the first update (P_c from the
+# local flow's Omega to the non-local one's) stalled at ||F|| ~ 1e-4 (DIVERGED_MAX_IT); with halvings the loop
+# converged (10 re-solves, 714 steps in all). Either safeguard alone left one of the two cases failing
+CENTRIPETAL_CUTS = 3
+
+
 def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, final, max_iterations=100,
-                          resolve=None) -> int:
+                          resolve=None, settled=None, cuts: int = 0) -> int:
     """Relaxed Picard on P_c (Aitken): P_c from Omega, Newton at fixed P_c, until P_c changes by less than
     1e-4 (between continuation stages) or torque_tolerance (at the end) times the pressure scale
     phi rho_s (g H + U^2), U the fastest wall's rim speed (Omega_0 R_s in Jop's cell). Returns the Newton
     re-solves it took (``done``: those before it). ``resolve``: the re-solve, a callable returning a Stage
-    (default: newton.solve(eps_value, resume=True))."""
+    (default: newton.solve(eps_value, resume=True)). ``settled``: a callable that says whether the flow, after
+    an update of P_c, solves its equations to round-off already; where it does and the re-solve fails, the loop
+    ends on that flow. ``cuts``: a re-solve that fails otherwise is tried again from the last converged flow with
+    the update halved, so many times."""
     m, g = scene.material, scene.geometry
     reach = {"bottom_disc": g.disc_radius, "bottom_ring": g.outer_radius, "wall": g.outer_radius,
              "inner_wall": g.inner_radius}  # the largest radius of each wall
@@ -746,9 +770,23 @@ def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, f
         change = centripetal.update()
         if change <= tolerance:
             return solves
-        stage = newton.solve(eps_value, resume=True) if resolve is None else resolve()
-        result.stages.append(stage)
-        solves += 1
+        quiet = settled is not None and settled()
+        converged_flow = newton.u.x.array.copy() if cuts or settled is not None else None
+        for cut in range(cuts + 1):
+            stage = newton.solve(eps_value, resume=True) if resolve is None else resolve()
+            result.stages.append(stage)
+            solves += 1
+            if stage.converged or quiet or cut == cuts:
+                break
+            newton.u.x.array[:] = converged_flow
+            newton.u.x.scatter_forward()
+            centripetal.shorten(0.5)
+        if not stage.converged and quiet:
+            # the update moved the flow's residual no further than round-off, and the steps could not tell
+            # better from worse: the last converged flow solves the equations under this P_c to round-off
+            newton.u.x.array[:] = converged_flow
+            newton.u.x.scatter_forward()
+            return solves
         if not stage.converged:
             raise ConvergenceError(
                 f"Newton failed in centripetal-pressure fixed point iteration {done + solves} "
