@@ -536,6 +536,28 @@ def cost(rows, lines):
     lines.append("")
 
 
+def hard_shipped(rows, lines):
+    found = [r for r in rows if "hard_shipped" in r["groups"]]
+    if not found:
+        return
+    done = sum(bool(r["converged"]) for r in found)
+    lines += ["### On the shipped mesh, as a user meets them", "",
+              "demos/scenes/paper_open.toml as shipped (P2 Omega and P1 g on its graded mesh: 3 d along the band, "
+              "8 d far from it, 0.05 d at the disc's edge; the computed band guide; the centripetal pressure on), "
+              f"non-local, from rest, at other drives and heights: {done} of {len(found)} converged.", "",
+              "| Omega_0 (rad/s) | H/R_s | converged | dofs | steps | centripetal re-solves | wall s | regime | "
+              "omega_p | W/R_s | diagnosis |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in sorted(found, key=lambda r: (r["changes"]["drive.disc_angular_velocity"],
+                                          r["changes"]["geometry.fill_height"])):
+        c = r["changes"]
+        diagnosis = (r.get("diagnosis") or "-").replace("|", "/")
+        lines.append(f"| {c['drive.disc_angular_velocity']:g} | {c['geometry.fill_height'] / 0.09:.2g} | "
+                     f"{r['converged']} | {_fmt(r.get('dofs'))} | {_fmt(r.get('newton_iterations'))} | "
+                     f"{_fmt(r.get('centripetal_solves'))} | {r['wall_s']:.0f} | {_fmt(r.get('regime'))} | "
+                     f"{_fmt(r.get('precession'))} | {_fmt(r.get('surface_width'))} | {diagnosis[:480]} |")
+    lines.append("")
+
+
 def hard(rows, lines):
     found = [r for r in rows if "hard" in r["groups"]]
     lines += ["## Hard cases of the non-local model", "",
@@ -595,4 +617,5 @@ def write_report(rows: list[dict], machine: dict) -> None:
     centripetal(rows, lines)
     cost(rows, lines)
     hard(rows, lines)
+    hard_shipped(rows, lines)
     write_atomic(PAPER / "NONLOCAL.md", "\n".join(lines) + "\n")

@@ -61,6 +61,11 @@ CENTRIPETAL_HEIGHTS = (0.6, 0.7)  # H/R_s at 3.2 rad/s, with and without the cen
 
 
 DEFAULT_LIMIT_S = 240  # wall-clock limit of a solve on a default mesh
+# paper_open.toml's mesh and fluidity degree as shipped today (FORMER_MESH undone), its centripetal pressure on
+SHIPPED = {"mesh.disc_edge_size": 0.05, "mesh.band_guide": "computed", "solver.fluidity_degree": 0,
+           "physics.centripetal_pressure": True, "solver.error_bars": False}
+SHIPPED_RATES = (0.005, 0.5, 1.0, 3.2)  # rad/s
+SHIPPED_HEIGHTS = (0.4, 0.6, 0.8)  # H/R_s: open, two-band, closed at 0.16 rad/s
 PAPER_SCENES = ("paper_open", "paper_transition", "paper_closed")
 
 
@@ -78,7 +83,8 @@ def case(group: str, cell: str, rheology: str, h: float | None = 1.0, degree: in
         over.update(changes)
     parts = [cell, rheology, "default" if h is None else ("u" if uniform else "h") + f"{h:g}"
              + ("" if degree == 1 else f"_P{degree}")] + [
-        f"{k.split('.')[-1]}{v:g}" for k, v in sorted(changes.items())]
+        f"{k.split('.')[-1]}{v}" if isinstance(v, str) else f"{k.split('.')[-1]}{v:g}"
+        for k, v in sorted(changes.items())]
     return {"name": "_".join(parts), "group": group, "cell": cell, "rheology": rheology, "h": h,
             "scene": str(scene.relative_to(ROOT)), "changes": over}
 
@@ -116,6 +122,12 @@ def cases() -> list[dict]:
     # d = 0.1 mm: cells of a grain would be 25 x those of d = 0.5 mm; here 5 d (what a user might try)
     out.append(case("hard", "jop", "nonlocal", 5.0, **{"material.grain_diameter": 0.1e-3}))
     out.append(case("hard", "jop", "nonlocal", 1.0, **{"material.grain_diameter": 2e-3}))
+    # hard cases as a user meets them: paper_open as shipped (P2 graded, 0.05 d at the disc's edge, the computed band
+    # guide, g one degree below Omega, the centripetal pressure on), non-local, at other drives and heights
+    for rate in SHIPPED_RATES:
+        for ratio in SHIPPED_HEIGHTS:
+            out.append(case("hard_shipped", "paper_open", "nonlocal", None, **SHIPPED, **{
+                "drive.disc_angular_velocity": rate, "geometry.fill_height": ratio * R_S_JOP}))
     for name in PAPER_SCENES:  # cost on the default meshes (P2, graded), from rest
         for rheology in ("nonlocal", "local"):
             out.append(case("default", name, rheology, None))
@@ -227,7 +239,8 @@ def solve_case(spec: dict) -> dict:
                height_ratio=q.height_ratio, grain_diameter=scene.material.grain_diameter,
                disc_radius=scene.geometry.disc_radius, rate=max(abs(scene.drive.disc_angular_velocity),
                                                                 abs(scene.drive.ring_angular_velocity)),
-               local=sol.qoi.get("local"), fluidity=sol.qoi.get("fluidity"))
+               local=sol.qoi.get("local"), fluidity=sol.qoi.get("fluidity"),
+               centripetal_solves=sol.fixed_point_iterations)
     return row
 
 

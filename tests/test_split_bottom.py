@@ -165,9 +165,10 @@ def test_the_centripetal_loop_halves_an_update_its_re_solve_failed_on(quiet):
         assert solves == 2 and loop.shortened == [0.5] and np.all(loop.seen[1] == 0.0)
         assert np.all(loop.u.x.array == 1.0)
     failing = _Loop(changes=[1.0], outcomes=[False, False, False])
-    with pytest.raises(ConvergenceError, match="fixed point iteration 3"):
+    with pytest.raises(ConvergenceError, match="fixed point iteration 3") as failure:
         _converge_centripetal(failing, failing, ContinuationResult(), scene, 0, 1e-4, True, resolve=failing.resolve,
                               settled=lambda: False, cuts=2)
+    assert "physics.centripetal_pressure = false" in str(failure.value)  # the non-local loop's hint
     assert failing.shortened == [0.5, 0.5] and all(np.all(seen == 0.0) for seen in failing.seen)
 
 

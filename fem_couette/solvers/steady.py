@@ -746,6 +746,14 @@ CENTRIPETAL_SETTLED = 2.0
 # local flow's Omega to the non-local one's) stalled at ||F|| ~ 1e-4 (DIVERGED_MAX_IT); with halvings the loop
 # converged (10 re-solves, 714 steps in all). Either safeguard alone left one of the two cases failing
 CENTRIPETAL_CUTS = 3
+# Near the free surface of a fast flow the centripetal pressure is most of P (phi rho_s Omega^2 r^2 / 2 against the
+# surcharge), and the non-local flow there depends on P through g_loc and mu = |tau| / P: its fixed point can
+# fail to contract. Measured on paper_open as shipped at 1 rad/s and H/R_s = 0.8: the loop failed from rest and
+# warm from 0.7 rad/s alike (every halving's re-solve diverged near ||F|| = 1e-6); without the centripetal
+# pressure the solve converged (226 steps)
+CENTRIPETAL_HINT = ("The centripetal pressure's fixed point of the non-local model can fail where it is most of "
+                    "the pressure, near the free surface of a fast flow; without it (physics.centripetal_pressure "
+                    "= false, an O(Omega_0^2 R_s / g) change) such a case converged (docs/model.md)")
 
 
 def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, final, max_iterations=100,
@@ -788,9 +796,13 @@ def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, f
             newton.u.x.scatter_forward()
             return solves
         if not stage.converged:
+            residuals = stage.residuals if len(stage.residuals) <= 8 else (
+                f"[{', '.join(f'{r:.3e}' for r in stage.residuals[:4])}, ..., "
+                f"{', '.join(f'{r:.3e}' for r in stage.residuals[-2:])}] ({len(stage.residuals)})")
             raise ConvergenceError(
                 f"Newton failed in centripetal-pressure fixed point iteration {done + solves} "
-                f"(regularisation {eps_value:.3e} 1/s): {stage.reason}; residuals {stage.residuals}")
+                f"(regularisation {eps_value:.3e} 1/s): {stage.reason}; residuals {residuals}"
+                + ("" if settled is None else f". {CENTRIPETAL_HINT}"))
     raise ConvergenceError(
         f"centripetal-pressure fixed point did not converge in {max_iterations} iterations "
         f"(last change {change:.3e} Pa > {tolerance:.3e} Pa)")
