@@ -44,7 +44,8 @@ EXIT_CODES = {
     EXIT_INTERRUPTED: "Ctrl-C (SIGINT): stopped cleanly, nothing half-written",
     EXIT_TERMINATED: "SIGTERM: the same",
 }
-DESCRIPTION = """Finite elements for dense granular flow in the split-bottom Couette cell (local mu(I) rheology).
+DESCRIPTION = """Finite elements for dense granular flow in split-bottom Couette cells (the local mu(I) rheology and the
+non-local granular fluidity model).
 
   fem-couette solve demos/scenes/paper_transition.toml --out runs/transition
   fem-couette show SCENE             the resolved scene, every default filled in
