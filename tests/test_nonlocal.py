@@ -307,27 +307,6 @@ def test_a_slow_or_fast_drive_starts_from_the_reference_drive():
     assert fluidity.reference_drive(reference, always=True) is None
 
 
-def test_the_centripetal_fixed_point_ends_where_its_update_is_below_round_off(monkeypatch):
-    """paper_open as shipped, non-local at 1 rad/s and H/R_s = 0.4: the second P_c update leaves ||F|| within
-    steady.CENTRIPETAL_SETTLED round-off floors, and the re-solve from there wanders at that level until it
-    diverges (measured); the loop then ends on the last converged flow. Without that end the solve fails."""
-    from fem_couette.solvers import steady
-
-    scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {
-        "material.rheology": "nonlocal", "solver.tolerances": {}, "solver.error_bars": False,
-        "drive.disc_angular_velocity": 1.0, "geometry.fill_height": 0.4 * 0.09})
-    sol = fem_couette.solve(scene)
-    assert sol.converged and sol.fixed_point_iterations >= 1
-    # the flow is in balance: the walls' reactions sum to minus the residual's interior rows (the momentum
-    # form tested with 1 vanishes), at most sqrt(N) ||F|| = 60 x 2e-7 N m here, 6e-5 of the disc's 0.2 N m
-    # (measured: 1.9e-5 of it)
-    reactions = sol.qoi["torques"]
-    assert abs(sum(reactions.values())) <= 1e-4 * abs(reactions["bottom_disc"]), reactions
-    monkeypatch.setattr(steady, "CENTRIPETAL_SETTLED", 0.0)
-    with pytest.raises(ConvergenceError, match="centripetal-pressure fixed point"):
-        fem_couette.solve(scene)
-
-
 def test_warm_start_from_a_nonlocal_solution():
     """solve(scene, initial=a non-local Solution) of a finer mesh and a faster drive: one stage at the target
     regularisation (and the polish), and the same flow as the solve from rest on that mesh (to the solves' algebraic

@@ -739,7 +739,11 @@ def guided_section(scene: Scene, comm, source: Solution) -> SectionMesh | None:
 # wandered between 1.7e-7 and 3.1e-7 for 30 steps and then rose to 6e-7 (DIVERGED_DTOL), the P_c change being
 # below what the steps resolve. Not a stop of its own: where the re-solves converge, the loop goes on to its
 # tolerance (stopped at the first update within 2 floors, Jop's cell on cells of 2 grains at 0.5 rad/s ended 2.9e-6
-# R_s off in W, the floor being loose there)
+# R_s off in W, the floor being loose there). A loop ended this way leaves P_c that far from its fixed point:
+# paper_open as shipped at 0.5 rad/s, H/R_s = 0.6, ended so serially after 2 re-solves and under mpiexec -n 2
+# after 29, 3.3e-6 R_s apart in W and 9.0e-7 N m in the torque, within the error bars' algebraic part of the serial
+# solve (one more Newton correction: 4.0e-6 R_s and 2.0e-5 N m; one more full step of P_c before it changed them by
+# under 1 %, and was not kept); both far below the mesh's error there, and both solves fail without this end
 CENTRIPETAL_SETTLED = 2.0
 # Halvings of a P_c update whose re-solve failed (from the last converged flow), before the fixed point fails.
 # Measured on paper_open as shipped at 3.2 rad/s (H/R_s = 0.6): the re-solve after the first update (P_c from the
