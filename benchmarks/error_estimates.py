@@ -394,16 +394,10 @@ def h_p_combined(entry: dict) -> float | None:
     def gap(s):
         return (ratio ** s - 1) / (1 - (2 / 3) ** (2 * s)) - difference / enriched
 
-    low, high = H_P_ORDERS
-    if gap(low) >= 0:
-        s = low
-    elif gap(high) <= 0:
-        s = high
-    else:
-        for _ in range(60):  # bisection: gap increases with s
-            middle = 0.5 * (low + high)
-            low, high = (middle, high) if gap(middle) < 0 else (low, middle)
-        s = 0.5 * (low + high)
+    from scipy.optimize import brentq
+
+    low, high = H_P_ORDERS  # gap increases with s
+    s = low if gap(low) >= 0 else high if gap(high) <= 0 else brentq(gap, low, high, xtol=1e-12)
     return difference / (ratio ** s - 1)
 
 

@@ -287,7 +287,7 @@ def test_sweep_and_converge_take_the_nonlocal_model(tmp_path):
 
 def test_a_slow_or_fast_drive_starts_from_the_reference_drive():
     """reference_drive: every wall scaled by one factor to I_drive = START_INERTIAL_NUMBER, for a drive below it
-    or above FAST_FACTOR times it; none between (but for always=True)."""
+    or above FAST_FACTOR times it; none between (at_reference_drive: always, but for the reference itself)."""
     from fem_couette.model.rheology import drive_inertial_number
     from fem_couette.solvers import fluidity
 
@@ -299,12 +299,13 @@ def test_a_slow_or_fast_drive_starts_from_the_reference_drive():
     fast = replace(reference, **{"drive.inner_wall_angular_velocity": 20 * reference.drive.inner_wall_angular_velocity})
     assert math.isclose(drive_inertial_number(fluidity.reference_drive(fast)), fluidity.START_INERTIAL_NUMBER,
                         rel_tol=1e-12)
-    # between: none, unless always (the retry of a path that failed at its own drive); the reference: none
+    # between: none, though at_reference_drive scales it (the retry of a path that failed at its own drive),
+    # and has nothing to do for the reference itself
     between = replace(reference, **{"drive.inner_wall_angular_velocity": 2 * reference.drive.inner_wall_angular_velocity})
     assert fluidity.reference_drive(between) is None
-    assert math.isclose(drive_inertial_number(fluidity.reference_drive(between, always=True)),
+    assert math.isclose(drive_inertial_number(fluidity.at_reference_drive(between)),
                         fluidity.START_INERTIAL_NUMBER, rel_tol=1e-12)
-    assert fluidity.reference_drive(reference, always=True) is None
+    assert fluidity.at_reference_drive(reference) is None
 
 
 def test_warm_start_from_a_nonlocal_solution():

@@ -462,8 +462,9 @@ def _solve_at_target(problem: FluidityProblem, newton: Newton, result: Continuat
                      budget: int | None = None):
     """One solve from the current state at the scene's target eps (and the problem's delta, built at its
     target), with ``budget`` steps (else twice solver.max_iterations), recorded in ``result``: pseudo-time
-    steps that start as Newton (NEWTON_TAU), or Newton itself where PSEUDO_TRANSIENT is off. Measured on Jop's cell at 0.0016 rad/s (P1,
-    h = 2 d): the drive's stages took 19 + 13 steps against 38 + 60 (failed) + 13 + 23 Newton iterations."""
+    steps that start as Newton (NEWTON_TAU), or Newton itself where PSEUDO_TRANSIENT is off. Measured on Jop's
+    cell at 0.0016 rad/s (P1, h = 2 d): the drive's stages took 19 + 13 steps against 38 + 60 (failed) + 13 + 23
+    Newton iterations."""
     scene = problem.scene
     problem.eps.value = scene.physics.regularisation_size * drive_scale(scene)
     budget = budget or 2 * scene.solver.max_iterations
@@ -487,29 +488,34 @@ START_INERTIAL_NUMBER = 1e-4  # I_drive of the reference drive that a slow or fa
 # 3.4e-4 once (d = 1.1 mm), and failed in all 10 cases from 3.4e-4 (0.35 rad/s) to 6.8e-4 (0.35-0.7 rad/s at d =
 # 0.5 mm; d = 1.2-2 mm at 0.16 rad/s; H/R_s 0.3 and 0.7), where from the reference drive all 10 converged (81-204
 # steps); at 10 (the former value) all of them failed. Between 1e-4 and 3e-4, 12 of 12 converged from their own
-# drive, in 75-218 steps (from the reference: 91-200 in 3 of them, neither faster). A start that fails anyway is
-# retried from the reference drive (solvers.steady.solve_nonlocal)
+# drive, in 75-218 steps (3 of them from the reference drive: 114 / 91 / 200 steps against 79 / 115 / 130). A start
+# that fails anyway is retried from the reference drive (at_reference_drive, solvers.steady.solve_nonlocal)
 FAST_FACTOR = 3.0
 RATE_STEP = 10.0  # the largest drive ratio between two stages of the continuation in the drive
 
 
-def reference_drive(scene: Scene, always: bool = False) -> Scene | None:
-    """The scene with every wall's angular velocity scaled by one factor to I_drive = START_INERTIAL_NUMBER,
-    or None where I_drive is between that and FAST_FACTOR times it (the solve then starts at its own drive);
-    ``always``: None only where I_drive is the reference's (the retry of a start that failed at its own drive).
+def at_reference_drive(scene: Scene) -> Scene | None:
+    """The scene with every wall's angular velocity scaled by one factor to I_drive = START_INERTIAL_NUMBER;
+    None where it is driven so already."""
+    current = drive_inertial_number(scene)
+    if math.isclose(current, START_INERTIAL_NUMBER, rel_tol=1e-9):
+        return None
+    factor = START_INERTIAL_NUMBER / current
+    return replace(scene, **{f"drive.{k}": getattr(scene.drive, k) * factor for k in DRIVE_KEYS})
+
+
+def reference_drive(scene: Scene) -> Scene | None:
+    """The scene at the reference drive (at_reference_drive), or None where I_drive is between
+    START_INERTIAL_NUMBER and FAST_FACTOR times it (the solve then starts at its own drive).
 
     Why: the start (``start_from_local``) is the local law's flow. Its band narrows as the drive slows
     (W ~ Omega_0^0.31) while the non-local band does not: below I_drive ~ 1e-4 (Jop's cell at 0.016 rad/s and
     slower) Newton did not converge from it. In a fast drive the local law's regime can differ from the
     non-local one's (Jop's cell at 3.2 rad/s and H/R_s = 0.9 failed from it). The non-local flow changes
     little with the drive, so the reference drive's solution, scaled, is a good start (``change_drive``)."""
-    current = drive_inertial_number(scene)
-    if always and math.isclose(current, START_INERTIAL_NUMBER, rel_tol=1e-9):
+    if START_INERTIAL_NUMBER <= drive_inertial_number(scene) <= FAST_FACTOR * START_INERTIAL_NUMBER:
         return None
-    if not always and START_INERTIAL_NUMBER <= current <= FAST_FACTOR * START_INERTIAL_NUMBER:
-        return None
-    factor = START_INERTIAL_NUMBER / current
-    return replace(scene, **{f"drive.{k}": getattr(scene.drive, k) * factor for k in DRIVE_KEYS})
+    return at_reference_drive(scene)
 
 
 def change_drive(source: FluidityProblem, scene: Scene, section: SectionMesh, pressure, result: ContinuationResult,

@@ -344,7 +344,7 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     except ConvergenceError:
         # from the scene's own drive the window of drives the local start suits has no sharp edge
         # (fluidity.FAST_FACTOR): a start that failed there is tried again from the reference drive
-        retry = fluidity.reference_drive(scene, always=True) if drive_scene is scene else None
+        retry = fluidity.at_reference_drive(scene) if drive_scene is scene else None
         if retry is None:
             raise
         if log:
@@ -782,6 +782,7 @@ def _converge_centripetal(newton, centripetal, result, scene, done, eps_value, f
         change = centripetal.update()
         if change <= tolerance:
             return solves
+        # asked before the re-solve: a failed one resets Newton, and its round-off floor (the last Jacobian's)
         quiet = settled is not None and settled()
         converged_flow = newton.u.x.array.copy() if cuts or settled is not None else None
         for cut in range(cuts + 1):
