@@ -4,7 +4,7 @@
     python benchmarks/error_estimates.py --report          # benchmarks/error_estimates.{md,png}
     python benchmarks/error_estimates.py --enriched        # the enriched estimate added to the stored scenes
     python benchmarks/error_estimates.py --enriched --again  # ... and made again where it is stored already
-    python benchmarks/error_estimates.py --bars-again      # the shipped estimate made again on the stored scenes
+    python benchmarks/error_estimates.py --bars-again      # the two-level estimate made again on the stored scenes
 
 Scenes (40): Jop's cell (demos/scenes/paper_open.toml with its graded P2 mesh as shipped, the computed band guide
 included, its tolerances off so that each solve is scored on its own mesh) at H/R_s from 0.3 to 0.9 at 0.16 and
@@ -14,11 +14,11 @@ each scene:
 
 - the reference: graded P2 at levels 0, 1, 2 (every mesh size / 2^level), Richardson where the three are
   asymptotic (studies.convergence.richardson), else the finest, with that estimate's own error;
-- at levels 0 (the default mesh) and -1: the solve, its error bars (the shipped two-level estimate: a warm
+- at levels 0 (the default mesh) and -1: the solve, its error bars (the two-level estimate: a warm
   solve on a mesh twice as coarse that follows the fine solve's bands), and one more level twice as coarse
   again (following the coarse solve's bands), so that the report can also score the three-level alternative
   (observed order) on the same solves; and the enriched estimate (solver.error_estimate = "enriched": a warm
-  solve of degree 3 on the same mesh), with its time and whether it failed.
+  solve of degree 3 on the same mesh, the default of a local solve at P2), with its time and whether it failed.
 
 Resumable: one JSON per scene (benchmarks/error_estimates/NAME.json, atomic), written as soon as it is done.
 Centripetal pressure off (the reference's meshes would each need the fixed point).
@@ -52,6 +52,7 @@ LEVELS = (0, -1)  # where the estimates are scored
 REFERENCE_LEVELS = (0, 1, 2)
 QUANTITIES = ("precession", "surface_centre", "surface_width", "axis_centre", "axis_width", "torque")
 ORDER_SCAN = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0)  # assumed orders the report scores the two-level estimate with
+SCALE_SCAN = (1.0, 1.5, 2.0, 2.5, 3.0)  # and the orders s of the enriched estimate's p-version scale
 # the paper scene's mesh as shipped; its tolerances off, so that each level is one solve on its own mesh
 SHIPPED_MESH = {"solver.tolerances": {}}
 
@@ -69,9 +70,11 @@ def _scene(spec: dict, level: float):
     import fem_couette
     from fem_couette.model.scene import scale_mesh_sizes
 
+    # the two-level estimate's records are this scene's; the enriched ones ask for their method by name
     scene = fem_couette.load_scene(SCENE, {**SHIPPED_MESH, "geometry.fill_height": spec["height_ratio"] * R_S,
                                            "drive.disc_angular_velocity": spec["rate"],
-                                           "physics.centripetal_pressure": False, "solver.error_bars": False})
+                                           "physics.centripetal_pressure": False, "solver.error_bars": False,
+                                           "solver.error_estimate": "two-level"})
     return scale_mesh_sizes(scene, 2.0**-level)
 
 
@@ -136,7 +139,7 @@ def enriched_record(sol) -> dict:
     except ConvergenceError as err:
         return {"failed": str(err).splitlines()[0][:200], "wall_s": time.perf_counter() - t0, "method": method}
     return {"discretisation": discretisation, "regularisation": regularisation, "wall_s": time.perf_counter() - t0,
-            "method": method}
+            "method": method, "scale": error_bars.enriched_scale(sol.scene)}
 
 
 def add_enriched(spec: dict) -> str:
@@ -173,7 +176,7 @@ def add_enriched(spec: dict) -> str:
 
 
 def bars_again(spec: dict) -> str:
-    """The shipped estimate made again on a stored scene's levels, by the current code (the same solves again,
+    """The two-level estimate made again on a stored scene's levels, by the current code (the same solves again,
     with the error bars on, as a user's solve: their values must agree with the stored ones): its bars and its
     cost, the parts computed inside the solve (the correction and the regularisation tangent) counted in the
     estimate's time, not the solve's. The record is written again, atomically."""
@@ -300,7 +303,7 @@ def load() -> list[dict]:
 # ------------------------------------------------------------------------------------------------ report
 
 def three_level(values: list, ratios: list, degree: int = 2):
-    """The alternative scored beside the shipped estimate: the observed order of three meshes (h, 2h, 4h),
+    """The alternative scored beside the two-level estimate: the observed order of three meshes (h, 2h, 4h),
     kept within [1, 2 degree], e = |q_h - q_2h| / (2^p - 1); where the changes do not shrink with one sign,
     the larger change."""
     if values[0] is None or values[1] is None:
@@ -351,7 +354,7 @@ def scores(rows: list[dict]) -> list[dict]:
                     "scene": row["name"], "level": int(level), "quantity": name, "rate": row["rate"],
                     "height_ratio": row["height_ratio"], "regime": regime(row["levels"]["0"]["values"]["precession"]),
                     "value": value, "true": true, "reference_error": ref_error, "resolved": true > 3 * ref_error,
-                    # the shipped estimate (its coarse solve is the stored "coarse": the same mesh and start)
+                    # the two-level estimate (its coarse solve is the stored "coarse": the same mesh and start)
                     "two_level": bar["discretisation"],
                     "two_level_p2": discretisation_errors(data["values"], data["coarse"], data["ratios"][0],
                                                           2.0)[name],
@@ -369,13 +372,17 @@ def _enriched_entry(data: dict, name: str) -> dict:
     whether it failed (None: no enriched estimate stored)."""
     rich = data.get("enriched")
     if rich is None:
-        return {"enriched": None, "enriched_failed": None, "enriched_regularisation": None}
+        return {"enriched": None, "enriched_failed": None, "enriched_regularisation": None, "enriched_raw": None}
     failed = "failed" in rich
     if failed:  # the two-level bar the solve falls back to
         discretisation, regularisation = (data["bars"][name][k] for k in ("discretisation", "regularisation"))
+        raw = None
     else:
         discretisation, regularisation = rich["discretisation"][name], rich["regularisation"][name]
-    return {"enriched": discretisation, "enriched_failed": failed, "enriched_regularisation": regularisation}
+        # |q_h - q_h^(p+1)| itself, without the p-version scale (records made before it have none)
+        raw = None if discretisation is None else discretisation / rich.get("scale", 1.0)
+    return {"enriched": discretisation, "enriched_failed": failed, "enriched_regularisation": regularisation,
+            "enriched_raw": raw}
 
 
 H_P_ORDERS = (0.5, 6.0)  # the range of s that h_p_combined solves for
@@ -385,7 +392,7 @@ def h_p_combined(entry: dict) -> float | None:
     """The two-level and the enriched estimate combined (enriched_report says why): s solves
     ((H/h)^s - 1) / (1 - (2/3)^(2 s)) = |q_h - q_H| / |q_h - q_h^3| within H_P_ORDERS, and
     e_h = |q_h - q_H| / ((H/h)^s - 1)."""
-    difference, enriched, ratio = entry["difference"], entry["enriched"], entry["ratio"]
+    difference, enriched, ratio = entry["difference"], entry["enriched_raw"], entry["ratio"]
     if difference is None or enriched is None:
         return None
     if enriched == 0:
@@ -422,10 +429,12 @@ def write_report(rows: list[dict]) -> None:
              "Richardson reference of levels 0, 1, 2 (or the finest where not asymptotic). Only cases whose true "
              "error exceeds 3 times the reference's own error are scored (else the reference cannot tell); "
              f"{len(resolved)} of {len(entries)} (scene, mesh, quantity) cases are.", "",
-             "Three estimates of the same solves: the shipped two-level one (order p = 1.5 on this no-slip bottom, "
+             "A solve's default (solver.error_estimate = \"auto\") is the enriched estimate for this local law at P2 (its "
+             "section follows); first three two-level estimates of the same solves: the one solver.error_estimate = "
+             "\"two-level\" makes (order p = 1.5 on this no-slip bottom, "
              "studies.error_bars.assumed_order; its coarse level follows the fine solve's bands), the same with "
              "the smooth-solution order p = 2, and three levels (h, 2h, 4h) with the observed order.", "",
-             "| quantity | cases | two-level, p = 1.5 (shipped) in [1/3, 3] | under (< 1/3) | median effectivity | "
+             "| quantity | cases | two-level, p = 1.5 in [1/3, 3] | under (< 1/3) | median effectivity | "
              "two-level, p = 2 in [1/3, 3] | under | three-level in [1/3, 3] |", "|---|---|---|---|---|---|---|---|"]
     for name in QUANTITIES:
         group = [e for e in resolved if e["quantity"] == name]
@@ -445,7 +454,7 @@ def write_report(rows: list[dict]) -> None:
     if orders:
         q1, q2, q3 = np.percentile(orders, [25, 50, 75])
         lines += ["", f"Observed orders of the references' asymptotic triples (levels 0, 1, 2; {len(orders)} of them): "
-                      f"median {q2:.2f}, quartiles {q1:.2f}-{q3:.2f}. The shipped estimate assumes "
+                      f"median {q2:.2f}, quartiles {q1:.2f}-{q3:.2f}. The two-level estimate assumes "
                       f"{SINGULAR_ORDER:g} on a no-slip bottom, where the velocity jump at the disc's edge holds P2 "
                       "below its smooth order (median 1.56 on the former mesh, 0.5 d at the disc's edge against 0.05 d "
                       "here: this report of commit f699e7c); an order assumed too low over-estimates the error, one too high under-estimates it."]
@@ -464,29 +473,33 @@ def write_report(rows: list[dict]) -> None:
             cells.append(f"{inside / len(group):.0%}")
         lows = np.percentile([e["exact_order"] for e in group], [10, 50, 90])
         lines.append(f"| {name} | " + " | ".join(cells) + " | " + " | ".join(f"{v:.2f}" for v in lows) + " |")
-    lines += ["", "By mesh (two-level, shipped; level 0 is what a solve gives by default):", "",
-              "| quantity | " + " | ".join(f"level {lev}: in [1/3, 3]" for lev in LEVELS) + " |",
-              "|---|" + "---|" * len(LEVELS)]
+    lines += ["", "By mesh (level 0 is the scene's default mesh), in [1/3, 3]:", "",
+              "| quantity | " + " | ".join(f"{what}, level {lev}" for what in ("two-level", "enriched")
+                                         for lev in LEVELS) + " |",
+              "|---|" + "---|" * 2 * len(LEVELS)]
     for name in QUANTITIES:
         cells = []
-        for lev in LEVELS:
-            a, n = _fraction([e for e in resolved if e["quantity"] == name and e["level"] == lev], "two_level")
-            cells.append(f"{a}/{n}" + (f" = {a / n:.0%}" if n else ""))
+        for key in ("two_level", "enriched"):
+            for lev in LEVELS:
+                a, n = _fraction([e for e in resolved if e["quantity"] == name and e["level"] == lev], key)
+                cells.append(f"{a}/{n}" + (f" = {a / n:.0%}" if n else ""))
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "By regime (every quantity, two-level):", "", "| regime | cases | in [1/3, 3] |", "|---|---|---|"]
+    lines += ["", "By regime (every quantity), in [1/3, 3]:", "", "| regime | cases | two-level | enriched |",
+              "|---|---|---|---|"]
     for reg in ("open", "two-band", "closed"):
         group = [e for e in resolved if e["regime"] == reg]
         a, n = _fraction(group, "two_level")
+        b, m = _fraction(group, "enriched")
         if n:
-            lines.append(f"| {reg} | {n} | {a / n:.0%} |")
+            lines.append(f"| {reg} | {n} | {a / n:.0%} | {b / max(m, 1):.0%} |")
     costs = [e["cost"] for e in entries if e["quantity"] == "torque"]
     if costs:
         from fem_couette.studies import error_bars
 
         levels = [data for row in rows if row.get("ok") for data in row["levels"].values()]
         current = sum(data.get("method") == error_bars.METHOD for data in levels)
-        lines += ["", f"Cost of the estimate (its coarse solve, and the Newton correction and the regularisation's "
-                      f"tangent computed in the solve) over the solve: median {np.median(costs):.2f}, range "
+        lines += ["", f"Cost of the two-level estimate (its coarse solve, and the Newton correction and the "
+                      f"regularisation's tangent computed in the solve) over the solve: median {np.median(costs):.2f}, range "
                       f"{min(costs):.2f}-{max(costs):.2f} (target: at most 1.5); made by the current version of "
                       f"the method on {current} of {len(levels)} meshes.", ""]
     lines += tolerance_report({r["name"]: r for r in rows})
@@ -520,7 +533,7 @@ def _methods(levels: list[dict]) -> str:
 
 
 def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
-    """The enriched estimate against the shipped two-level one on the same scored cases, its failures (where a
+    """The enriched estimate against the two-level one on the same scored cases, its failures (where a
     solve falls back to the two-level estimate) and its cost."""
     import numpy as np
 
@@ -530,42 +543,65 @@ def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
     failed = [data for data in levels if "failed" in data["enriched"]]
     costs = [data["enriched"]["wall_s"] / data["enriched"].get("solve_s", data["solve_s"]) for data in levels
              if "failed" not in data["enriched"]]
-    lines = ["", "The enriched estimate (solver.error_estimate = \"enriched\": |q_h - q_h^(p+1)|, a warm solve of "
-             "degree p + 1 = 3 on the same mesh, from 10 eps to eps; no assumed order; its regularisation part from the "
-             "tangent of that solve), on the same scored cases, each estimated by the version of the method this "
-             f"report's records name ({_methods(levels)}). Its solve failed on {len(failed)} of {len(levels)} meshes (a solve then falls back to the "
-             "two-level estimate, and so is it scored here). Its cost over the solve: median "
-             f"{np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f}, where it converged (target: 1.5).", "",
-             "Covers: the estimate is at least the true error (the bar contains the converged value). h-p: "
-             "both estimates combined (h_p_combined; not shipped, it would cost both).", "",
-             "| quantity | cases | enriched (fallback included) in [1/3, 3] | under (< 1/3) | median effectivity | "
-             "covers | two-level (shipped) in [1/3, 3] | covers | h-p in [1/3, 3] | covers | median |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    from fem_couette.studies.error_bars import SINGULAR_ORDER
+
+    lines = ["", "The enriched estimate (solver.error_estimate = \"enriched\": |q_h - q_h^(p+1)| / (1 - (p / (p + 1))^(2 s)), "
+             "a warm solve of degree p + 1 = 3 on the same mesh, from 10 eps to eps, s the order the two-level estimate "
+             f"assumes ({SINGULAR_ORDER:g} here: the scale is {1 / (1 - (2 / 3) ** (2 * SINGULAR_ORDER)):.3f}); its "
+             "regularisation part from the tangent of that solve), on the same scored cases, each estimated by the "
+             f"version of the method this report's records name ({_methods(levels)}). Its solve failed on {len(failed)} "
+             f"of {len(levels)} meshes (a solve then falls back to the two-level estimate, and so is it scored here). "
+             f"Its cost over the solve: median {np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f}, where it "
+             "converged (target: 1.5).", "",
+             "Covers: the estimate is at least the true error (the bar contains the converged value). Unscaled: "
+             "|q_h - q_h^(p+1)| alone, the estimate before its p-version scale. h-p: both estimates combined "
+             "(h_p_combined; not shipped, it would cost both).", "",
+             "| quantity | cases | enriched (fallback included) in [1/3, 3] | under (< 1/3) | over (> 3) | median "
+             "effectivity | covers | unscaled in [1/3, 3] | covers | median | two-level in [1/3, 3] | covers "
+             "| h-p in [1/3, 3] | covers | median |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in QUANTITIES:
         group = [e for e in resolved if e["quantity"] == name and e["enriched_failed"] is not None]
         if not group:
             continue
         eff = [e["enriched"] / e["true"] for e in group if e["enriched"] is not None]
+        raw = [e["enriched_raw"] / e["true"] for e in group if e["enriched_raw"] is not None]
         inside = sum(1 / 3 <= x <= 3 for x in eff)
         a, n = _fraction(group, "two_level")
         covers = sum(e["two_level"] >= e["true"] for e in group if e["two_level"] is not None)
         combined = [h_p_combined(e) / e["true"] for e in group if not e["enriched_failed"]
                     and h_p_combined(e) is not None]
         lines.append(f"| {name} | {len(eff)} | {inside}/{len(eff)} = {inside / max(len(eff), 1):.0%} | "
-                     f"{sum(x < 1 / 3 for x in eff)} | {np.median(eff):.2f} | {sum(x >= 1 for x in eff)} | "
+                     f"{sum(x < 1 / 3 for x in eff)} | {sum(x > 3 for x in eff)} | {np.median(eff):.2f} | "
+                     f"{sum(x >= 1 for x in eff)} | {sum(1 / 3 <= x <= 3 for x in raw)}/{len(raw)} | "
+                     f"{sum(x >= 1 for x in raw)} | {np.median(raw):.2f} | "
                      f"{a}/{n} = {a / max(n, 1):.0%} | {covers} | "
                      f"{sum(1 / 3 <= x <= 3 for x in combined)}/{len(combined)} | {sum(x >= 1 for x in combined)} | "
                      f"{np.median(combined):.2f} |")
-    lines += ["", "The enriched bars almost never contain the converged value: the degree p + 1 solution's own error "
-              "has the sign of the degree p one's and a good part of its size wherever the velocity jump at the "
+    lines += ["", "The unscaled difference almost never contains the converged value: the degree p + 1 solution's own "
+              "error has the sign of the degree p one's and a good part of its size wherever the velocity jump at the "
               "disc's edge or an unresolved yield surface limits both degrees alike, so |q_h - q_h^(p+1)| = "
-              "(1 - c) e_h with 0 < c < 1. The h-p column tries to measure c: if q converges as h^s under "
-              "refinement, the p-version's rate on a fixed mesh is twice the h-version's (Babuska & Suri, SIAM J. "
-              "Numer. Anal. 24, 1987), c = (p / (p + 1))^(2 s), and the two estimates' ratio |q_h - q_H| / "
-              "|q_h - q_h^(p+1)| = ((H/h)^s - 1) / (1 - c) gives s (kept within [0.5, 6]) and then e_h = "
-              "|q_h - q_H| / ((H/h)^s - 1). It brings the medians near 1 and covers more cases, but the two-level "
-              "difference's mesh noise comes with it: fewer cases within [1/3, 3] for omega_p and the surface "
-              "centre, at the cost of both estimates (about 1.9 times the solve)."]
+              "(1 - c) e_h with 0 < c < 1. If q converges as h^s under refinement, the p-version's rate on a fixed "
+              "mesh is twice the h-version's (Babuska & Suri, SIAM J. Numer. Anal. 24, 1987): c = (p / (p + 1))^(2 s). "
+              "The shipped scale takes for s the order the two-level estimate assumes (chosen from the observed "
+              "orders below before this scale existed, not from this table). The h-p column measures s instead, "
+              "case by case: the two estimates' ratio |q_h - q_H| / |q_h - q_h^(p+1)| = ((H/h)^s - 1) / (1 - c) "
+              "gives s (kept within [0.5, 6]) and then e_h = |q_h - q_H| / ((H/h)^s - 1); the two-level "
+              "difference's mesh noise comes with it, at the cost of both estimates (about 1.9 times the solve).", "",
+              "How much the scale's s matters (the enriched estimate with each s in the scale, same cases: in "
+              "[1/3, 3], and covers):", "",
+              "| quantity | " + " | ".join(f"s = {order:g}" for order in SCALE_SCAN) + " |",
+              "|---|" + "---|" * len(SCALE_SCAN)]
+    for name in QUANTITIES:
+        raw = [e["enriched_raw"] / e["true"] for e in resolved if e["quantity"] == name
+               and e["enriched_raw"] is not None]
+        if not raw:
+            continue
+        cells = []
+        for order in SCALE_SCAN:
+            scaled = [x / (1 - (2 / 3) ** (2 * order)) for x in raw]
+            cells.append(f"{sum(1 / 3 <= x <= 3 for x in scaled)}/{len(raw)}, {sum(x >= 1 for x in scaled)}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "![effectivity of the enriched estimate](error_estimates_enriched.png)"]
     under = sorted((e["scene"], e["level"], e["value"], e["true"], e["enriched_regularisation"]) for e in resolved
                    if e["quantity"] == "precession" and not e["enriched_failed"] and e["enriched"] is not None
@@ -710,7 +746,7 @@ def _draw_effectivity(ax, entries, key: str):
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("true error (against the Richardson reference)")
-    what = {"two_level": "two-level estimate (shipped default)", "enriched": "enriched estimate (degree + 1)"}[key]
+    what = {"two_level": "two-level estimate", "enriched": "enriched estimate (degree + 1, the default)"}[key]
     ax.set_ylabel(f"effectivity ({what.split(' (')[0]} / true)")
     ax.legend(fontsize=7)
     ax.set_title(f"{what}: the default and twice-coarser meshes")
@@ -724,7 +760,7 @@ def main() -> None:
         for spec in scenes():
             print(add_enriched(spec), flush=True)
         return
-    if "--bars-again" in sys.argv:  # the shipped estimate made again on the stored scenes
+    if "--bars-again" in sys.argv:  # the two-level estimate made again on the stored scenes
         for spec in scenes():
             print(bars_again(spec), flush=True)
         return

@@ -2,11 +2,15 @@
 # # Error bars, and a solve that stops at the accuracy asked for
 #
 # Every quantity q of a solve on a mesh of size h and degree p carries an estimated error in three parts
-# (fem_couette.studies.error_bars):
+# (fem_couette.studies.error_bars). By default (solver.error_estimate = "auto"; the local law at p <= 2):
 #
-#     discretisation  e_h = |q_h - q_2h| / (2^p - 1)        (a warm solve on a mesh twice as coarse)
-#     regularisation  e = eps |dq/deps|                      (the tangent of the solve's Newton system)
+#     discretisation  e_h = |q_h - q_h^(p+1)| / (1 - (p/(p+1))^(2 s))  (a warm solve of degree p + 1 on the same
+#                                                                       mesh; s = p, at most 1.5 on a no-slip bottom)
+#     regularisation  e = eps |dq^(p+1)/deps|                (the tangent of that solve's Newton system)
 #     algebraic       e = |q(u - J^-1 F(u)) - q(u)|          (one more Newton correction)
+#
+# The steps of solve_to_tolerance take the two-level estimate instead, e_h = |q_h - q_2h| / (2^p - 1) from the
+# step before (a mesh about twice as coarse), and the tangent of each step's own Newton system in eps.
 #
 # In the annular shear cell without gravity the local mu(I) law has a closed form (docs/verification.md): the
 # wall stress ratio mu_i solves Omega(R_i; mu_i) = the wall's rate, and the torque on the inner cylinder is
@@ -65,15 +69,15 @@ def main(coarse: bool = False) -> dict:
 # %% [markdown]
 # ## Checks
 #
-# The exact torque lies within the first solve's error bar, and the bar is informative (less than 10 times the
-# true error: the estimate assumes h^p, the torque converges faster); after `solve_to_tolerance` both the
-# estimate and the true error are within the tolerance.
+# The first solve's error bar is within a factor of 3 of the true error, either way (the criterion
+# benchmarks/error_estimates scores over 40 scenes; here 0.81 of it on 32 cells, 1.11 on 16); after
+# `solve_to_tolerance` both the estimate and the true error are within the tolerance.
 
 # %%
 def check(result: dict) -> None:
     bar, met, exact, tolerance = result["bar"], result["met"], result["exact"], result["tolerance"]
     true = abs(bar.value - exact)
-    assert true <= bar.error < 10 * true, (bar, exact)
+    assert true / 3 <= bar.error <= 3 * true, (bar, exact)
     assert met.error <= tolerance and abs(met.value - exact) <= tolerance, (met, exact, tolerance)
 
 

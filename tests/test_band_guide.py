@@ -149,7 +149,8 @@ def test_the_coarse_level_of_the_error_bars_follows_the_fine_bands():
     from fem_couette.solvers.steady import band_guides, guided_section
     from fem_couette.studies.error_bars import COARSENING, coarsened, estimate
 
-    scene = replace(refined(fem_couette.load_scene(PAPER_CLOSED), -1), **{"solver.tolerances": {}})
+    scene = replace(refined(fem_couette.load_scene(PAPER_CLOSED), -1), **{"solver.tolerances": {},
+                                                                       "solver.error_estimate": "two-level"})
     assert scene.mesh.band_guide == "computed"
     sol = fem_couette.solve(scene)
     guides = band_guides(sol)

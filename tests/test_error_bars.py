@@ -38,12 +38,27 @@ def test_two_level_formula_recovers_a_known_limit():
             assert errors["torque"] == pytest.approx(abs(c) * h**p, rel=1e-9)
 
 
+def test_enriched_scale_recovers_a_p_version_limit():
+    """q_p = q* + C p^(-2 s), the p-version converging at twice an h-rate s (Babuska & Suri): the enriched
+    difference |q_p - q_(p+1)| times enriched_scale is exactly |q_p - q*|, s being the order assumed_order gives
+    (P1 and P2, on the split no-slip bottom and a frictionless one: s = 1, 1.5, 1, 2)."""
+    for degree, bottom in ((1, "split"), (2, "split"), (1, "frictionless"), (2, "frictionless")):
+        scene = replace(ANNULUS["scene"], **{"solver.degree": degree, "geometry.bottom": bottom})
+        s = error_bars.assumed_order(scene)
+        assert s == (min(degree, 1.5) if bottom == "split" else degree)
+        for c in (0.3, -2.0):
+            limit = 1.7
+            q_p, q_richer = (limit + c * k ** (-2 * s) for k in (degree, degree + 1))
+            assert abs(q_p - q_richer) * error_bars.enriched_scale(scene) == pytest.approx(abs(q_p - limit), rel=1e-12)
+
+
 @pytest.fixture(scope="module")
 def annulus_bars():
-    """P2 on 16 and 32 cells across the annulus, each with its error bars."""
+    """P2 on 16 and 32 cells across the annulus, each with its two-level error bars."""
     out = {}
     for n in (16, 32):
-        sol = fem_couette.solve(replace(ANNULUS["scene"], **{"mesh.cells": [n, 2]}))
+        sol = fem_couette.solve(replace(ANNULUS["scene"], **{"mesh.cells": [n, 2],
+                                                             "solver.error_estimate": "two-level"}))
         out[n] = error_bars.attach(sol)
     return out
 
@@ -81,8 +96,9 @@ def test_annulus_torque_bar_covers_the_closed_form(annulus_bars):
 @pytest.mark.parametrize("cells", [16, 32])
 def test_enriched_torque_bar_matches_the_closed_form(cells):
     """solver.error_estimate = "enriched" (a warm P3 solve on the same mesh): its discretisation part of the
-    torque is within [1/3, 3] of the true error against the closed form (measured 0.89 and 0.79 on 16 and 32
-    cells), without a coarse solve, and says which method it is."""
+    torque is within [1/3, 3] of the true error against the closed form (measured 1.11 and 0.98 on 16 and 32
+    cells; 0.89 and 0.79 before its p-version scale, 1.25 on this frictionless bottom), without a coarse solve,
+    and says which method it is."""
     scene = replace(ANNULUS["scene"], **{"mesh.cells": [cells, 2], "solver.error_estimate": "enriched"})
     sol = error_bars.attach(fem_couette.solve(scene))
     bar = sol.error_bars.torque
@@ -99,7 +115,8 @@ def test_enriched_and_two_level_regularisation_parts_agree():
     (two-level / enriched measured 1.80, 0.97 and 1.00: on this mesh the P2 and the P3 flow's omega_p depend on
     eps differently, each tangent agreeing with its own flow's secant, test_regularisation_tangent_...)."""
     scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {
-        "solver.tolerances": {}, "physics.centripetal_pressure": False, "geometry.fill_height": 0.72 * 0.09})
+        "solver.tolerances": {}, "physics.centripetal_pressure": False, "geometry.fill_height": 0.72 * 0.09,
+        "solver.error_estimate": "two-level"})
     sol = fem_couette.solve(scale_mesh_sizes(scene, 2.0))
     two_level = error_bars.estimate(sol)
     rich = error_bars.estimate(replace_solution_scene(sol, {"solver.error_estimate": "enriched"}))
@@ -259,6 +276,7 @@ def test_tolerance_is_met_against_the_closed_form(tmp_path):
     assert results["tolerance_steps"] >= 2
     assert bar["error"] <= tolerance and abs(bar["value"] - ANNULUS["torque"]) <= tolerance
     assert set(bar) == {"value", "error", "discretisation", "regularisation", "algebraic", "method"}
+    assert bar["method"] == error_bars.METHOD  # "auto" takes the two-level bars for --tolerance
     assert results["scene"]["solver"]["tolerances"] == {"torque": tolerance}
     w = results["wall_time"]
     assert w["error_bars"] > 0 and w["earlier_steps"] > 0
@@ -288,6 +306,28 @@ def test_assumed_order():
     assert error_bars.assumed_order(ANNULUS["scene"]) == 2.0
     assert error_bars.assumed_order(split) == 1.5
     assert error_bars.assumed_order(replace(split, **{"solver.degree": 1})) == 1.0
+
+
+def test_auto_error_estimate_is_enriched_where_it_applies():
+    """solver.error_estimate = "auto" (the default): the enriched estimate for the local law at degree 1 or 2,
+    the two-level one at degree 3 and for the non-local model; a method named is taken as it is."""
+    from fem_couette.model.scene import error_estimate
+
+    scene = ANNULUS["scene"]
+    assert scene.solver.error_estimate == "auto"
+    assert error_estimate(scene) == "enriched"
+    assert error_estimate(replace(scene, **{"solver.degree": 1})) == "enriched"
+    assert error_estimate(replace(scene, **{"solver.degree": 3})) == "two-level"
+    assert error_estimate(replace(scene, **{"material.rheology": "nonlocal"})) == "two-level"
+    assert error_estimate(replace(scene, **{"solver.error_estimate": "two-level"})) == "two-level"
+
+
+def test_a_default_solve_has_the_enriched_bars():
+    """A solve with nothing set carries the enriched bars (no coarse solve), and skips the degree-p
+    regularisation tangent that only the two-level bars use."""
+    sol = error_bars.attach(fem_couette.solve(replace(ANNULUS["scene"], **{"mesh.cells": [16, 2]})))
+    assert sol.error_bars.torque.method == error_bars.ENRICHED_METHOD and sol.error_bars.coarse_dofs == 0
+    assert "_regularisation_limit" not in sol.qoi
 
 
 def test_tolerances_key_is_checked():

@@ -146,7 +146,7 @@ class Physics:
 MESH_KINDS = ("graded", "uniform")
 BAND_GUIDES = ("expected", "computed")
 NEWTON_KINDS = ("auto", "primal", "primal-dual")
-ERROR_ESTIMATES = ("two-level", "enriched")  # studies.error_bars
+ERROR_ESTIMATES = ("auto", "two-level", "enriched")  # studies.error_bars; "auto": error_estimate()
 CELLS = Check(lambda v: len(v) == 2 and min(v) >= 1, "must be two positive integers [n_r, n_z]")
 
 
@@ -209,13 +209,15 @@ class Solver:
     max_iterations: int = key(30, "", "Newton iterations per stage", AT_LEAST_1)
     petsc_options: dict[str, Any] = key({}, "", "PETSc options of SNES, KSP, PC and Mat, e.g. {snes_monitor = \"\"}; "
                                         "an unknown one is refused by name")
-    error_bars: bool = key(True, "", "estimate each quantity's error (studies.error_bars: a warm solve on a mesh "
-                           "twice as coarse, the tangent in eps, one Newton correction) and report it beside the value")
-    error_estimate: str = key("two-level", "", "how the error bars estimate the mesh and regularisation errors: "
-                              "two-level (a warm solve on a mesh twice as coarse; non-local: and at 4 eps) or enriched "
-                              "(a warm solve of degree + 1 on the same mesh and the tangent of its Newton solve in eps: "
-                              "right more often, mostly a little narrow, about 1.5x the solve's time; local law, "
-                              "degree 1 or 2)",
+    error_bars: bool = key(True, "", "estimate each quantity's error (studies.error_bars: a warm solve of degree + 1 "
+                           "or on a mesh twice as coarse, as solver.error_estimate says, the tangent in eps, one "
+                           "Newton correction) and report it beside the value")
+    error_estimate: str = key("auto", "", "how the error bars estimate the mesh and regularisation errors: "
+                              "enriched (a warm solve of degree + 1 on the same mesh and the tangent of its Newton "
+                              "solve in eps: about 1.5x the solve's time; local law, degree 1 or 2), two-level (a warm "
+                              "solve on a mesh twice as coarse; non-local: and at 4 eps; about 0.4x, right less often, "
+                              "mostly wide), or auto (enriched where it applies, two-level for the steps of --tolerance "
+                              "and elsewhere)",
                               one_of(*ERROR_ESTIMATES))
     tolerances: dict[str, float] = key({}, "each quantity's unit", "refine the mesh until each named quantity's estimated error "
                                        "is within its value, e.g. {precession = 1e-3} (--tolerance); names: "
@@ -378,6 +380,17 @@ def walls(scene: Scene) -> dict[str, float]:
     if g.inner_radius > 0:
         found["inner_wall"] = d.inner_wall_angular_velocity
     return found
+
+
+def error_estimate(scene: Scene) -> str:
+    """The error bars' method (studies.error_bars) that solver.error_estimate names; "auto": "enriched" for the
+    local law at degree 1 or 2 (benchmarks/error_estimates.md: its bars are within [1/3, 3] of the true error far
+    more often than the two-level ones), else "two-level". studies.error_bars.solve_to_tolerance makes its own
+    choice for "auto"."""
+    chosen = scene.solver.error_estimate
+    if chosen != "auto":
+        return chosen
+    return "enriched" if scene.solver.degree <= 2 and scene.material.rheology == "local" else "two-level"
 
 
 def drive_scale(scene: Scene) -> float:

@@ -15,7 +15,15 @@ from fem_couette.discretisation.mesh import SectionMesh, build_mesh, graded_mesh
 from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
-from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, drive_scale, replace, scale_mesh_sizes, walls
+from fem_couette.model.scene import (
+    ERROR_BAR_QUANTITIES,
+    Scene,
+    drive_scale,
+    error_estimate,
+    replace,
+    scale_mesh_sizes,
+    walls,
+)
 from fem_couette.solvers import fluidity, pseudo_transient
 from fem_couette.solvers.boundary import stress_torque_form, torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
@@ -261,7 +269,7 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         t0 = time.perf_counter()
         measured = dict(qoi)
         qoi["_algebraic"] = algebraic_errors(problem, newton, measured)
-        if scene.solver.error_estimate != "enriched":  # that estimate takes the tangent of its own solve
+        if error_estimate(scene) != "enriched":  # that estimate takes the tangent of its own solve
             qoi["_regularisation_limit"] = regularisation_limit(problem, newton, measured)
         qoi["_error_bars_s"] = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     band_guide = None if followed is None else {

@@ -3,8 +3,9 @@
 Each quantity q of a solution on a mesh of size h and element degree p carries three estimated errors, kept
 apart because they have different cures:
 
-- discretisation (a two-level estimate): the same scene on a mesh ``COARSENING`` times coarser, Newton warm
-  from the fine field, gives q_H; if q_h - q* ~ C h^p then
+- discretisation (the two-level estimate: solver.error_estimate = "two-level", and the non-local model's):
+  the same scene on a mesh ``COARSENING`` times coarser, Newton warm from the fine field, gives q_H; if
+  q_h - q* ~ C h^p then
 
       e_h ~ |q_h - q_H| / ((H/h)^p - 1),
 
@@ -22,11 +23,15 @@ apart because they have different cures:
 - algebraic: one more Newton correction of the fine field (the last Jacobian's factorisation, one residual;
   for the non-local model the Jacobian at the converged state): e_alg ~ |q(u - J^-1 F(u)) - q(u)|.
 
-With solver.error_estimate = "enriched" (local law, degree p <= 2) the first two parts come instead from a warm
-solve of degree p + 1 on the same mesh (steady.enriched), at ``ENRICHED_FACTOR`` eps (a stepping stone) and then
-at eps:
+With solver.error_estimate = "enriched", and by default ("auto") wherever it applies (the local law at degree
+p <= 2), the first two parts come instead from a warm solve of degree p + 1 on the same mesh (steady.enriched),
+at ``ENRICHED_FACTOR`` eps (a stepping stone) and then at eps:
 
-- discretisation: e_h ~ |q_h - q_h^(p+1)|, the richer solution taken as the reference (no assumed order);
+- discretisation: e_h ~ |q_h - q_h^(p+1)| / (1 - (p / (p + 1))^(2 s)) (enriched_scale), s the order
+  assumed_order gives the two-level estimate. The richer solution has an error of its own, of q_h's sign
+  wherever the disc edge's velocity jump or a yield surface limits both degrees: where the h-version
+  converges as h^s, the p-version on a fixed mesh converges as p^(-2 s) (Babuska & Suri, SIAM J. Numer. Anal.
+  24, 1987), so e_(p+1) = (p / (p + 1))^(2 s) e_p and q_h - q_h^(p+1) = (1 - (p / (p + 1))^(2 s)) e_h;
 - regularisation: eps |dq^(p+1)/deps|, the linear extrapolation of the degree p + 1 field to eps = 0 from the
   tangent of its Newton solve (steady.regularisation_limit; one factorisation).
 
@@ -46,7 +51,7 @@ from dataclasses import dataclass, fields
 from fem_couette._backend import MPI
 from fem_couette.analysis.quantities import Quantities
 from fem_couette.errors import ConvergenceError
-from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, replace, scale_mesh_sizes
+from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, error_estimate, replace, scale_mesh_sizes
 from fem_couette.solvers.steady import Solution, enriched, solve
 
 COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the estimate costs ~1/4 of the solve
@@ -92,9 +97,10 @@ SECANT_METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g
                  f"Newton correction")
 
 
-ENRICHED_METHOD = ("enriched: |q_h - q_h^(p+1)| with q^(p+1) a warm solve of degree p + 1 on the same mesh; "
-                   "regularisation eps |dq^(p+1)/deps| (the tangent of its Newton solve); algebraic: one more Newton "
-                   "correction")
+ENRICHED_METHOD = ("enriched: |q_h - q_h^(p+1)| / (1 - (p / (p + 1))^(2 s)) with q^(p+1) a warm solve of degree "
+                   f"p + 1 on the same mesh, s the degree, at most {SINGULAR_ORDER:g} on a no-slip bottom (the "
+                   "p-version's rate twice the h-version's); regularisation eps |dq^(p+1)/deps| (the tangent of its "
+                   "Newton solve); algebraic: one more Newton correction")
 
 
 class ToleranceError(ConvergenceError):
@@ -189,12 +195,20 @@ def regularisation_errors(reference: Solution, loose: Solution, order: float = 1
     return {k: (None if v is None else v / scale) for k, v in changes.items()}
 
 
+def enriched_scale(scene: Scene) -> float:
+    """1 / (1 - (p / (p + 1))^(2 s)), s = assumed_order(scene): e_h over |q_h - q_h^(p+1)| where the p-version
+    converges at twice the h-version's rate s (the module's docstring). 1.42 for P2 on a no-slip bottom, 1.25 on
+    a frictionless one, 1.33 for P1."""
+    p = scene.solver.degree
+    return 1.0 / (1.0 - (p / (p + 1)) ** (2.0 * assumed_order(scene)))
+
+
 def enriched_errors(sol: Solution, log=None) -> tuple[dict, dict]:
     """The enriched estimate's discretisation and regularisation parts (the module's docstring); raises
     ConvergenceError where the solve of degree p + 1 fails."""
     richer, limit = (_values(q) for q in enriched(sol, ENRICHED_FACTOR, ENRICHED_RTOLS, log))
-    fine = _values(sol)
-    return ({name: _difference(fine, richer, name) for name in QUANTITIES},
+    fine, scale = _values(sol), enriched_scale(sol.scene)
+    return ({name: None if (d := _difference(fine, richer, name)) is None else scale * d for name in QUANTITIES},
             {name: _difference(richer, limit, name) for name in QUANTITIES})
 
 
@@ -213,7 +227,7 @@ def estimate(sol: Solution, comm=None, coarse: Solution | None = None) -> ErrorB
     note: list[str] = []
     parts, coarse_dofs = None, 0
     method = METHOD if "_regularisation_limit" in sol.qoi else SECANT_METHOD
-    if sol.scene.solver.error_estimate == "enriched":
+    if error_estimate(sol.scene) == "enriched":
         try:
             parts, method = enriched_errors(sol), ENRICHED_METHOD
         except ConvergenceError as err:
@@ -330,12 +344,23 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
     step that proves too small costs at most the next step's quarter again (measured on the five two-band
     scenes of benchmarks/default_answer: commit 3c409a5's message). Raises
     ToleranceError when solver.max_cells or solver.time_budget would be exceeded. ``solved``: as in
-    solve_with_error_bars."""
+    solve_with_error_bars.
+
+    solver.error_estimate = "auto" takes the two-level estimate here (each step's coarse level is then the step
+    before): in benchmarks/error_estimates both estimates met every tolerance and stayed within it through the
+    transition, the two-level runs in 0.41-0.59 of the enriched runs' time in 5 of 6 cases (1.17 in the sixth;
+    one run each), and the default answer of the paper scenes (benchmarks/default_answer) was measured with it.
+    And a loop that trusts bars right on average stops where the true error may still exceed the tolerance:
+    demo_error_bars' annulus from 16 cells, torque to 1.5e-6 N m, stopped after 3 meshes at an estimate of
+    1.2e-6 and a true error of 2.2e-6 with the enriched bars; the two-level ones, which mostly err wide, took
+    5 meshes to a true error of 2.6e-7."""
     unknown = sorted(set(tolerances) - set(QUANTITIES))
     if unknown:
         raise ValueError(f"--tolerance: unknown quantity {', '.join(unknown)} (one of {', '.join(QUANTITIES)})")
     t0 = time.perf_counter()
     comm = comm or MPI.COMM_WORLD
+    if scene.solver.error_estimate == "auto":
+        scene = replace(scene, **{"solver.error_estimate": "two-level"})
     budget = scene.solver
     order = assumed_order(scene)
     sol = attach(_solved(solve(scene, comm, log=log, initial=initial), solved), comm)
