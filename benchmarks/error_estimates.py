@@ -532,6 +532,21 @@ def _methods(levels: list[dict]) -> str:
     return f"the current version: {counts[True]} of {len(levels)} meshes"
 
 
+def _costs_by_level(rows: list[dict]) -> str:
+    """The enriched estimate's cost over the solve on each scored level: its median, and how many within 1.5."""
+    import numpy as np
+
+    parts = []
+    for lev in LEVELS:
+        costs = [data["enriched"]["wall_s"] / data["enriched"].get("solve_s", data["solve_s"]) for row in rows
+                 if row.get("ok") for key, data in row["levels"].items() if int(key) == lev
+                 and "enriched" in data and "failed" not in data["enriched"]]
+        if costs:
+            parts.append(f"level {lev}: median {np.median(costs):.2f}, {sum(c <= 1.5 for c in costs)} of {len(costs)} "
+                         "within 1.5")
+    return "; ".join(parts)
+
+
 def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
     """The enriched estimate against the two-level one on the same scored cases, its failures (where a
     solve falls back to the two-level estimate) and its cost."""
@@ -552,7 +567,7 @@ def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
              f"version of the method this report's records name ({_methods(levels)}). Its solve failed on {len(failed)} "
              f"of {len(levels)} meshes (a solve then falls back to the two-level estimate, and so is it scored here). "
              f"Its cost over the solve: median {np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f}, where it "
-             "converged (target: 1.5).", "",
+             f"converged (target: 1.5); {_costs_by_level(rows)}.", "",
              "Covers: the estimate is at least the true error (the bar contains the converged value). Unscaled: "
              "|q_h - q_h^(p+1)| alone, the estimate before its p-version scale. h-p: both estimates combined "
              "(h_p_combined; not shipped, it would cost both).", "",
