@@ -161,6 +161,18 @@ def replace_solution_scene(sol, changes: dict):
     return sol
 
 
+def test_enriched_solve_keeps_the_centripetal_pressure_of_its_start():
+    """paper_open as shipped (the centripetal pressure on): the degree p + 1 continuation starts with the P_c of
+    the degree-p flow it starts from. It used to start hydrostatic, so that the fixed point after its first
+    stage (10 eps) had the whole P_c to find: its re-solve cycled at ||F|| ~ 1e-5 for 30 iterations, and the
+    estimate went again from lambda = g / s (2.7 s against 0.9 s, the same bars)."""
+    scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {"solver.tolerances": {}})
+    assert scene.physics.centripetal_pressure
+    lines = []
+    error_bars.enriched_errors(fem_couette.solve(scene), log=lines.append)
+    assert len(lines) == 2 and all("CONVERGED" in line for line in lines), lines
+
+
 def test_enriched_falls_back_to_two_level_where_its_solve_fails(monkeypatch):
     """Where the solve of degree p + 1 fails, the bars are the two-level ones, and the note says why; their
     regularisation part from the secant of a coarse solve at 4 eps (the solve of an enriched scene takes no

@@ -541,6 +541,11 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
         if log:
             log("continuation from the same start")
     if start is not None:
+        if centripetal is not None and initial is not None and not tries:
+            # a continuation from a converged field (steady.enriched's): the pressure of that field, as for a warm
+            # start. Hydrostatic, the first stage's fixed point had the whole P_c to find, and its re-solves cycled
+            # (paper_open as shipped, P3 at 10 eps: DIVERGED_MAX_IT at ||F|| ~ 1e-5)
+            centripetal.field.x.array[:] = centripetal.values()
         result = continuation(newton, problem.eps, start, target, resume=resume and not tries, **schedule)
     if centripetal is not None:
         converge_pressure(result.stages[-1], final=True)
