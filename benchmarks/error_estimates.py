@@ -287,6 +287,64 @@ def transition_runs() -> dict:
     return out
 
 
+DEMO_SCENES = ("paper_open", "paper_transition", "paper_closed", "fenistein2004", "annular_shear")
+DEMO_REPEATS = 3  # timed solves of each scene and estimate (the median is reported), after an untimed one
+
+
+def demo_scene_costs() -> dict:
+    """The error bars' cost on the demo scenes as a user solves them (as shipped, centripetal pressure included,
+    their tolerances off): for each estimate a solve with its error bars, DEMO_REPEATS times after an untimed
+    one, in one process; the medians of the solve's time (without the parts it computed for the bars) and of the
+    estimate's (with them), and the bars of the last."""
+    import statistics
+
+    import fem_couette
+    from fem_couette.model.scene import replace
+    from fem_couette.studies import error_bars
+
+    out = {}
+    for name in DEMO_SCENES:
+        scene = fem_couette.load_scene(ROOT / "demos/scenes" / f"{name}.toml", {"solver.tolerances": {}})
+        row = {}
+        for estimate in ("two-level", "enriched"):
+            chosen = replace(scene, **{"solver.error_estimate": estimate})
+            error_bars.attach(fem_couette.solve(chosen))  # untimed: the process's first solve loads the forms
+            runs = []
+            for _ in range(DEMO_REPEATS):
+                t0 = time.perf_counter()
+                sol = fem_couette.solve(chosen)
+                solve_s = time.perf_counter() - t0 - sol.qoi["_error_bars_s"]
+                bars = error_bars.estimate(sol)
+                runs.append((solve_s, bars.wall_s))
+            row[estimate] = {"solve_s": statistics.median(r[0] for r in runs),
+                             "estimate_s": statistics.median(r[1] for r in runs), "dofs": sol.dofs,
+                             "bars": bars.row(), "note": bars.note}
+        out[name] = row
+    return out
+
+
+def demo_report() -> list[str]:
+    path = CASES_DIR / "demo_scenes.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    lines = ["## The demo scenes as a user solves them", "",
+             f"demos/scenes as shipped (the paper scenes with their centripetal pressure), tolerances off: each "
+             f"solved with either estimate's error bars, {DEMO_REPEATS} times after an untimed solve, in one "
+             "process; the medians. Estimate / solve: its time (with the parts the solve computed for it) over the "
+             "solve's (without them).", "",
+             "| scene | dofs | solve s | two-level s | estimate / solve | enriched s | estimate / solve | "
+             "torque: enriched error | two-level error | note |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, row in data.items():
+        two, rich = row["two-level"], row["enriched"]
+        note = "; ".join(n for n in (two["note"], rich["note"]) if n) or "-"
+        lines.append(f"| {name} | {rich['dofs']} | {rich['solve_s']:.2f} | {two['estimate_s']:.2f} | "
+                     f"{two['estimate_s'] / two['solve_s']:.2f} | {rich['estimate_s']:.2f} | "
+                     f"{rich['estimate_s'] / rich['solve_s']:.2f} | {rich['bars']['torque']['error']:.1e} | "
+                     f"{two['bars']['torque']['error']:.1e} | {note} |")
+    return lines + [""]
+
+
 def run_and_store(spec: dict) -> str:
     row, wall = resumable.store(CASES_DIR, spec["name"], lambda: solve_scene(spec))
     return f"{spec['name']}: {'done' if row['ok'] else 'FAILED'} in {wall:.0f} s"
@@ -504,6 +562,7 @@ def write_report(rows: list[dict]) -> None:
                       f"the method on {current} of {len(levels)} meshes.", ""]
     lines += tolerance_report({r["name"]: r for r in rows})
     lines += transition_report({r["name"]: r for r in rows})
+    lines += demo_report()
     failed = [r for r in rows if not r.get("ok")]
     if failed:
         lines += ["Scenes that failed:", ""] + [f"- {r['name']}: {r.get('diagnosis', '')[:300]}" for r in failed] + [""]
@@ -788,6 +847,9 @@ def main() -> None:
     if not (CASES_DIR / "transition.json").exists():
         _, wall = resumable.store(CASES_DIR, "transition", transition_runs)
         print(f"transition: done in {wall:.0f} s", flush=True)
+    if not (CASES_DIR / "demo_scenes.json").exists():
+        _, wall = resumable.store(CASES_DIR, "demo_scenes", demo_scene_costs)
+        print(f"demo scenes: done in {wall:.0f} s", flush=True)
 
 
 if __name__ == "__main__":
