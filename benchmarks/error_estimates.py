@@ -127,8 +127,8 @@ def solve_scene(spec: dict) -> dict:
 def enriched_record(sol) -> dict:
     """The enriched estimate of ``sol`` (solver.error_estimate = "enriched": a warm solve of degree p + 1 on the
     same mesh), its parts and time, or why it failed (a solve that uses it falls back to the two-level one).
-    Its time includes the parts the solve computed for the error bars (the Newton correction; for a solve of
-    solve_scene, whose estimate is the two-level one, also the P2 tangent, which an enriched solve skips)."""
+    Its time includes the parts the solve computed for the error bars (the Newton correction and the tangent in
+    eps, its regularisation part)."""
     from fem_couette.errors import ConvergenceError
     from fem_couette.studies import error_bars
 
@@ -622,7 +622,8 @@ def enriched_report(rows: list[dict], resolved: list[dict]) -> list[str]:
     lines = ["", "The enriched estimate (solver.error_estimate = \"enriched\": |q_h - q_h^(p+1)| / (1 - (p / (p + 1))^(2 s)), "
              "a warm solve of degree p + 1 = 3 on the same mesh, from 10 eps to eps, s the order the two-level estimate "
              f"assumes ({SINGULAR_ORDER:g} here: the scale is {1 / (1 - (2 / 3) ** (2 * SINGULAR_ORDER)):.3f}); its "
-             "regularisation part from the tangent of that solve), on the same scored cases, each estimated by the "
+             "regularisation part from the tangent of the solve's Newton system, as the two-level one's), on the same "
+             "scored cases, each estimated by the "
              f"version of the method this report's records name ({_methods(levels)}). Its solve failed on {len(failed)} "
              f"of {len(levels)} meshes (a solve then falls back to the two-level estimate, and so is it scored here). "
              f"Its cost over the solve: median {np.median(costs):.2f}, range {min(costs):.2f}-{max(costs):.2f}, where it "

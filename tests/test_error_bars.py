@@ -109,11 +109,12 @@ def test_enriched_torque_bar_matches_the_closed_form(cells):
 
 
 def test_enriched_and_two_level_regularisation_parts_agree():
-    """The two estimates of the regularisation error come from different solves (the tangents of the P3 and of
-    the P2 solve on the same mesh): on Jop's cell (the paper scene twice as coarse, two-band
-    flow at H/R_s = 0.72) they agree within a factor of 2 for omega_p, the surface band's centre and the torque
-    (two-level / enriched measured 1.80, 0.97 and 1.00: on this mesh the P2 and the P3 flow's omega_p depend on
-    eps differently, each tangent agreeing with its own flow's secant, test_regularisation_tangent_...)."""
+    """Both estimates take the regularisation part from the tangent of the solve's own Newton system, so they
+    are the same numbers; a solve without one (solver.error_bars = false) gets the enriched bars' from the
+    tangent of the degree p + 1 solve instead, which on Jop's cell (the paper scene twice as coarse, two-band
+    flow at H/R_s = 0.72) is within a factor of 2 of it for omega_p, the surface band's centre and the torque
+    (P2 / P3 measured 1.80, 0.97 and 1.00: on this mesh the P2 and the P3 flow's omega_p depend on eps
+    differently, each tangent agreeing with its own flow's secant, test_regularisation_tangent_...)."""
     scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {
         "solver.tolerances": {}, "physics.centripetal_pressure": False, "geometry.fill_height": 0.72 * 0.09,
         "solver.error_estimate": "two-level"})
@@ -121,9 +122,14 @@ def test_enriched_and_two_level_regularisation_parts_agree():
     two_level = error_bars.estimate(sol)
     rich = error_bars.estimate(replace_solution_scene(sol, {"solver.error_estimate": "enriched"}))
     assert rich.precession.method == error_bars.ENRICHED_METHOD and two_level.precession.method == error_bars.METHOD
+    without = replace_solution_scene(sol, {"solver.error_estimate": "enriched"})
+    without.qoi = {k: v for k, v in sol.qoi.items() if k != "_regularisation_limit"}
+    stand_in = error_bars.estimate(without)
     for name in ("precession", "surface_centre", "torque"):
         a, b = getattr(two_level, name).regularisation, getattr(rich, name).regularisation
-        assert 0.5 <= a / b <= 2, (name, a, b)
+        assert a == pytest.approx(b, rel=1e-12), (name, a, b)
+        c = getattr(stand_in, name).regularisation
+        assert 0.5 <= a / c <= 2, (name, a, c)
 
 
 def test_regularisation_tangent_matches_a_second_solve():
@@ -175,8 +181,7 @@ def test_enriched_solve_keeps_the_centripetal_pressure_of_its_start():
 
 def test_enriched_falls_back_to_two_level_where_its_solve_fails(monkeypatch):
     """Where the solve of degree p + 1 fails, the bars are the two-level ones, and the note says why; their
-    regularisation part from the secant of a coarse solve at 4 eps (the solve of an enriched scene takes no
-    tangent of its own)."""
+    regularisation part from the solve's own tangent, as the enriched bars' is."""
     from fem_couette.errors import ConvergenceError
 
     def fails(*args, **kwargs):
@@ -185,7 +190,7 @@ def test_enriched_falls_back_to_two_level_where_its_solve_fails(monkeypatch):
     monkeypatch.setattr(error_bars, "enriched", fails)
     scene = replace(ANNULUS["scene"], **{"mesh.cells": [16, 2], "solver.error_estimate": "enriched"})
     bars = error_bars.estimate(fem_couette.solve(scene))
-    assert bars.torque.method == error_bars.SECANT_METHOD and bars.coarse_dofs > 0
+    assert bars.torque.method == error_bars.METHOD and bars.coarse_dofs > 0
     assert "the enriched solve failed (Newton failed at continuation stage 1" in bars.note
     true = abs(bars.torque.value - ANNULUS["torque"])
     assert true <= bars.torque.error
@@ -335,11 +340,11 @@ def test_auto_error_estimate_is_enriched_where_it_applies():
 
 
 def test_a_default_solve_has_the_enriched_bars():
-    """A solve with nothing set carries the enriched bars (no coarse solve), and skips the degree-p
-    regularisation tangent that only the two-level bars use."""
+    """A solve with nothing set carries the enriched bars (no coarse solve), their regularisation part from the
+    tangent of the solve's own Newton system."""
     sol = error_bars.attach(fem_couette.solve(replace(ANNULUS["scene"], **{"mesh.cells": [16, 2]})))
     assert sol.error_bars.torque.method == error_bars.ENRICHED_METHOD and sol.error_bars.coarse_dofs == 0
-    assert "_regularisation_limit" not in sol.qoi
+    assert "_regularisation_limit" in sol.qoi  # the regularisation part: the solve's own tangent
 
 
 def test_tolerances_key_is_checked():
@@ -376,3 +381,4 @@ def _annulus_torque(rate: float) -> float:
 
     mu_i = brentq(lambda mu: wall_rate(mu) - rate, m.mu_s * (1 + 1e-12), 0.999 * m.mu_2, xtol=1e-15)
     return 2 * math.pi * g.inner_radius**2 * mu_i * pressure * g.fill_height
+

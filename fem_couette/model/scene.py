@@ -213,8 +213,8 @@ class Solver:
                            "or on a mesh twice as coarse, as solver.error_estimate says, the tangent in eps, one "
                            "Newton correction) and report it beside the value")
     error_estimate: str = key("auto", "", "how the error bars estimate the mesh and regularisation errors: "
-                              "enriched (a warm solve of degree + 1 on the same mesh and the tangent of its Newton "
-                              "solve in eps: about 1.7x the solve's time; local law, degree 1 or 2), two-level (a warm "
+                              "enriched (a warm solve of degree + 1 on the same mesh, the tangent of the solve's "
+                              "Newton system in eps: about 1.6x the solve's time; local law, degree 1 or 2), two-level (a warm "
                               "solve on a mesh twice as coarse; non-local: and at 4 eps; about 0.4x, right less often, "
                               "mostly wide), or auto (enriched where it applies, two-level for the steps of --tolerance "
                               "and elsewhere)",

@@ -15,15 +15,7 @@ from fem_couette.discretisation.mesh import SectionMesh, build_mesh, graded_mesh
 from fem_couette.discretisation.transfer import transfer
 from fem_couette.model import forms as weakform
 from fem_couette.model.rheology import MuI
-from fem_couette.model.scene import (
-    ERROR_BAR_QUANTITIES,
-    Scene,
-    drive_scale,
-    error_estimate,
-    replace,
-    scale_mesh_sizes,
-    walls,
-)
+from fem_couette.model.scene import ERROR_BAR_QUANTITIES, Scene, drive_scale, replace, scale_mesh_sizes, walls
 from fem_couette.solvers import fluidity, pseudo_transient
 from fem_couette.solvers.boundary import stress_torque_form, torque_record, torque_scale, wall_indicators, wall_values
 from fem_couette.solvers.centripetal import CentripetalPressure
@@ -269,8 +261,7 @@ def solve(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial: dolfinx.fem.Func
         t0 = time.perf_counter()
         measured = dict(qoi)
         qoi["_algebraic"] = algebraic_errors(problem, newton, measured)
-        if error_estimate(scene) != "enriched":  # that estimate takes the tangent of its own solve
-            qoi["_regularisation_limit"] = regularisation_limit(problem, newton, measured)
+        qoi["_regularisation_limit"] = regularisation_limit(problem, newton, measured)
         qoi["_error_bars_s"] = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
     band_guide = None if followed is None else {
         "dofs": followed.dofs, "newton_iterations": followed.continuation.iterations,
@@ -552,13 +543,14 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
     return result
 
 
-def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None) -> tuple[Quantities, Quantities]:
+def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
+             limit: bool = False) -> tuple[Quantities, Quantities | None]:
     """The quantities of ``sol``'s scene on the same cells at degree p + 1, Newton from sol's field: at
     ``looser`` x eps, then at eps (a continuation of one step, cut where it fails), each converged to ``rtols``
-    of its first residual. Returns the quantities at eps and their linear extrapolation to eps = 0
-    (``regularisation_limit``); raises ConvergenceError. What the enriched error bars (studies.error_bars)
-    compare sol with: the richer space on the same mesh is far more accurate where the flow is resolved, and its
-    difference from sol measures sol's error.
+    of its first residual. Returns the quantities at eps and, with ``limit``, their linear extrapolation to
+    eps = 0 (``regularisation_limit``; else None); raises ConvergenceError. What the enriched error bars
+    (studies.error_bars) compare sol with: the richer space on the same mesh is far more accurate where the flow
+    is resolved, and its difference from sol measures sol's error.
 
     Not straight at eps: from the degree-p field, Newton at the target cycled (residuals 6e-5 - 3e-4 of the
     torque scale for 30 iterations, Jop's cell at H/R_s = 0.72), and the continuation from the scene's
@@ -566,7 +558,12 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None)
     cycle too (period 3, residuals ~1e-5 of the torque scale: 4 of benchmarks/error_estimates' 80 meshes, and
     the annulus of tests/test_error_bars.py), with 30 or 60 iterations alike; started from lambda = g / s
     instead (the degree-p flow's own direction) it converged in 4 of 5 such cases, but took 27 iterations where
-    lambda = 0 took 14. So lambda = 0 first, then lambda = g / s from the same start."""
+    lambda = 0 took 14. So lambda = 0 first, then lambda = g / s from the same start. Not kept: the stage at eps
+    started from the looser stage's field extrapolated along its tangent in eps (regularisation_tangent). Over
+    benchmarks/error_estimates' 80 meshes it saved 1-12 iterations and lowered the median cost on the scenes'
+    own meshes from 1.71 to 1.52 times the solve, but on a disc of 2000 grains (benchmarks/hard_cases) the
+    stage from the extrapolation cycled: 5.9 or 9.6 s (its tolerance against the residual before or after the
+    extrapolation) against 2.7 s."""
     s = sol.scene.solver
     scene = replace(sol.scene, **{"solver.degree": s.degree + 1, "solver.error_bars": False,
                                   "solver.error_estimate": "two-level",
@@ -584,7 +581,8 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None)
             if log:
                 log("degree + 1: Newton from lambda = 0 failed; from lambda = g / s")
     qoi = measure(problem, newton)
-    return Quantities.from_qoi(qoi, scene), Quantities.from_qoi(regularisation_limit(problem, newton, qoi), scene)
+    return (Quantities.from_qoi(qoi, scene),
+            Quantities.from_qoi(regularisation_limit(problem, newton, qoi), scene) if limit else None)
 
 
 def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: float = 1e-3,
@@ -605,28 +603,9 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
     |q(k eps) - q(eps)| / (k - 1) of a second solve at k eps estimates, for one factorisation and a few
     residuals. The centripetal pressure is held at its value (its share of P is Omega_0^2 R_s / g, 2e-4 in Jop's
     cell). The field is restored afterwards."""
-    snes, ksp = newton.snes, newton.snes.getKSP()
-    x = problem.omega.x.petsc_vec.copy()
-    plus, minus, change = x.duplicate(), x.duplicate(), x.duplicate()
-    eps = float(problem.eps.value)
     explicit = []  # the torques at the field, at eps (1 +- d)
-    try:
-        for value, vector in ((eps * (1 + step), plus), (eps * (1 - step), minus)):
-            problem.eps.value = value
-            snes.computeFunction(x, vector)
-            explicit.append(_torque_values(torques(problem, newton.problem.F)))
-    finally:
-        problem.eps.value = eps
-    plus.axpy(-1.0, minus)
-    plus.scale(1.0 / (2 * step))  # eps dF/deps
-    # J at this field, the exact one: primal-dual's at lambda = g / s (a solve that converged in one step has
-    # its lambda = 0 still, and then J is the lagged-viscosity operator: omega_p's tangent was 30-fold off, of the
-    # wrong sign, the torque's 5e4-fold)
-    if newton.dual is not None:
-        newton.dual.start(x, resume=True)
-    snes.computeJacobian(x, newton.problem.A, newton.problem.A)
-    ksp.setOperators(newton.problem.A, newton.problem.A)
-    ksp.solve(plus, change)  # -eps dOmega/deps
+    change = regularisation_tangent(problem, newton, step,
+                                    lambda: explicit.append(_torque_values(torques(problem, newton.problem.F))))
     saved = problem.omega.x.array.copy()
     moved, torqued = [], []
     try:
@@ -639,14 +618,45 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
                 record.append(gauge())
     finally:
         problem.omega.x.array[:] = saved
-        for vector in (x, plus, minus, change):
-            vector.destroy()
+        change.destroy()
     limit = _extrapolated(qoi, *moved)
     ahead, behind = (_torque_values(t) for t in torqued)
     for (group, name), value in _torque_values(qoi).items():
         limit[group][name] = (value + (ahead[group, name] - behind[group, name]) / (2 * torque_along)
                               - (explicit[0][group, name] - explicit[1][group, name]) / (2 * step))
     return limit
+
+
+def regularisation_tangent(problem: FlowProblem, newton: Newton, step: float = 1e-3, at_each=None):
+    """-eps dOmega/deps at the converged field, a PETSc vector (the caller destroys it): F(Omega; eps) = 0
+    differentiated in eps gives J dOmega/deps = -dF/deps, dF/deps by a central difference (d = ``step``), J
+    assembled at the field (primal-dual Newton's with lambda = g / s, where its extra term vanishes: the exact
+    Jacobian). ``at_each()`` is called with eps at each of eps (1 +- d) (regularisation_limit's explicit torques)."""
+    snes, ksp = newton.snes, newton.snes.getKSP()
+    x = problem.omega.x.petsc_vec.copy()
+    plus, minus, change = x.duplicate(), x.duplicate(), x.duplicate()
+    eps = float(problem.eps.value)
+    try:
+        for value, vector in ((eps * (1 + step), plus), (eps * (1 - step), minus)):
+            problem.eps.value = value
+            snes.computeFunction(x, vector)
+            if at_each is not None:
+                at_each()
+    finally:
+        problem.eps.value = eps
+    plus.axpy(-1.0, minus)
+    plus.scale(1.0 / (2 * step))  # eps dF/deps
+    # J at this field, the exact one: primal-dual's at lambda = g / s (a solve that converged in one step has
+    # its lambda = 0 still, and then J is the lagged-viscosity operator: omega_p's tangent was 30-fold off, of the
+    # wrong sign, the torque's 5e4-fold)
+    if newton.dual is not None:
+        newton.dual.start(x, resume=True)
+    snes.computeJacobian(x, newton.problem.A, newton.problem.A)
+    ksp.setOperators(newton.problem.A, newton.problem.A)
+    ksp.solve(plus, change)  # -eps dOmega/deps
+    for vector in (x, plus, minus):
+        vector.destroy()
+    return change
 
 
 def _extrapolated(base, ahead, behind):

@@ -32,8 +32,12 @@ at ``ENRICHED_FACTOR`` eps (a stepping stone) and then at eps:
   wherever the disc edge's velocity jump or a yield surface limits both degrees: where the h-version
   converges as h^s, the p-version on a fixed mesh converges as p^(-2 s) (Babuska & Suri, SIAM J. Numer. Anal.
   24, 1987), so e_(p+1) = (p / (p + 1))^(2 s) e_p and q_h - q_h^(p+1) = (1 - (p / (p + 1))^(2 s)) e_h;
-- regularisation: eps |dq^(p+1)/deps|, the linear extrapolation of the degree p + 1 field to eps = 0 from the
-  tangent of its Newton solve (steady.regularisation_limit; one factorisation).
+- regularisation: eps |dq/deps| from the tangent of the fine solve's own Newton system, as for the two-level
+  estimate: it is q_h's regularisation error. The tangent of the degree p + 1 solve, eps |dq^(p+1)/deps|, is
+  taken where the fine solve has none (a solve run without solver.error_bars); on 12 meshes (8 of
+  benchmarks/error_estimates, four demo scenes) the two differed by factors 0.19-2.8 for omega_p, the surface
+  centre and the torque, the whole bars by 0.72-1.06, and the degree p + 1 one cost 0.05-0.23 s against
+  0.03-0.12 s.
 
 Where that solve fails, the two-level estimate is used (the note says so).
 
@@ -99,8 +103,9 @@ SECANT_METHOD = (f"two-level: |q_h - q_H| / ((H/h)^p - 1) with H = {COARSENING:g
 
 ENRICHED_METHOD = ("enriched: |q_h - q_h^(p+1)| / (1 - (p / (p + 1))^(2 s)) with q^(p+1) a warm solve of degree "
                    f"p + 1 on the same mesh, s the degree, at most {SINGULAR_ORDER:g} on a no-slip bottom (the "
-                   "p-version's rate twice the h-version's); regularisation eps |dq^(p+1)/deps| (the tangent of its "
-                   "Newton solve); algebraic: one more Newton correction")
+                   "p-version's rate twice the h-version's); regularisation eps |dq/deps| (the tangent of the "
+                   "solve's Newton system; of the degree p + 1 solve's where it has none); algebraic: one more "
+                   "Newton correction")
 
 
 class ToleranceError(ConvergenceError):
@@ -206,10 +211,17 @@ def enriched_scale(scene: Scene) -> float:
 def enriched_errors(sol: Solution, log=None) -> tuple[dict, dict]:
     """The enriched estimate's discretisation and regularisation parts (the module's docstring); raises
     ConvergenceError where the solve of degree p + 1 fails."""
-    richer, limit = (_values(q) for q in enriched(sol, ENRICHED_FACTOR, ENRICHED_RTOLS, log))
+    own = sol.qoi.get("_regularisation_limit")  # the tangent of sol's own Newton solve, if it has one
+    richer, richer_limit = enriched(sol, ENRICHED_FACTOR, ENRICHED_RTOLS, log, limit=own is None)
     fine, scale = _values(sol), enriched_scale(sol.scene)
+    richer = _values(richer)
+    if own is not None:
+        regularisation = {name: _difference(fine, _values(Quantities.from_qoi(own, sol.scene)), name)
+                          for name in QUANTITIES}
+    else:
+        regularisation = {name: _difference(richer, _values(richer_limit), name) for name in QUANTITIES}
     return ({name: None if (d := _difference(fine, richer, name)) is None else scale * d for name in QUANTITIES},
-            {name: _difference(richer, limit, name) for name in QUANTITIES})
+            regularisation)
 
 
 def _sum(a: float | None, b: float | None) -> float | None:
@@ -348,7 +360,7 @@ def solve_to_tolerance(scene: Scene, tolerances: dict[str, float], comm=None, lo
 
     solver.error_estimate = "auto" takes the two-level estimate here (each step's coarse level is then the step
     before): in benchmarks/error_estimates both estimates met every tolerance and stayed within it through the
-    transition, the two-level runs in 0.41-0.59 of the enriched runs' time in 5 of 6 cases (1.17 in the sixth;
+    transition, the two-level runs in 0.47-0.57 of the enriched runs' time in 5 of 6 cases (1.32 in the sixth;
     one run each), and the default answer of the paper scenes (benchmarks/default_answer) was measured with it.
     And a loop that trusts bars right on average stops where the true error may still exceed the tolerance:
     demo_error_bars' annulus from 16 cells, torque to 1.5e-6 N m, stopped after 3 meshes at an estimate of
