@@ -508,14 +508,21 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
     if initial is not None:
         transfer(initial, problem.omega)
         problem.bc.set(problem.omega.x.array)
+    # the pressure of the start field: it changes little in the fixed point. Each try starts from it, and so does
+    # a continuation from a converged field (steady.enriched's): hydrostatic, its first stage's fixed point had
+    # the whole P_c to find, and the re-solves cycled (paper_open as shipped, P3 at 10 eps: DIVERGED_MAX_IT at
+    # ||F|| ~ 1e-5)
+    start_pressure = None if centripetal is None else centripetal.values()
+    if start_pressure is not None and initial is not None:
+        centripetal.field.x.array[:] = start_pressure
     tries = starts(newton, scene, warm=initial is not None) if at_target else []
     guess = problem.omega.x.array.copy()
     # From rest, the one Newton solve does the work of the continuation's two stages, and gets their budget
     # (benchmarks/hard_cases.md: with one stage's budget some cold solves ran out while still converging).
     budget = s.max_iterations * (1 if initial is not None else 2)
     for name, resume in tries:
-        if centripetal is not None:  # the pressure of the initial field: it changes little in the fixed point
-            centripetal.field.x.array[:] = centripetal.values()
+        if start_pressure is not None:  # a failed try may have left NaN
+            centripetal.field.x.array[:] = start_pressure
         try:
             with newton.iteration_budget(budget):
                 result = continuation(newton, problem.eps, target, target, resume=resume, **schedule)
@@ -532,11 +539,6 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
         if log:
             log("continuation from the same start")
     if start is not None:
-        if centripetal is not None and initial is not None and not tries:
-            # a continuation from a converged field (steady.enriched's): the pressure of that field, as for a warm
-            # start. Hydrostatic, the first stage's fixed point had the whole P_c to find, and its re-solves cycled
-            # (paper_open as shipped, P3 at 10 eps: DIVERGED_MAX_IT at ||F|| ~ 1e-5)
-            centripetal.field.x.array[:] = centripetal.values()
         result = continuation(newton, problem.eps, start, target, resume=resume and not tries, **schedule)
     if centripetal is not None:
         converge_pressure(result.stages[-1], final=True)
@@ -559,7 +561,7 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
     the annulus of tests/test_error_bars.py), with 30 or 60 iterations alike; started from lambda = g / s
     instead (the degree-p flow's own direction) it converged in 4 of 5 such cases, but took 27 iterations where
     lambda = 0 took 14. So lambda = 0 first, then lambda = g / s from the same start. Not kept: the stage at eps
-    started from the looser stage's field extrapolated along its tangent in eps (regularisation_tangent). Over
+    started from the looser stage's field extrapolated along its tangent in eps (regularisation_limit's). Over
     benchmarks/error_estimates' 80 meshes it saved 1-12 iterations and lowered the median cost on the scenes'
     own meshes from 1.71 to 1.52 times the solve, but on a disc of 2000 grains (benchmarks/hard_cases) the
     stage from the extrapolation cycled: 5.9 or 9.6 s (its tolerance against the residual before or after the
@@ -603,45 +605,16 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
     |q(k eps) - q(eps)| / (k - 1) of a second solve at k eps estimates, for one factorisation and a few
     residuals. The centripetal pressure is held at its value (its share of P is Omega_0^2 R_s / g, 2e-4 in Jop's
     cell). The field is restored afterwards."""
-    explicit = []  # the torques at the field, at eps (1 +- d)
-    change = regularisation_tangent(problem, newton, step,
-                                    lambda: explicit.append(_torque_values(torques(problem, newton.problem.F))))
-    saved = problem.omega.x.array.copy()
-    moved, torqued = [], []
-    try:
-        for sign in (1.0, -1.0):
-            for along, record, gauge in ((1.0, moved, lambda: measure(problem, newton)),
-                                         (torque_along, torqued, lambda: torques(problem, newton.problem.F))):
-                problem.omega.x.array[:] = saved
-                problem.omega.x.petsc_vec.axpy(sign * along, change)
-                problem.omega.x.scatter_forward()
-                record.append(gauge())
-    finally:
-        problem.omega.x.array[:] = saved
-        change.destroy()
-    limit = _extrapolated(qoi, *moved)
-    ahead, behind = (_torque_values(t) for t in torqued)
-    for (group, name), value in _torque_values(qoi).items():
-        limit[group][name] = (value + (ahead[group, name] - behind[group, name]) / (2 * torque_along)
-                              - (explicit[0][group, name] - explicit[1][group, name]) / (2 * step))
-    return limit
-
-
-def regularisation_tangent(problem: FlowProblem, newton: Newton, step: float = 1e-3, at_each=None):
-    """-eps dOmega/deps at the converged field, a PETSc vector (the caller destroys it): F(Omega; eps) = 0
-    differentiated in eps gives J dOmega/deps = -dF/deps, dF/deps by a central difference (d = ``step``), J
-    assembled at the field (primal-dual Newton's with lambda = g / s, where its extra term vanishes: the exact
-    Jacobian). ``at_each()`` is called with eps at each of eps (1 +- d) (regularisation_limit's explicit torques)."""
     snes, ksp = newton.snes, newton.snes.getKSP()
     x = problem.omega.x.petsc_vec.copy()
     plus, minus, change = x.duplicate(), x.duplicate(), x.duplicate()
     eps = float(problem.eps.value)
+    explicit = []  # the torques at the field, at eps (1 +- d)
     try:
         for value, vector in ((eps * (1 + step), plus), (eps * (1 - step), minus)):
             problem.eps.value = value
             snes.computeFunction(x, vector)
-            if at_each is not None:
-                at_each()
+            explicit.append(_torque_values(torques(problem, newton.problem.F)))
     finally:
         problem.eps.value = eps
     plus.axpy(-1.0, minus)
@@ -654,9 +627,26 @@ def regularisation_tangent(problem: FlowProblem, newton: Newton, step: float = 1
     snes.computeJacobian(x, newton.problem.A, newton.problem.A)
     ksp.setOperators(newton.problem.A, newton.problem.A)
     ksp.solve(plus, change)  # -eps dOmega/deps
-    for vector in (x, plus, minus):
-        vector.destroy()
-    return change
+    saved = problem.omega.x.array.copy()
+    moved, torqued = [], []
+    try:
+        for sign in (1.0, -1.0):
+            for along, record, gauge in ((1.0, moved, lambda: measure(problem, newton)),
+                                         (torque_along, torqued, lambda: torques(problem, newton.problem.F))):
+                problem.omega.x.array[:] = saved
+                problem.omega.x.petsc_vec.axpy(sign * along, change)
+                problem.omega.x.scatter_forward()
+                record.append(gauge())
+    finally:
+        problem.omega.x.array[:] = saved
+        for vector in (x, plus, minus, change):
+            vector.destroy()
+    limit = _extrapolated(qoi, *moved)
+    ahead, behind = (_torque_values(t) for t in torqued)
+    for (group, name), value in _torque_values(qoi).items():
+        limit[group][name] = (value + (ahead[group, name] - behind[group, name]) / (2 * torque_along)
+                              - (explicit[0][group, name] - explicit[1][group, name]) / (2 * step))
+    return limit
 
 
 def _extrapolated(base, ahead, behind):
