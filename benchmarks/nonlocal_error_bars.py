@@ -8,7 +8,7 @@ Cost: cases of benchmarks/nonlocal_cost.py (the same scenes and names), each sol
 fem_couette.solve and given its error bars by studies.error_bars.attach, in one process, in turn; the ratio is
 the estimate's wall time over the solve's (issue 18's target: at most 1.5). Resumable: one JSON per case.
 
-Polish: the algebraic part (one more Newton correction) with and without the solve's last stage, full Newton
+Polish: the algebraic part (one more Newton correction) with and without the solve's last stage, Newton
 steps kept where they lower ||F|| (solvers.pseudo_transient.polish): the three paper scenes as shipped and the
 hard cases of paper/NONLOCAL.md at A = 0.1 and 1, each solved both ways in one process, in turn.
 
@@ -142,7 +142,7 @@ def polish_report(rows: list[dict]) -> list[str]:
     lines = ["", "## The algebraic part, with and without the polish", "",
              "Each case solved from rest with error bars (solver.error_bars), the polish off, then on (the default), "
              "in one process. The polish: the solve's last stage, at most "
-             "solvers.pseudo_transient.POLISH_STEPS full Newton steps, each kept only where it lowers ||F||. "
+             "solvers.pseudo_transient.POLISH_STEPS Newton steps, each kept only where it (or one of its halvings) lowers ||F||. "
              "Algebraic: |q(u - J^-1 F(u)) - q(u)|, one more Newton correction (R_s for the centre and width, "
              "relative for the torque and the precession's |value|).", "",
              "| case | Newton iterations off / on | polish steps (kept) | wall s off / on | quantity | value off | "

@@ -72,6 +72,58 @@ def test_a_budget_too_small_is_a_failure_and_a_converged_start_takes_no_step():
     assert again.converged and again.iterations == 0
 
 
+def forced_poisson(n: int = 12):
+    """The model problem with its source scaled by a parameter p (a Constant, 1 at first): F(u; v; p) =
+    (1 + u^2) grad u . grad v - p f v; u(p) is smooth in p."""
+    F, u, bc = nonlinear_poisson(n)
+    mesh = u.function_space.mesh
+    p = dolfinx.fem.Constant(mesh, 1.0)
+    v = ufl.TestFunction(u.function_space)
+    x = ufl.SpatialCoordinate(mesh)
+    exact = 1 + x[0] ** 2 + 2 * x[1] ** 2
+    f = -ufl.div((1 + exact**2) * ufl.grad(exact))
+    dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 4})
+    return (1 + u**2) * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx - p * f * v * dx, u, bc, p
+
+
+def _solved_at(newton, p, value):
+    p.value = value
+    assert newton.solve().converged
+    return newton.u.x.array.copy()
+
+
+def test_the_tangent_predictor_is_first_order_in_the_parameter_step():
+    """u(p0) + (p - p0) du/dp misses u(p) by O((p - p0)^2): halving the step quarters the miss (measured 0.26),
+    and the prediction is much closer to u(p) than u(p0) is (measured 0.08 and 0.04 of |u(p0) - u(p)| at steps
+    of 0.2 and 0.1; a predictor wrong at first order, of the wrong sign or size, misses by about 1 or more)."""
+    F, u, bc, p = forced_poisson()
+    newton = Newton(F, u, [bc], atol=1e-12, max_iterations=50)
+    base = _solved_at(newton, p, 1.0)
+    misses = []
+    for step in (0.2, 0.1):
+        exact = _solved_at(newton, p, 1.0 - step)
+        u.x.array[:] = base
+        p.value = 1.0
+        stage = pseudo_transient.tangent_predictor(newton, p, 1.0 - step)
+        assert stage.reason == "PREDICTED" and stage.residuals[1] < stage.residuals[0], stage
+        assert float(p.value) == 1.0 - step
+        miss = np.max(np.abs(u.x.array - exact))
+        assert miss < 0.25 * np.max(np.abs(base - exact)), (miss, np.max(np.abs(base - exact)))
+        misses.append(miss)
+    assert 0.15 < misses[1] / misses[0] < 0.35, misses
+
+
+def test_a_tangent_predictor_that_does_not_lower_the_residual_leaves_the_state():
+    """A parameter the residual does not depend on: the tangent is zero, ||F|| unchanged, so not kept."""
+    F, u, bc, p = forced_poisson()
+    newton = Newton(F, u, [bc], atol=1e-12, max_iterations=50)
+    base = _solved_at(newton, p, 1.0)
+    unused = dolfinx.fem.Constant(u.function_space.mesh, 2.0)
+    stage = pseudo_transient.tangent_predictor(newton, unused, 1.0)
+    assert stage.reason == "NOT_KEPT" and stage.iterations == 1 and float(unused.value) == 1.0
+    assert np.array_equal(u.x.array, base)
+
+
 def jop_cell_on_cells_of_two_grains():
     """Jop's cell at H/R_s = 0.5 and 0.16 rad/s, P1 on cells of 2 grains (1753 dofs; paper/NONLOCAL.md's
     h = 2 mesh): the smallest Jop cell the non-local model resolves."""
@@ -107,15 +159,18 @@ def test_the_pseudo_transient_path_and_the_continuations_reach_one_flow(monkeypa
 
 
 def test_a_failed_eps_stage_is_halved_and_reaches_the_same_flow(monkeypatch):
-    """The two-grain cell's eps stage (1.6e-3 -> 1.6e-5 of the drive) takes 43 steps. With a budget of 30 it
-    fails; its halves (at the geometric mean, then the target) converge without the continuations, to the
-    default path's flow."""
+    """The two-grain cell's eps stage (1.6e-3 -> 1.6e-5 of the drive) takes 36 steps from its tangent predictor.
+    With a budget of 30 it fails; its halves (at the geometric mean, then the target, each from its own
+    predictor) converge without the continuations, to the default path's flow."""
     scene = jop_cell_on_cells_of_two_grains()
     default = fem_couette.solve(scene)
     monkeypatch.setattr(fluidity, "PSEUDO_TRANSIENT_BUDGET", 30)
     lines: list[str] = []
     halved = fem_couette.solve(scene, log=lines.append)
-    start, failed, half, target = halved.continuation.stages[:4]
+    stages = halved.continuation.stages
+    predictors = [s for s in stages if s.method == "tangent predictor"]
+    assert len(predictors) == 3 and all(s.iterations == 1 for s in predictors), lines
+    start, failed, half, target = [s for s in stages if s.method == "pseudo-transient"][:4]
     assert failed.reason == "DIVERGED_MAX_IT" and failed.iterations == 30, lines
     assert half.converged and target.converged, lines
     assert half.eps == pytest.approx(math.sqrt(start.eps * failed.eps), rel=1e-12)
@@ -210,9 +265,10 @@ def test_a_polish_converges_a_loose_state_and_keeps_a_converged_one():
 def test_the_nonlocal_solve_is_polished_where_its_round_off_stop_came_early(monkeypatch):
     """The two-grain cell with a round-off floor 1000 times too high (Newton.roundoff_floor, loose by three
     decades on Jop's cell at A = 0.1: pseudo_transient.POLISH_STEPS): the stages stop early, and the solve's
-    polish (its last stage, full Newton steps) brings W and the torque to within a tenth of their unpolished
-    distance from the solve with the true floor (measured 3e-3 and 5e-2), and their algebraic parts (one more
-    Newton correction) down at least tenfold (measured 300 and 35 times)."""
+    polish (its last stage, Newton steps, halved where the full one does not lower ||F||: here it did not)
+    brings W and the torque to within a tenth of their unpolished distance from the solve with the true floor
+    (measured 1e-5 and 3e-3), and their algebraic parts (one more Newton correction) down at least tenfold
+    (measured 1.5e4 and 1.6e3 times)."""
     scene = replace(jop_cell_on_cells_of_two_grains(), **{"solver.error_bars": True})
     reference = fem_couette.solve(scene).quantities
     floor = Newton.roundoff_floor

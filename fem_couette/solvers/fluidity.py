@@ -310,6 +310,17 @@ PSEUDO_TRANSIENT_START = 1e-2
 PSEUDO_TRANSIENT_START_BUDGET = 50
 PSEUDO_TRANSIENT_BUDGET = 100  # steps per eps stage, then it is halved (STAGE_CUTS)
 PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
+# Each eps stage starts from the tangent predictor (pseudo_transient.tangent_predictor): the field extrapolated
+# linearly in eps from the last converged stage. Measured (benchmarks/nonlocal_cost.md, with and without): on the
+# paper scenes as shipped (P2, g P1) the stage 1.6e-3 -> 1.6e-5 1/s started at ||F|| 2.3e2-4.1e2 and from the
+# prediction at 2.7-11; it took 24 steps against 52 (paper_open), 20 against 42 (paper_transition), 42 against 45
+# (paper_closed), to the same flows (quantities within 1e-9). Over the 11 cases on uniform P1 cells, the eps
+# stages took 407 steps against 447 (fewer in 7, more in 4: 38 -> 62 at 0.016 rad/s on cells of 2 grains). Not
+# kept: tau0 raised after the prediction by ||F||'s drop, as the switched evolution relaxation would (485 of the 11
+# cases' steps); stages of one decade with the predictor (439); the predictor, or a secant, in delta (it raised
+# ||F|| at every smoothing stage: the kinks at mu_s move); the stepping stones stopped at 1e-2 or 1e-3 of their
+# first ||F|| (the first smoothing stage then failed: 172-448 steps on the paper scenes against 95-142)
+PREDICTOR = True
 # decades of delta per stage. One stage from SMOOTHING_START failed at A = 0.1. Measured with the steps' divergence
 # test (pseudo_transient.DIVERGENCE), 0.5 against 1: 1200 against 1354 steps over the 11 cases of
 # benchmarks/nonlocal_cost.py (0.0016 rad/s: 191 against 349; the others within 10 either way) and 355 against
@@ -337,7 +348,8 @@ def _stages(start: float, target: float, decades: float) -> list[float]:
 
 def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: ContinuationResult, log=None) -> bool:
     """From the first stage's flow: eps down to its target in pseudo-transient stages of
-    PSEUDO_TRANSIENT_DECADES decades each (solvers.pseudo_transient, at the wide smoothing), then delta down to
+    PSEUDO_TRANSIENT_DECADES decades each (solvers.pseudo_transient, at the wide smoothing), each from the last
+    converged flow's tangent predictor (PREDICTOR), then delta down to
     its target in stages of SMOOTHING_DECADES decades that start as Newton; a stage that fails within its
     budget (PSEUDO_TRANSIENT_BUDGET steps for eps, SMOOTHING_BUDGET for delta) or diverges
     (pseudo_transient.DIVERGENCE) is halved in log(eps) or log(delta), at most STAGE_CUTS times in a row.
@@ -363,6 +375,13 @@ def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: Cont
         parameter, value, tau = plan.pop(0)
         constant = problem.eps if parameter == "eps" else problem.model.smoothing
         good, before = problem.state.x.array.copy(), float(constant.value)
+        if parameter == "eps" and PREDICTOR:
+            predicted = pseudo_transient.tangent_predictor(newton, constant, value)
+            result.stages.append(predicted)
+            if log:
+                change = (" -> ".join(f"{r:.2e}" for r in predicted.residuals) or "its factorisation failed")
+                log(f"non-local, tangent predictor to regularisation {value:.3e} 1/s: ||F|| {change} "
+                    f"({predicted.reason.lower()})")
         constant.value = value
         budget = PSEUDO_TRANSIENT_BUDGET if parameter == "eps" else SMOOTHING_BUDGET
         stage = pseudo_transient.solve(newton, tau, budget, float(problem.eps.value))

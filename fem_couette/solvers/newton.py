@@ -124,7 +124,8 @@ class Stage:
     iterations: int  # Newton iterations, or pseudo-time steps (each one Jacobian and one factorisation)
     reason: str
     residuals: list[float]
-    method: str = "newton"  # or "pseudo-transient", or "polish" (full Newton steps): solvers.pseudo_transient
+    method: str = "newton"  # or "pseudo-transient", "polish" (Newton steps), "tangent predictor" (one
+    # linear solve: its iteration is a Jacobian and a factorisation): solvers.pseudo_transient
 
 
 @dataclass

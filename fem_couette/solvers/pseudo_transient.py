@@ -13,6 +13,9 @@ steps converge quadratically (Kelley & Keyes, SIAM J. Numer. Anal. 35, 1998). A 
 to DIVERGENCE times the least it reached has left the path: it stops (DIVERGED_DTOL) rather than spend its
 budget.
 
+A stage in a parameter (eps) can start from the converged state of the last one extrapolated along its tangent
+(``tangent_predictor``): one linear solve with the Jacobian.
+
 The steps reuse a :class:`~fem_couette.solvers.newton.Newton`'s residual, Jacobian, linear solver, its
 convergence test (absolute ``atol``, or ||F|| at round-off, Newton.roundoff_floor, after a step: here once
 the last full step was below SETTLED too, or after two steps from the floor) and its Ctrl-C handling
@@ -46,12 +49,14 @@ DIVERGENCE = 3.0
 # more Newton correction moved W by 1.5e-5 R_s and the torque by 4.6e-6 relative; stages that ended with steps
 # of 4e-7 ||u|| moved by 1e-9
 SETTLED = 1e-6
-# Full Newton steps that polish a converged state (polish): at most this many. Measured on the non-local model
+# Newton steps that polish a converged state (polish): at most this many. Measured on the non-local model
 # (Jop's cell, A = 0.1, P1, h = d): the last smoothing stage stopped at ||F|| = 9.1e-8, under its round-off floor
 # of 2.4e-7 (64 eps ||J|| ||u|| is loose there by three decades: an earlier stage reached 3.2e-11), with an
 # algebraic error (one more Newton correction) of 4.4e-5 R_s in W. Two Newton steps lowered ||F|| to 5.4e-9 and
-# moved W by 4.37e-5 and then 1.4e-7 (one more correction: 2e-10); the third raised ||F|| and was dropped. On the
-# three paper scenes 0, 3 and 1 steps were kept, which moved no quantity by more than 5e-9
+# moved W by 4.37e-5 and then 1.4e-7 (one more correction: 2e-10); the third raised ||F|| and was dropped. With
+# the halvings (benchmarks/nonlocal_error_bars.md) all 3 steps were kept on each of the paper scenes and both A
+# cases: near round-off a halved step lowers ||F|| by noise, at the cost of the third factorisation; paper_open's
+# omega_p, whose full step had been dropped, moved by 5.7e-4 of itself, its algebraic part from 1.0e-3 to 9e-5
 POLISH_STEPS = 3
 
 
@@ -157,14 +162,75 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
     return stage
 
 
+TANGENT_STEP = 1e-3  # relative step of the central difference in the parameter
+
+
+def tangent_predictor(newton: Newton, parameter, value: float) -> Stage:
+    """Move newton.u, a converged state at parameter = p0 (a dolfinx Constant, eps here), to the first-order
+    prediction of the state at p = ``value``, and leave the parameter there:
+
+        u(p) ~ u(p0) + (p - p0) du/dp,   J(u(p0)) du/dp = -dF/dp   (F(u(p); p) = 0 differentiated in p),
+
+    with dF/dp by a central difference of step TANGENT_STEP p0 at fixed u and J the exact Jacobian at u. The
+    prediction is kept only where it lowers ||F(.; value)|| below that of the unchanged state (else u is left
+    as it was). Linear in p, not in log p: the plugs creep in proportion to eps, and the regularisation error
+    of the band is O(eps), so u is close to linear in eps down to eps = 0 (a prediction linear in log eps,
+    4.6 times longer for two decades, raised ||F|| and its stage failed on paper_open). Returns a Stage of one
+    iteration (one Jacobian and one factorisation), its residuals ||F|| before and after (none where the
+    factorisation failed), reason PREDICTED or NOT_KEPT."""
+    problem = newton.problem
+    snes = newton.snes
+    x, b, A = problem.x, problem.b, problem.A
+    start = float(parameter.value)
+    derivative, tangent = x.duplicate(), x.duplicate()
+    dolfinx.fem.petsc.assign(newton.u, x)
+    with newton.interrupts_held():
+        try:
+            for sign, vector in ((1.0, derivative), (-1.0, b)):
+                parameter.value = start * (1.0 + sign * TANGENT_STEP)
+                snes.computeFunction(x, vector)
+            derivative.axpy(-1.0, b)
+            derivative.scale(1.0 / (2.0 * TANGENT_STEP * start))  # dF/dp
+            parameter.value = start
+            snes.computeJacobian(x, A, A)
+            ksp = snes.getKSP()
+            ksp.setOperators(A, A)
+            ksp.solve(derivative, tangent)  # -du/dp
+            parameter.value = value
+            before = _residual_norm(snes, x, b)
+            trial = x.copy()
+            trial.axpy(start - value, tangent)  # u + (value - start) du/dp
+            after = _residual_norm(snes, trial, b)
+            kept = math.isfinite(after) and after < before
+            # computeFunction copies its argument into newton.u: put back the state kept
+            dolfinx.fem.petsc.assign(trial if kept else x, newton.u)
+            newton.u.x.scatter_forward()
+            trial.destroy()
+        except PETSc.Error:  # a failed factorisation: the state as it was, at the new parameter
+            dolfinx.fem.petsc.assign(x, newton.u)
+            newton.u.x.scatter_forward()
+            newton.reset()
+            parameter.value = value
+            return Stage(float(value), True, 1, "NOT_KEPT", [], method="tangent predictor")
+        finally:
+            for vector in (derivative, tangent):
+                vector.destroy()
+    return Stage(float(value), True, 1, "PREDICTED" if kept else "NOT_KEPT", [before, after],
+                 method="tangent predictor")
+
+
 def polish(newton: Newton, budget: int = POLISH_STEPS, eps: float = math.nan) -> Stage:
-    """Full Newton steps u <- u - J(u)^-1 F(u) from a converged state, each kept only where it lowers ||F||:
-    at most ``budget``, stopping at the first that does not (ROUNDOFF: ||F|| is then round-off) or at atol.
+    """Newton steps u <- u - lambda J(u)^-1 F(u) from a converged state, lambda = 1 or the first of its
+    LINE_SEARCH_CUTS halvings that lowers ||F||: at most ``budget``, stopping at the first step none of whose
+    lengths does (ROUNDOFF: ||F|| is then round-off) or at atol.
 
     Why: the stages' round-off stop (64 eps ||J||_inf ||u||_inf, Newton.roundoff_floor) can be met far above
     the residual's actual round-off, where the stiff rows of the rigid zones set ||J||_inf, and a stage that
     ends there with damped steps leaves an algebraic error; where the state is at round-off already, the
     first step does not lower ||F|| and is dropped, the state unchanged (POLISH_STEPS gives the measurement).
+    The halvings: with full steps only, the two-grain cell with a round-off floor 1000 times too high
+    (tests/test_pseudo_transient.py) ended at ||F|| = 1.5e-5 with W 2.5e-4 R_s off, and its full step raised
+    ||F||; with them three steps brought W to 3e-9 and the torque from 8.7e-5 to 2.9e-7 relative.
     Each step, dropped ones included, costs a Jacobian and a factorisation and is counted in the Stage. The
     result is always converged: a state that was."""
     problem = newton.problem
@@ -190,9 +256,14 @@ def polish(newton: Newton, budget: int = POLISH_STEPS, eps: float = math.nan) ->
                 ksp.setOperators(A, A)
                 ksp.solve(b, du)  # b = F(x)
                 steps += 1
-                trial.waxpy(-1.0, du, x)
-                candidate = _residual_norm(snes, trial, b)
-                if not (math.isfinite(candidate) and candidate < fnorm):
+                lowered = False
+                for cut in range(LINE_SEARCH_CUTS + 1):
+                    trial.waxpy(-(0.5**cut), du, x)
+                    candidate = _residual_norm(snes, trial, b)
+                    if math.isfinite(candidate) and candidate < fnorm:
+                        lowered = True
+                        break
+                if not lowered:
                     reason = ROUNDOFF
                     break
                 trial.copy(x)

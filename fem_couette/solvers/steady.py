@@ -417,7 +417,7 @@ def _converge_nonlocal_centripetal(problem, newton, centripetal: _NonlocalCentri
 
 def _nonlocal_solution(scene, section, local, problem, newton, result, timings, counts, t0, t_start, events0, comm,
                        log=None):
-    """The Solution of a converged non-local problem, polished by full Newton steps first (fluidity.polish):
+    """The Solution of a converged non-local problem, polished by Newton steps first (fluidity.polish):
     quantities, torques, the fluidity's fields, timings."""
     fluidity.polish(problem, newton, result, log)
     timings.solve = time.perf_counter() - t0
