@@ -487,8 +487,9 @@ def cost(rows, lines):
               "in the same process; wall time of fem_couette.solve, set-up included). Path: how the case was "
               "solved, by the continuations alone (the cases stored before solvers/pseudo_transient.py) or by "
               "the pseudo-transient path (with its pseudo-time steps among the Newton iterations). The stored "
-              "cases predate the eps stages' tangent predictor (solvers/fluidity.py, PREDICTOR), which reached "
-              "the same flows; benchmarks/nonlocal_cost.md solves a set of these cases both ways in one run, with "
+              "cases predate the eps stages' tangent predictor (solvers/fluidity.py, PREDICTOR), except the hard "
+              "cases (solved again with it: the same flows, 924 Newton iterations against 1357); "
+              "benchmarks/nonlocal_cost.md solves a set of these cases both ways in one run, with "
               "the path as it is now.", "",
               "| case | dofs | path | Newton non-local | Newton local | wall s non-local | wall s local | ratio |",
               "|---|---|---|---|---|---|---|---|"]
