@@ -24,25 +24,28 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def nonlinear_poisson(n: int = 12):
-    """F(u; v) of the model problem on an n x n P1 mesh, u (zero inside, u_e on the boundary) and its bc."""
+    """F(u; v; p) = (1 + u^2) grad u . grad v - p f v of the model problem on an n x n P1 mesh, u (zero inside,
+    u_e on the boundary), its bc and the source's factor p (a Constant, 1: the model problem; u(p) is smooth in
+    p)."""
     mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, n, n)
     V = dolfinx.fem.functionspace(mesh, ("Lagrange", 1))
     x = ufl.SpatialCoordinate(mesh)
     exact = 1 + x[0] ** 2 + 2 * x[1] ** 2
     f = -ufl.div((1 + exact**2) * ufl.grad(exact))
+    source = dolfinx.fem.Constant(mesh, 1.0)
     u, v = dolfinx.fem.Function(V), ufl.TestFunction(V)
     dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 4})
-    F = (1 + u**2) * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx - f * v * dx
+    F = (1 + u**2) * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx - source * f * v * dx
     boundary = dolfinx.mesh.locate_entities_boundary(mesh, 1, lambda p: np.full(p.shape[1], True))
     data = dolfinx.fem.Function(V)
     data.interpolate(lambda p: 1 + p[0] ** 2 + 2 * p[1] ** 2)
     bc = dolfinx.fem.dirichletbc(data, dolfinx.fem.locate_dofs_topological(V, 1, boundary))
     bc.set(u.x.array)
-    return F, u, bc
+    return F, u, bc, source
 
 
 def test_pseudo_time_steps_reach_newtons_solution_and_end_as_newton():
-    F, u, bc = nonlinear_poisson()
+    F, u, bc, _ = nonlinear_poisson()
     newton = Newton(F, u, [bc], atol=1e-11, max_iterations=50)
     stage = pseudo_transient.solve(newton, tau0=1.0, budget=100)
     assert stage.converged, stage
@@ -62,7 +65,7 @@ def test_pseudo_time_steps_reach_newtons_solution_and_end_as_newton():
 
 
 def test_a_budget_too_small_is_a_failure_and_a_converged_start_takes_no_step():
-    F, u, bc = nonlinear_poisson()
+    F, u, bc, _ = nonlinear_poisson()
     newton = Newton(F, u, [bc], atol=1e-11, max_iterations=50)
     stage = pseudo_transient.solve(newton, tau0=1.0, budget=2)
     assert not stage.converged and stage.reason == "DIVERGED_MAX_IT" and stage.iterations == 2
@@ -70,20 +73,6 @@ def test_a_budget_too_small_is_a_failure_and_a_converged_start_takes_no_step():
     assert pseudo_transient.solve(newton, tau0=1.0, budget=100).converged
     again = pseudo_transient.solve(newton, tau0=1.0, budget=100)
     assert again.converged and again.iterations == 0
-
-
-def forced_poisson(n: int = 12):
-    """The model problem with its source scaled by a parameter p (a Constant, 1 at first): F(u; v; p) =
-    (1 + u^2) grad u . grad v - p f v; u(p) is smooth in p."""
-    F, u, bc = nonlinear_poisson(n)
-    mesh = u.function_space.mesh
-    p = dolfinx.fem.Constant(mesh, 1.0)
-    v = ufl.TestFunction(u.function_space)
-    x = ufl.SpatialCoordinate(mesh)
-    exact = 1 + x[0] ** 2 + 2 * x[1] ** 2
-    f = -ufl.div((1 + exact**2) * ufl.grad(exact))
-    dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": 4})
-    return (1 + u**2) * ufl.inner(ufl.grad(u), ufl.grad(v)) * dx - p * f * v * dx, u, bc, p
 
 
 def _solved_at(newton, p, value):
@@ -96,7 +85,7 @@ def test_the_tangent_predictor_is_first_order_in_the_parameter_step():
     """u(p0) + (p - p0) du/dp misses u(p) by O((p - p0)^2): halving the step quarters the miss (measured 0.26),
     and the prediction is much closer to u(p) than u(p0) is (measured 0.08 and 0.04 of |u(p0) - u(p)| at steps
     of 0.2 and 0.1; a predictor wrong at first order, of the wrong sign or size, misses by about 1 or more)."""
-    F, u, bc, p = forced_poisson()
+    F, u, bc, p = nonlinear_poisson()
     newton = Newton(F, u, [bc], atol=1e-12, max_iterations=50)
     base = _solved_at(newton, p, 1.0)
     misses = []
@@ -115,7 +104,7 @@ def test_the_tangent_predictor_is_first_order_in_the_parameter_step():
 
 def test_a_tangent_predictor_that_does_not_lower_the_residual_leaves_the_state():
     """A parameter the residual does not depend on: the tangent is zero, ||F|| unchanged, so not kept."""
-    F, u, bc, p = forced_poisson()
+    F, u, bc, p = nonlinear_poisson()
     newton = Newton(F, u, [bc], atol=1e-12, max_iterations=50)
     base = _solved_at(newton, p, 1.0)
     unused = dolfinx.fem.Constant(u.function_space.mesh, 2.0)
@@ -240,7 +229,7 @@ def test_a_polish_converges_a_loose_state_and_keeps_a_converged_one():
     """Full Newton steps (pseudo_transient.polish) from a state stopped at ||F|| <= 1e-4: each kept step lowers
     ||F||, and after at most three the field is Newton's to 1e-10; from that field a polish moves nothing beyond
     round-off."""
-    F, u, bc = nonlinear_poisson()
+    F, u, bc, _ = nonlinear_poisson()
     reference = Newton(F, u, [bc], atol=1e-12, max_iterations=50)
     assert reference.solve().converged
     exact = u.x.array.copy()

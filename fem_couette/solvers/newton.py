@@ -304,6 +304,41 @@ class Newton:
             self.reset()
         return stage
 
+    def parameter_tangent(self, parameter, step: float = 1e-3, in_log: bool = True):
+        """t = -p du/dp (``in_log``: -du/dlog p; else t = -du/dp) of the converged field u in a parameter p (a
+        dolfinx Constant, eps): F(u(p); p) = 0 differentiated in p gives J t = p dF/dp, with
+        p dF/dp = (F(u; p (1 + d)) - F(u; p (1 - d))) / (2 d) at fixed u (d = ``step``; else J t = dF/dp, the
+        same over p) and J the exact Jacobian at u (primal-dual's with lambda = g / s, where its extra
+        term vanishes; a solve that converged in one step still has lambda = 0, the lagged-viscosity operator, with
+        which omega_p's tangent in eps was 30-fold off and of the wrong sign, the torque's 5e4-fold).
+        One assembly and factorisation; p and u are left as they were (the residuals are evaluated at a copy of
+        u). Returns a PETSc vector the caller destroys; raises PETSc.Error where the factorisation fails."""
+        x = self.u.x.petsc_vec.copy()
+        plus, minus, tangent = x.duplicate(), x.duplicate(), x.duplicate()
+        value = float(parameter.value)
+        try:
+            for sign, vector in ((1.0, plus), (-1.0, minus)):
+                parameter.value = value * (1.0 + sign * step)
+                self.snes.computeFunction(x, vector)
+            parameter.value = value
+            plus.axpy(-1.0, minus)
+            plus.scale(1.0 / (2.0 * step) if in_log else 1.0 / (2.0 * step * value))  # p dF/dp or dF/dp
+            if self.dual is not None:
+                self.dual.start(x, resume=True)
+            A = self.problem.A
+            self.snes.computeJacobian(x, A, A)
+            ksp = self.snes.getKSP()
+            ksp.setOperators(A, A)
+            ksp.solve(plus, tangent)
+        except BaseException:
+            tangent.destroy()
+            raise
+        finally:
+            parameter.value = value
+            for vector in (x, plus, minus):
+                vector.destroy()
+        return tangent
+
     def correction(self, fresh: bool = False):
         """One more Newton correction of the converged field: du = J^-1 F(u) with the last Jacobian's
         factorisation (a residual and a back substitution, no new LU), or with ``fresh`` the Jacobian at u

@@ -171,7 +171,7 @@ def tangent_predictor(newton: Newton, parameter, value: float) -> Stage:
 
         u(p) ~ u(p0) + (p - p0) du/dp,   J(u(p0)) du/dp = -dF/dp   (F(u(p); p) = 0 differentiated in p),
 
-    with dF/dp by a central difference of step TANGENT_STEP p0 at fixed u and J the exact Jacobian at u. The
+    with the tangent of Newton.parameter_tangent (a central difference of step TANGENT_STEP p0). The
     prediction is kept only where it lowers ||F(.; value)|| below that of the unchanged state (else u is left
     as it was). Linear in p, not in log p: the plugs creep in proportion to eps, and the regularisation error
     of the band is O(eps), so u is close to linear in eps down to eps = 0 (a prediction linear in log eps,
@@ -180,41 +180,27 @@ def tangent_predictor(newton: Newton, parameter, value: float) -> Stage:
     factorisation failed), reason PREDICTED or NOT_KEPT."""
     problem = newton.problem
     snes = newton.snes
-    x, b, A = problem.x, problem.b, problem.A
+    x, b = problem.x, problem.b
     start = float(parameter.value)
-    derivative, tangent = x.duplicate(), x.duplicate()
     dolfinx.fem.petsc.assign(newton.u, x)
     with newton.interrupts_held():
         try:
-            for sign, vector in ((1.0, derivative), (-1.0, b)):
-                parameter.value = start * (1.0 + sign * TANGENT_STEP)
-                snes.computeFunction(x, vector)
-            derivative.axpy(-1.0, b)
-            derivative.scale(1.0 / (2.0 * TANGENT_STEP * start))  # dF/dp
-            parameter.value = start
-            snes.computeJacobian(x, A, A)
-            ksp = snes.getKSP()
-            ksp.setOperators(A, A)
-            ksp.solve(derivative, tangent)  # -du/dp
-            parameter.value = value
-            before = _residual_norm(snes, x, b)
-            trial = x.copy()
-            trial.axpy(start - value, tangent)  # u + (value - start) du/dp
-            after = _residual_norm(snes, trial, b)
-            kept = math.isfinite(after) and after < before
-            # computeFunction copies its argument into newton.u: put back the state kept
-            dolfinx.fem.petsc.assign(trial if kept else x, newton.u)
-            newton.u.x.scatter_forward()
-            trial.destroy()
+            tangent = newton.parameter_tangent(parameter, TANGENT_STEP, in_log=False)  # -du/dp
         except PETSc.Error:  # a failed factorisation: the state as it was, at the new parameter
-            dolfinx.fem.petsc.assign(x, newton.u)
-            newton.u.x.scatter_forward()
             newton.reset()
             parameter.value = value
             return Stage(float(value), True, 1, "NOT_KEPT", [], method="tangent predictor")
-        finally:
-            for vector in (derivative, tangent):
-                vector.destroy()
+        parameter.value = value
+        before = _residual_norm(snes, x, b)
+        trial = x.copy()
+        trial.axpy(start - value, tangent)  # u + (value - start) du/dp
+        after = _residual_norm(snes, trial, b)
+        kept = math.isfinite(after) and after < before
+        # computeFunction copies its argument into newton.u: put back the state kept
+        dolfinx.fem.petsc.assign(trial if kept else x, newton.u)
+        newton.u.x.scatter_forward()
+        for vector in (trial, tangent):
+            vector.destroy()
     return Stage(float(value), True, 1, "PREDICTED" if kept else "NOT_KEPT", [before, after],
                  method="tangent predictor")
 

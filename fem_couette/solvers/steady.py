@@ -593,10 +593,9 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
 
         q_0 = q - eps dq/deps,   dq/deps = dq/dOmega . dOmega/deps + dq/deps|_Omega  (the last: torques only),
 
-    ``qoi`` the measure at the field. dOmega/deps = -J^-1 dF/deps from F(Omega; eps) = 0 differentiated in eps
-    (dF/deps by a central difference, d = ``step``; J assembled at the field, primal-dual Newton's with
-    lambda = g / s, where its extra term vanishes: the exact Jacobian). dq/dOmega by central differences along
-    the step to eps = 0, Omega +- eps dOmega/deps, except for the torques: along a fraction ``torque_along`` of
+    ``qoi`` the measure at the field. dOmega/deps from Newton.parameter_tangent (F(Omega; eps) = 0 differentiated
+    in eps, a central difference of step d = ``step``, the exact Jacobian at the field). dq/dOmega by central
+    differences along the step to eps = 0, Omega +- eps dOmega/deps, except for the torques: along a fraction ``torque_along`` of
     it, the torque being stationary (its first-order field and explicit changes nearly cancel, leaving the
     second-order term of a one-sided difference and the third-order term of a central one over the whole
     step, the stress in a creeping plug being set by its creep ~ eps), while the fitted quantities' round-off
@@ -605,28 +604,15 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
     |q(k eps) - q(eps)| / (k - 1) of a second solve at k eps estimates, for one factorisation and a few
     residuals. The centripetal pressure is held at its value (its share of P is Omega_0^2 R_s / g, 2e-4 in Jop's
     cell). The field is restored afterwards."""
-    snes, ksp = newton.snes, newton.snes.getKSP()
-    x = problem.omega.x.petsc_vec.copy()
-    plus, minus, change = x.duplicate(), x.duplicate(), x.duplicate()
     eps = float(problem.eps.value)
     explicit = []  # the torques at the field, at eps (1 +- d)
     try:
-        for value, vector in ((eps * (1 + step), plus), (eps * (1 - step), minus)):
+        for value in (eps * (1 + step), eps * (1 - step)):
             problem.eps.value = value
-            snes.computeFunction(x, vector)
             explicit.append(_torque_values(torques(problem, newton.problem.F)))
     finally:
         problem.eps.value = eps
-    plus.axpy(-1.0, minus)
-    plus.scale(1.0 / (2 * step))  # eps dF/deps
-    # J at this field, the exact one: primal-dual's at lambda = g / s (a solve that converged in one step has
-    # its lambda = 0 still, and then J is the lagged-viscosity operator: omega_p's tangent was 30-fold off, of the
-    # wrong sign, the torque's 5e4-fold)
-    if newton.dual is not None:
-        newton.dual.start(x, resume=True)
-    snes.computeJacobian(x, newton.problem.A, newton.problem.A)
-    ksp.setOperators(newton.problem.A, newton.problem.A)
-    ksp.solve(plus, change)  # -eps dOmega/deps
+    change = newton.parameter_tangent(problem.eps, step)  # -eps dOmega/deps
     saved = problem.omega.x.array.copy()
     moved, torqued = [], []
     try:
@@ -639,8 +625,7 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
                 record.append(gauge())
     finally:
         problem.omega.x.array[:] = saved
-        for vector in (x, plus, minus, change):
-            vector.destroy()
+        change.destroy()
     limit = _extrapolated(qoi, *moved)
     ahead, behind = (_torque_values(t) for t in torqued)
     for (group, name), value in _torque_values(qoi).items():
