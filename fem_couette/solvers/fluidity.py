@@ -309,7 +309,7 @@ PSEUDO_TRANSIENT_START = 1e-2
 # in 100, then converged from the former start (148 iterations): the budget is what a failure costs
 PSEUDO_TRANSIENT_START_BUDGET = 50
 PSEUDO_TRANSIENT_BUDGET = 100  # steps per eps stage, then it is halved (STAGE_CUTS)
-PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step
+PSEUDO_TRANSIENT_TAU = 1.0  # tau of each eps stage's first step (0.3 and 10: benchmarks/nonlocal_path_variants.md)
 # Each eps stage starts from the tangent predictor (pseudo_transient.tangent_predictor): the field extrapolated
 # linearly in eps from the last converged stage. Measured (benchmarks/nonlocal_cost.md, with and without): on the
 # paper scenes as shipped (P2, g P1) the stage 1.6e-3 -> 1.6e-5 1/s started at ||F|| 2.3e2-4.1e2 and from the
@@ -325,6 +325,10 @@ PREDICTOR = True
 # test (pseudo_transient.DIVERGENCE), 0.5 against 1: 1200 against 1354 steps over the 11 cases of
 # benchmarks/nonlocal_cost.py (0.0016 rad/s: 191 against 349; the others within 10 either way) and 355 against
 # 388 over the three paper scenes (paper_open 106 against 142; paper_closed 128 against 123)
+# On today's path (the predictor, the halving polish; benchmarks/nonlocal_path_variants.md, the 11 cases and the
+# three paper scenes) 1 decade took 1556 steps against 1588 (fewer in 9 cases, more in 3: paper_open 97 -> 127,
+# paper_closed 143 -> 111) and 0.25 took 1712: a 2 % difference, less than most single changes of the path move
+# one case, and the other way on the former path; kept at 0.5
 SMOOTHING_DECADES = 0.5
 SMOOTHING_BUDGET = 50  # steps of a smoothing stage (those that converged took up to 32), then it is halved;
 # a stage that diverges stops sooner (pseudo_transient.DIVERGENCE)
@@ -334,7 +338,8 @@ SMOOTHING_BUDGET = 50  # steps of a smoothing stage (those that converged took u
 # 28 steps (225 in all, 12 s, 1.2e-9); with g P2, paper_open and paper_closed converged (663 and 685 steps) where
 # the continuations had failed
 STAGE_CUTS = 3
-NEWTON_TAU = 1e10  # the smoothing's stages start as Newton: damped only after repeated shortened steps
+NEWTON_TAU = 1e10  # the smoothing's stages start as Newton: damped only after repeated shortened steps (1e4: more
+# steps in 13 of 14 cases, benchmarks/nonlocal_path_variants.md)
 
 
 def _stages(start: float, target: float, decades: float) -> list[float]:

@@ -138,6 +138,9 @@ class ContinuationResult:
 
 
 SMALL_SYSTEM = 2000  # unknowns: below, serial solves factorise with PETSc's own LU
+# MUMPS analyses (orders) a sparsity pattern once; each step then pays the numeric factorisation, which no
+# ordering changed: on paper_closed's non-local system (10851 unknowns, 1.9e5 nonzeros) 19-20 ms with ICNTL(7) =
+# 0, 2, 3, 4, 5 or 7 alike, against 69 ms for PETSc's LU with nested dissection, and 13 ms for the Jacobian
 
 
 def lu_package(u) -> str:

@@ -565,7 +565,13 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
     benchmarks/error_estimates' 80 meshes it saved 1-12 iterations and lowered the median cost on the scenes'
     own meshes from 1.71 to 1.52 times the solve, but on a disc of 2000 grains (benchmarks/hard_cases) the
     stage from the extrapolation cycled: 5.9 or 9.6 s (its tolerance against the residual before or after the
-    extrapolation) against 2.7 s."""
+    extrapolation) against 2.7 s. Measured again with today's Newton on 5 level-0 meshes of
+    benchmarks/error_estimates (H/R_s 0.3-0.9, 0.0016-3.2 rad/s): that extrapolation raised ||F|| at eps on
+    all 5 (1.4-2.0 times linear in eps, 3.2-3.7 times linear in log eps, 3.4-4.0 times at half that length:
+    a tenfold change of eps is far outside the linear range of the plugs' viscosity ~ 1 / eps), so a predictor
+    kept only where it lowers ||F|| would never be kept; and the stage at eps started from lambda = g / s took
+    17-30 iterations (two of them failed at 30 and were cut), or from the looser stage's own lambda 9-30, where
+    lambda = 0 took 7-9."""
     s = sol.scene.solver
     scene = replace(sol.scene, **{"solver.degree": s.degree + 1, "solver.error_bars": False,
                                   "solver.error_estimate": "two-level",
