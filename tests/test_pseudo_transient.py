@@ -75,6 +75,34 @@ def test_a_budget_too_small_is_a_failure_and_a_converged_start_takes_no_step():
     assert again.converged and again.iterations == 0
 
 
+def test_a_stage_that_reached_the_round_off_floor_ends_there_at_its_best_state(monkeypatch):
+    """A stage that steps from the floor (Newton.roundoff_floor) but does not reach its round-off stop (a
+    settled step, or two steps from the floor) before its budget runs out, or before its residual wanders up on
+    noise, ends converged at round-off at the least-residual state it reached; one that reached the floor only
+    with its last step, or never, still fails. The floor is put at ||F|| after the third step (the problem's own is far below), no step counts as
+    settled, and the budget ends one step after the floor: the stop would need two."""
+    F, u, bc, _ = nonlinear_poisson()
+    newton = Newton(F, u, [bc], atol=1e-14, max_iterations=50)
+    start = u.x.array.copy()
+    history = pseudo_transient.solve(newton, tau0=1.0, budget=100).residuals
+    assert len(history) > 6 and all(b < a for a, b in zip(history[3:6], history[4:7])), history
+    monkeypatch.setattr(pseudo_transient, "SETTLED", 0.0)
+    monkeypatch.setattr(Newton, "roundoff_floor", lambda self: 1.0001 * history[3])
+
+    u.x.array[:] = start
+    stage = pseudo_transient.solve(newton, tau0=1.0, budget=4)
+    assert stage.converged and stage.reason == "CONVERGED_ROUNDOFF" and stage.iterations == 4, stage
+    assert stage.residuals[-1] == pytest.approx(history[4], rel=1e-10)  # the best state's, the last step's here
+    assert pseudo_transient.at_roundoff(newton)
+
+    u.x.array[:] = start
+    stage = pseudo_transient.solve(newton, tau0=1.0, budget=3)  # at the floor after its last step: none from it
+    assert not stage.converged and stage.reason == "DIVERGED_MAX_IT", stage
+    u.x.array[:] = start
+    stage = pseudo_transient.solve(newton, tau0=1.0, budget=2)
+    assert not stage.converged and stage.reason == "DIVERGED_MAX_IT", stage
+
+
 def _solved_at(newton, p, value):
     p.value = value
     assert newton.solve().converged

@@ -18,9 +18,10 @@ A stage in a parameter (eps) can start from the converged state of the last one 
 
 The steps reuse a :class:`~fem_couette.solvers.newton.Newton`'s residual, Jacobian, linear solver, its
 convergence test (absolute ``atol``, or ||F|| at round-off, Newton.roundoff_floor, after a step: here once
-the last full step was below SETTLED too, or after two steps from the floor) and its Ctrl-C handling
-(``Newton.interrupts_held``); the result is a ``Stage`` like a Newton solve's. Below the floor ||F|| is
-noise, so the line search measures growth from the floor.
+the last full step was below SETTLED too, or after two steps from the floor; a stage that stepped from the
+floor and then spent its budget or diverged on noise ends at its best state, also at round-off) and its Ctrl-C
+handling (``Newton.interrupts_held``); the result is a ``Stage`` like a Newton solve's. Below the floor ||F||
+is noise, so the line search measures growth from the floor.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
     snes = newton.snes
     comm = newton.u.function_space.mesh.comm
     x, b, A = problem.x, problem.b, problem.A
-    du, trial = x.duplicate(), x.duplicate()
+    du, trial, best = x.duplicate(), x.duplicate(), x.duplicate()
     ksp = snes.getKSP()
     dolfinx.fem.petsc.assign(newton.u, x)
     residuals: list[float] = []
@@ -96,6 +97,8 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
         try:
             fnorm = _residual_norm(snes, x, b)
             residuals.append(fnorm)
+            x.copy(best)
+            least = fnorm  # ||F(best)||
             while reason is None:
                 if newton.interrupt_requested():
                     reason = INTERRUPTED
@@ -147,12 +150,27 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
                     fnorm = _residual_norm(snes, x, b)  # b holds F(x) again for the next step
                     tau *= 0.1
                 residuals.append(fnorm)
+                if fnorm < least:
+                    x.copy(best)
+                    least = fnorm
+            if reason in (PETSc.SNES.ConvergedReason.DIVERGED_DTOL, PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT) \
+                    and from_floor > 0 and least <= floor:
+                # it stepped from the round-off floor, then wandered on noise without the settled step that stops
+                # it there: its best state is as converged as the residual can tell. Measured on paper_open as
+                # shipped at 1 rad/s, H/R_s = 0.4 (paper/NONLOCAL.md's hard cases): the drive stages from 0.29
+                # rad/s reached 0.8-1.5 times the floor, rose to DIVERGED_DTOL, and the continuation in the drive
+                # cut its step to 2 % and failed; ended at their best states it converged (951 steps, algebraic
+                # errors 3e-8 - 7e-7), and at 0.005 rad/s, H/R_s = 0.6, in 1090 steps against 1692. No stage of
+                # benchmarks/nonlocal_cost.py's 14 cases ends so: their steps are unchanged
+                best.copy(x)
+                residuals.append(least)  # the last residual is the state's, as after any stage
+                reason = ROUNDOFF
         except PETSc.Error as err:  # a failed factorisation
             reason = PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE if err.ierr else -1
         finally:
             dolfinx.fem.petsc.assign(x, newton.u)
             newton.u.x.scatter_forward()
-            for vector in (du, trial):
+            for vector in (du, trial, best):
                 vector.destroy()
     finite = bool(comm.allreduce(bool(np.all(np.isfinite(newton.u.x.array))), op=MPI.LAND))
     converged = reason > 0 and finite
