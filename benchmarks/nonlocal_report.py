@@ -488,7 +488,10 @@ def cost(rows, lines):
               "solved, by the continuations alone (the cases stored before solvers/pseudo_transient.py) or by "
               "the pseudo-transient path (with its pseudo-time steps among the Newton iterations). The stored "
               "cases predate the eps stages' tangent predictor (solvers/fluidity.py, PREDICTOR), except the hard "
-              "cases (solved again with it: the same flows, 924 Newton iterations against 1357); "
+              "cases (solved again with it: the same flows, 924 Newton iterations against 1357) and those on "
+              "the shipped mesh (solved again with it and with a stage's end at round-off after noise, "
+              "solvers/pseudo_transient.py: 11 of 12 converge, where 10 did; the 10 that converged both times "
+              "took 3924 steps against 4594, 1 rad/s at H/R_s = 0.6 633 against 1334); "
               "benchmarks/nonlocal_cost.md solves a set of these cases both ways in one run, with "
               "the path as it is now.", "",
               "| case | dofs | path | Newton non-local | Newton local | wall s non-local | wall s local | ratio |",
