@@ -79,8 +79,9 @@ def test_a_stage_that_reached_the_round_off_floor_ends_there_at_its_best_state(m
     """A stage that steps from the floor (Newton.roundoff_floor) but does not reach its round-off stop (a
     settled step, or two steps from the floor) before its budget runs out, or before its residual wanders up on
     noise, ends converged at round-off at the least-residual state it reached; one that reached the floor only
-    with its last step, or never, still fails. The floor is put at ||F|| after the third step (the problem's own is far below), no step counts as
-    settled, and the budget ends one step after the floor: the stop would need two."""
+    with its last step, or never, still fails. The floor is put at ||F|| after the third step (the problem's
+    own is far below), no step counts as settled, and the budget ends one step after the floor: the stop would
+    need two."""
     F, u, bc, _ = nonlinear_poisson()
     newton = Newton(F, u, [bc], atol=1e-14, max_iterations=50)
     start = u.x.array.copy()
