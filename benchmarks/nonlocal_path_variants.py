@@ -164,7 +164,8 @@ def report() -> None:
              "| median steps / default | change | where | wall s |",
              "|---|---|---|---|---|---|---|---|---|"]
     for s in rows:
-        lines.append(f"| {s['label']} | {s['converged']} of {s['cases']} | {s['steps']} | "
+        label = s["label"].replace("|", "\\|")  # ||F|| in a table cell
+        lines.append(f"| {label} | {s['converged']} of {s['cases']} | {s['steps']} | "
                      f"{' / '.join(str(n) for n in s['paper']) or '-'} | {s['fewer']} / {s['more']} | "
                      f"{s['median_ratio']:.2f} | {_fmt(s['change'])} | {s['where']} | {s['wall_s']:.0f} |")
     best = min(rows, key=lambda s: (s["cases"] - s["converged"], s["steps"]))
