@@ -81,7 +81,7 @@ def test_a_stage_that_reached_the_round_off_floor_ends_there_at_its_best_state(m
     noise, ends converged at round-off at the least-residual state it reached; one that reached the floor only
     with its last step, or never, still fails. The floor is put at ||F|| after the third step (the problem's
     own is far below), no step counts as settled, and the budget ends one step after the floor: the stop would
-    need two."""
+    need two. Then with noise after the floor, up to DIVERGED_DTOL: the state kept is the third step's."""
     F, u, bc, _ = nonlinear_poisson()
     newton = Newton(F, u, [bc], atol=1e-14, max_iterations=50)
     start = u.x.array.copy()
@@ -102,6 +102,28 @@ def test_a_stage_that_reached_the_round_off_floor_ends_there_at_its_best_state(m
     u.x.array[:] = start
     stage = pseudo_transient.solve(newton, tau0=1.0, budget=2)
     assert not stage.converged and stage.reason == "DIVERGED_MAX_IT", stage
+
+    # noise: once a step has reached the floor, every residual reads 1.1 times the last one read, so that the
+    # steps from there wander up to DIVERGED_DTOL; the stage ends at the state of its third step, not its last
+    u.x.array[:] = start
+    pseudo_transient.solve(newton, tau0=1.0, budget=3)
+    third = u.x.array.copy()
+    floor, true_norm, read = 1.0001 * history[3], pseudo_transient._residual_norm, []
+
+    def noisy(snes, vector, b):
+        value = true_norm(snes, vector, b)
+        if any(r <= floor for r in read):
+            value = 1.1 * max(read[-1], floor)
+        read.append(value)
+        return value
+
+    monkeypatch.setattr(pseudo_transient, "_residual_norm", noisy)
+    u.x.array[:] = start
+    stage = pseudo_transient.solve(newton, tau0=1.0, budget=100)
+    assert stage.converged and stage.reason == "CONVERGED_ROUNDOFF", stage
+    assert stage.iterations > 4 and max(stage.residuals[4:-1]) > 3 * floor, stage  # it wandered to DTOL
+    assert stage.residuals[-1] == pytest.approx(history[3], rel=1e-10)
+    assert np.max(np.abs(u.x.array - third)) < 1e-12 * np.max(np.abs(third))
 
 
 def _solved_at(newton, p, value):
