@@ -62,6 +62,16 @@ def paper_cases() -> list[dict]:
              "changes": {"material.rheology": "nonlocal"}} for name in study.PAPER_SCENES]
 
 
+def scene(spec: dict):
+    """A case's scene: a paper scene as shipped (``paper_cases``, no study group) or a case of paper/NONLOCAL.md's
+    study (nonlocal_study's mesh and changes)."""
+    import fem_couette
+
+    if "group" not in spec:
+        return fem_couette.load_scene(study.ROOT / spec["scene"], spec["changes"])
+    return study._load(spec["scene"], spec["changes"])
+
+
 def _timed(scene):
     import fem_couette
     from fem_couette.errors import ConvergenceError
@@ -97,13 +107,12 @@ def _with_local(spec: dict, scene) -> dict:
 def solve_paper_case(spec: dict) -> dict:
     """A paper scene's local solve and its non-local solves by the default path, the fluidity of each degree
     of FLUIDITY_DEGREES, in one process."""
-    import fem_couette
     from fem_couette.model.scene import replace
 
-    scene = fem_couette.load_scene(study.ROOT / spec["scene"], spec["changes"])
-    row = _with_local(spec, scene)
+    paper = scene(spec)
+    row = _with_local(spec, paper)
     for degree in FLUIDITY_DEGREES:
-        row[f"fluidity_P{degree}"] = _timed(replace(scene, **{"solver.fluidity_degree": degree}))
+        row[f"fluidity_P{degree}"] = _timed(replace(paper, **{"solver.fluidity_degree": degree}))
     return row
 
 
@@ -114,12 +123,12 @@ def solve_case(spec: dict) -> dict:
 
     if spec.get("kind") == "paper":
         return solve_paper_case(spec)
-    scene = study._load(spec["scene"], spec["changes"])
-    row = _with_local(spec, scene)
+    case = scene(spec)
+    row = _with_local(spec, case)
     for label, flag in (("continuation", False), ("pseudo_transient", True)):
         fluidity.PSEUDO_TRANSIENT = flag
         try:
-            row[label] = _timed(scene)
+            row[label] = _timed(case)
         finally:
             fluidity.PSEUDO_TRANSIENT = True
     return row

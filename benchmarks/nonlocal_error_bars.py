@@ -57,14 +57,9 @@ def cases() -> list[dict]:
 
 
 def _polish_scene(spec: dict):
-    import fem_couette
     from fem_couette.model.scene import replace
 
-    if "group" not in spec:  # a paper scene as shipped (not one of paper/NONLOCAL.md's study)
-        scene = fem_couette.load_scene(study.ROOT / spec["scene"], spec["changes"])
-    else:
-        scene = study._load(spec["scene"], spec["changes"])
-    return replace(scene, **{"solver.error_bars": True})
+    return replace(nonlocal_cost.scene(spec), **{"solver.error_bars": True})
 
 
 def solve_polish_case(spec: dict) -> dict:

@@ -26,7 +26,6 @@ import time
 from pathlib import Path
 
 import nonlocal_cost  # benchmarks/nonlocal_cost.py
-import nonlocal_study as study  # benchmarks/nonlocal_study.py
 import resumable  # benchmarks/resumable.py
 
 HERE = Path(__file__).resolve().parent
@@ -65,21 +64,13 @@ def cases() -> list[dict]:
     return nonlocal_cost.cases() + nonlocal_cost.paper_cases()
 
 
-def _scene(case: dict):
-    import fem_couette
-
-    if case.get("kind") == "paper":
-        return fem_couette.load_scene(study.ROOT / case["scene"], case["changes"])
-    return study._load(case["scene"], case["changes"])
-
-
 def _solve(case: dict) -> dict:
     import fem_couette
     from fem_couette.errors import ConvergenceError
 
     t0 = time.perf_counter()
     try:
-        sol = fem_couette.solve(_scene(case))
+        sol = fem_couette.solve(nonlocal_cost.scene(case))
     except ConvergenceError as err:
         return {"case": case["name"], "converged": False, "wall_s": time.perf_counter() - t0,
                 "diagnosis": str(err).splitlines()[0][:200]}

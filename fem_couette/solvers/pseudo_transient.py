@@ -67,6 +67,21 @@ def _residual_norm(snes, vector, b) -> float:
     return b.norm()
 
 
+def _halving(snes, x, du, trial, b, bound: float, strict: bool = False) -> tuple[float, float] | None:
+    """The line search of the steps and of the polish: trial = x - lambda du for lambda = 1, 1/2, ... (at most
+    LINE_SEARCH_CUTS halvings), the first whose ||F|| is finite and at most ``bound`` (below it, ``strict``).
+    Returns (lambda, ||F||), F(trial) in ``b``; None where no length passes (``b`` then holds F of the last
+    trial)."""
+    step = 1.0
+    for _ in range(LINE_SEARCH_CUTS + 1):
+        trial.waxpy(-step, du, x)
+        candidate = _residual_norm(snes, trial, b)
+        if math.isfinite(candidate) and (candidate < bound if strict else candidate <= bound):
+            return step, candidate
+        step *= 0.5
+    return None
+
+
 def at_roundoff(newton: Newton, factor: float = 1.0) -> bool:
     """Whether ||F(newton.u)|| is within ``factor`` times the round-off floor (Newton.roundoff_floor, of the last
     Jacobian), where no step can tell a better field from a worse one."""
@@ -130,16 +145,10 @@ def solve(newton: Newton, tau0: float, budget: int, eps: float = math.nan) -> St
                 ksp.setOperators(A, A)
                 ksp.solve(b, du)  # b = F(x): the step is x - lambda du
                 steps += 1
-                step, accepted = 1.0, False
-                for _ in range(LINE_SEARCH_CUTS + 1):
-                    trial.waxpy(-step, du, x)
-                    candidate = _residual_norm(snes, trial, b)
-                    # below the floor ||F|| is round-off: it cannot tell a better field from a worse one
-                    if math.isfinite(candidate) and candidate <= ACCEPTED_GROWTH * max(fnorm, floor):
-                        accepted = True
-                        break
-                    step *= 0.5
-                if accepted:
+                # below the floor ||F|| is round-off: it cannot tell a better field from a worse one
+                found = _halving(snes, x, du, trial, b, ACCEPTED_GROWTH * max(fnorm, floor))
+                if found is not None:
+                    step, candidate = found
                     settled = step == 1.0 and (du.norm(PETSc.NormType.NORM_INFINITY)
                                                <= SETTLED * x.norm(PETSc.NormType.NORM_INFINITY))
                     trial.copy(x)
@@ -260,18 +269,12 @@ def polish(newton: Newton, budget: int = POLISH_STEPS, eps: float = math.nan) ->
                 ksp.setOperators(A, A)
                 ksp.solve(b, du)  # b = F(x)
                 steps += 1
-                lowered = False
-                for cut in range(LINE_SEARCH_CUTS + 1):
-                    trial.waxpy(-(0.5**cut), du, x)
-                    candidate = _residual_norm(snes, trial, b)
-                    if math.isfinite(candidate) and candidate < fnorm:
-                        lowered = True
-                        break
-                if not lowered:
+                found = _halving(snes, x, du, trial, b, fnorm, strict=True)
+                if found is None:
                     reason = ROUNDOFF
                     break
                 trial.copy(x)
-                fnorm = candidate
+                fnorm = found[1]
                 residuals.append(fnorm)
         except PETSc.Error:  # a failed factorisation: the state stays the last accepted one
             reason = ROUNDOFF

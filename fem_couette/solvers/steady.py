@@ -601,8 +601,8 @@ def regularisation_limit(problem: FlowProblem, newton: Newton, qoi: dict, step: 
 
     ``qoi`` the measure at the field. dOmega/deps from Newton.parameter_tangent (F(Omega; eps) = 0 differentiated
     in eps, a central difference of step d = ``step``, the exact Jacobian at the field). dq/dOmega by central
-    differences along the step to eps = 0, Omega +- eps dOmega/deps, except for the torques: along a fraction ``torque_along`` of
-    it, the torque being stationary (its first-order field and explicit changes nearly cancel, leaving the
+    differences along the step to eps = 0, Omega +- eps dOmega/deps, except for the torques: along a fraction
+    ``torque_along`` of it, the torque being stationary (its first-order field and explicit changes nearly cancel, leaving the
     second-order term of a one-sided difference and the third-order term of a central one over the whole
     step, the stress in a creeping plug being set by its creep ~ eps), while the fitted quantities' round-off
     would be amplified by 1 / ``torque_along`` (a serial and an MPI run then differed by 1e-7 of a band's width).
