@@ -132,6 +132,31 @@ def test_enriched_and_two_level_regularisation_parts_agree():
         assert 0.5 <= a / c <= 2, (name, a, c)
 
 
+def test_enriched_difference_is_that_of_a_degree_p_plus_1_solve_at_round_off():
+    """The enriched estimate's P3 solve stops at studies.error_bars.ENRICHED_RTOLS of its stages' first residuals
+    and then takes one more Newton correction with its last factorisation (steady.enriched's ``correct``):
+    |q_h - q^(p+1)| is then within 2 % of the same difference with the stage at eps run to round-off for every
+    quantity, on Jop's cell twice as coarse as shipped at H/R_s = 0.5, 3.2 rad/s (measured 0.6 %; without the
+    correction the torque's was 8.3 % off: benchmarks/enriched_algebraic.md has all 80 meshes)."""
+    from fem_couette.solvers import steady
+
+    scene = fem_couette.load_scene(ROOT / "demos/scenes/paper_open.toml", {
+        "solver.tolerances": {}, "physics.centripetal_pressure": False, "geometry.fill_height": 0.5 * 0.09,
+        "drive.disc_angular_velocity": 3.2, "solver.error_bars": False})
+    sol = fem_couette.solve(scale_mesh_sizes(scene, 2.0))
+    shipped, _ = steady.enriched(sol, error_bars.ENRICHED_FACTOR, error_bars.ENRICHED_RTOLS)
+    exact, _ = steady.enriched(sol, error_bars.ENRICHED_FACTOR, (error_bars.ENRICHED_RTOLS[0], 0.0), correct=False)
+    fine = sol.quantities
+    checked = 0
+    for name in error_bars.QUANTITIES:
+        if getattr(fine, name) is None or getattr(exact, name) is None:
+            continue
+        reference = abs(getattr(fine, name) - getattr(exact, name))
+        assert abs(getattr(fine, name) - getattr(shipped, name)) == pytest.approx(reference, rel=0.02), name
+        checked += 1
+    assert checked >= 4
+
+
 def test_regularisation_tangent_matches_a_second_solve():
     """steady.regularisation_limit (q - eps dq/deps from the tangent of the converged Newton solve, no second
     solve) against the secant of a second solve at 2 eps on the same mesh, q(eps) - q(2 eps), signs included:

@@ -546,13 +546,20 @@ def converge(problem: FlowProblem, newton: Newton, initial, counts: Counts, log=
 
 
 def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
-             limit: bool = False) -> tuple[Quantities, Quantities | None]:
+             limit: bool = False, correct: bool = True) -> tuple[Quantities, Quantities | None]:
     """The quantities of ``sol``'s scene on the same cells at degree p + 1, Newton from sol's field: at
     ``looser`` x eps, then at eps (a continuation of one step, cut where it fails), each converged to ``rtols``
-    of its first residual. Returns the quantities at eps and, with ``limit``, their linear extrapolation to
-    eps = 0 (``regularisation_limit``; else None); raises ConvergenceError. What the enriched error bars
-    (studies.error_bars) compare sol with: the richer space on the same mesh is far more accurate where the flow
-    is resolved, and its difference from sol measures sol's error.
+    of its first residual, and (``correct``) the field at eps then moved by one more Newton correction, with the
+    last factorisation (Newton.correction: one residual and one back substitution). Returns the quantities at
+    eps and, with ``limit``, their linear extrapolation to eps = 0 (``regularisation_limit``; else None);
+    raises ConvergenceError. What the enriched error bars (studies.error_bars) compare sol with: the richer
+    space on the same mesh is far more accurate where the flow is resolved, and its difference from sol
+    measures sol's error.
+
+    The correction: a stage stopped at rtols[1] leaves an algebraic error in q^(p+1) that can be a good part of
+    |q_h - q^(p+1)| itself, the reaction torque's most (it is the residual's own moment at the disc).
+    benchmarks/enriched_algebraic.md measures both against the stage run to round-off, on
+    benchmarks/error_estimates' 80 meshes, in the same run.
 
     Not straight at eps: from the degree-p field, Newton at the target cycled (residuals 6e-5 - 3e-4 of the
     torque scale for 30 iterations, Jop's cell at H/R_s = 0.72), and the continuation from the scene's
@@ -571,7 +578,13 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
     a tenfold change of eps is far outside the linear range of the plugs' viscosity ~ 1 / eps), so a predictor
     kept only where it lowers ||F|| would never be kept; and the stage at eps started from lambda = g / s took
     17-30 iterations (two of them failed at 30 and were cut), or from the looser stage's own lambda 9-30, where
-    lambda = 0 took 7-9."""
+    lambda = 0 took 7-9. Nor straight at eps with lambda restarted at 0 wherever the last residuals repeat
+    (period 2-4, within 5 %), the two stages as its fallback: on the 40 level-0 meshes of
+    benchmarks/error_estimates 684 Newton iterations against 714 (a median of 14 against 20 per mesh, but 8
+    meshes cycled and 3 fell back after 30), 38.1 s against 38.8 s, and on one mesh its torque difference
+    was 72 % off its round-off value (37 % after the correction) where the stage at eps had stopped one
+    iteration before its quadratic end; restarted wherever no new least residual came in 6 iterations
+    instead, 6 meshes fell back."""
     s = sol.scene.solver
     scene = replace(sol.scene, **{"solver.degree": s.degree + 1, "solver.error_bars": False,
                                   "solver.error_estimate": "two-level",
@@ -588,6 +601,9 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
                 raise
             if log:
                 log("degree + 1: Newton from lambda = 0 failed; from lambda = g / s")
+    if correct:
+        du = newton.correction()
+        problem.omega.x.array[:] -= du.x.array
     qoi = measure(problem, newton)
     return (Quantities.from_qoi(qoi, scene),
             Quantities.from_qoi(regularisation_limit(problem, newton, qoi), scene) if limit else None)

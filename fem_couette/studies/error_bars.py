@@ -70,11 +70,12 @@ REGULARISATION_FACTOR = 4.0
 # The enriched estimate's first solve is at this many eps: from the degree-p field, Newton at 4 eps failed in 30
 # iterations on Jop's cell at H/R_s = 0.72, 0.16 rad/s, where at 10 eps it converged in 14 (one run each)
 ENRICHED_FACTOR = 10.0
-# Its stages stop where their residual has fallen this much (first at 10 eps, then at eps). The first is only the
-# start of the second; stopped at 1e-3, the second's quantities were within 5.6e-2 of the estimate
-# |q_h - q^(p+1)| of their values at round-off (the torque at H/R_s = 0.9, 3.2 rad/s; the others 2e-2 and less),
-# on 8 meshes of benchmarks/error_estimates (open, two-band and closed, 0.0016 to 3.2 rad/s), 1-2 Newton
-# iterations earlier
+# Its stages stop where their residual has fallen this much (first at 10 eps, then at eps); the field then takes
+# one more Newton correction (steady.enriched). The first is only the start of the second. Measured on the 80
+# meshes of benchmarks/error_estimates (benchmarks/enriched_algebraic.md): |q_h - q^(p+1)| within 5.6 % of its
+# value with the second stage run to round-off for the torque, 1.1 % for the others, with 1542 Newton iterations
+# against 1792; without the correction the torque's was up to 17.6 % off (9 meshes above 5 %): the reaction
+# torque is the residual's own moment at the disc
 ENRICHED_RTOLS = (1e-2, 1e-3)
 # The order in delta assumed by the non-local smoothing's part. |x| and x^+ are changed by O(delta) only within
 # |mu - mu_s| < delta, a layer of width O(delta), so delta^2 as delta -> 0; at the solves' delta the quantities
