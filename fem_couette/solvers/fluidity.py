@@ -368,7 +368,10 @@ def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: Cont
     H/R_s = 0.5 three stages took 35 steps against 39 for the jump. On the paper scenes' graded meshes (P2 Omega,
     P1 g) the stage from 2.3e-3 to 3.9e-4 failed in 50 steps on paper_open and paper_transition, and its halves
     converged in 7 + 6 and 8 + 6, where the continuations from there had stalled (paper_open, at 1.6e-4); in
-    stages of half a decade (SMOOTHING_DECADES) paper_open's converged without a cut."""
+    stages of half a decade (SMOOTHING_DECADES) paper_open's converged without a cut. The smoothing's stages
+    after the eps stages, although at the first stage's eps they took 32 steps on paper_closed as shipped
+    against 78 at the target eps: an eps stage at a narrower delta then failed (with all five delta stages
+    first the continuations failed too; with one or two first, 353 steps and a failure, against 143)."""
     scene = problem.scene
     scale = drive_scale(scene)
     start, target = float(problem.eps.value), scene.physics.regularisation_size * scale

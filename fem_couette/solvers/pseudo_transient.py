@@ -34,6 +34,14 @@ from fem_couette._backend import MPI, PETSc, dolfinx
 from fem_couette.solvers.newton import INTERRUPTED, ROUNDOFF, Newton, Stage, reason_name
 
 ACCEPTED_GROWTH = 1.2  # ||F|| may grow by this factor in one step (a monotone test stalled: see solve())
+# Not kept, measured on the non-local paper scenes as shipped (97 / 102 / 143 steps with the above): in the stages
+# that start as Newton, Deuflhard's natural monotonicity test instead (a length accepted where the simplified
+# correction J^-1 F(u - lambda du), in a norm scaled by each field's largest value, is at most 1 - lambda / 4 of
+# du; a step none passes ends the stage) took 112 / 135 / 130, and a length accepted by either test 824 / 269 /
+# 166; the fluidity's nodal values moved as g exp(-lambda du_g / g) where the step lowers them (a log update that
+# keeps g > 0) took 306 / 438 / 355; a GMRES solve preconditioned by the LU of an earlier step's matrix,
+# refactorised after 10 or 30 iterations, refactorised at 131 of 153 steps or took 16.9 s against 8.2 s
+# (paper_closed): the matrix changes too much from one step to the next
 LINE_SEARCH_CUTS = 8  # halvings of lambda before a step is rejected
 GROWTH = 2.0  # the least factor on tau after a full step
 TAU_MAX = 1e14  # tau beyond this is Newton's step to round-off
