@@ -2,6 +2,7 @@
 round-off, on the 40 scenes of benchmarks/error_estimates at its levels 0 and -1 (80 meshes).
 
     python benchmarks/enriched_algebraic.py            # solve what is missing -> benchmarks/enriched_algebraic/
+    python benchmarks/enriched_algebraic.py --factors  # ... and the first stage's eps factor scanned (level 0)
     python benchmarks/enriched_algebraic.py --report   # benchmarks/enriched_algebraic.md
 
 The enriched estimate (studies.error_bars, steady.enriched) solves at degree p + 1 on the solve's own mesh, first
@@ -9,12 +10,16 @@ at ENRICHED_FACTOR x eps, then at eps, each stage stopped where its residual has
 measures the field after one more Newton correction with the last factorisation. For each mesh, in one process:
 the difference d = |q_h - q^(p+1)| of each quantity with the shipped stops and the correction, the same without
 the correction, and the reference: the stage at eps run to round-off (rtol 0), without the correction. Scored:
-|d - d_ref| / d_ref, where d_ref > 0. One JSON per scene (atomic), resumable.
+|d - d_ref| / d_ref, where d_ref > 0. One JSON per scene (atomic), resumable. With --factors: on the level-0
+meshes, the whole enriched solve as shipped with its first stage at each of FACTORS x eps instead of
+ENRICHED_FACTOR (its Newton iterations, seconds, failures and deviation from the same reference), one JSON.
 """
 
 from __future__ import annotations
 
+import json
 import platform
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -26,6 +31,7 @@ HERE = Path(__file__).resolve().parent
 CASES_DIR = HERE / "enriched_algebraic"
 QUANTITIES = error_estimates.QUANTITIES
 VARIANTS = (("shipped", True), ("uncorrected", False))  # (name, steady.enriched's correct)
+FACTORS = (3.0, 5.0, 10.0, 30.0)  # first-stage eps factors of the --factors scan
 
 
 def _iterations(newton_solve, counter: list[int]):
@@ -76,6 +82,73 @@ def solve_scene(spec: dict) -> dict:
     finally:
         newton_module.Newton.solve = original
     return row
+
+
+def factor_scan() -> dict:
+    """The enriched solve with its first stage at each of FACTORS x eps, on every scene's level-0 mesh."""
+    import fem_couette
+    from fem_couette.errors import ConvergenceError
+    from fem_couette.model.scene import replace
+    from fem_couette.solvers import newton as newton_module
+    from fem_couette.solvers import steady
+    from fem_couette.studies import error_bars
+
+    counter = [0]
+    original = newton_module.Newton.solve
+    newton_module.Newton.solve = _iterations(original, counter)
+    rows = []
+    try:
+        for spec in error_estimates.scenes():
+            sol = fem_couette.solve(replace(error_estimates._scene(spec, 0), **{"solver.error_bars": False}))
+            fine = error_estimates._values(sol)
+            reference, _ = steady.enriched(sol, error_bars.ENRICHED_FACTOR, (error_bars.ENRICHED_RTOLS[0], 0.0),
+                                           correct=False)
+            row = {"name": spec["name"], "reference": _differences(fine, reference), "factors": {}}
+            for factor in FACTORS:
+                counter[0] = 0
+                t0 = time.perf_counter()
+                try:
+                    richer, _ = steady.enriched(sol, factor, error_bars.ENRICHED_RTOLS)
+                except ConvergenceError as err:
+                    row["factors"][f"{factor:g}"] = {"failed": str(err).splitlines()[0][:200]}
+                    continue
+                row["factors"][f"{factor:g}"] = {"iterations": counter[0], "wall_s": time.perf_counter() - t0,
+                                                 "differences": _differences(fine, richer)}
+            rows.append(row)
+            print(f"factors {spec['name']}: done", flush=True)
+    finally:
+        newton_module.Newton.solve = original
+    return {"rows": rows}
+
+
+def _differences(fine: dict, richer) -> dict:
+    return {q: None if fine[q] is None or getattr(richer, q) is None else abs(fine[q] - getattr(richer, q))
+            for q in QUANTITIES}
+
+
+def factor_report() -> list[str]:
+    path = CASES_DIR / "factors.json"
+    if not path.exists():
+        return []
+    rows = json.loads(path.read_text())["rows"]
+    lines = [f"## The first stage's eps factor (level 0, {len(rows)} meshes)", "",
+             "The whole enriched solve as shipped (stops and correction) with its first stage at each factor x eps "
+             "(studies.error_bars.ENRICHED_FACTOR ships), against the same reference. Deviation: the largest over "
+             "every quantity and mesh.", "",
+             "| factor | Newton iterations | median per mesh | largest on a mesh | seconds | failed | largest "
+             "deviation | meshes where it takes the fewest iterations |", "|---|---|---|---|---|---|---|---|"]
+    for factor in FACTORS:
+        key = f"{factor:g}"
+        done = [r for r in rows if "iterations" in r["factors"].get(key, {})]
+        devs = [abs(d - ref) / ref for r in done for q in QUANTITIES
+                if (d := r["factors"][key]["differences"][q]) is not None and (ref := r["reference"][q])]
+        fewest = sum(1 for r in done if r["factors"][key]["iterations"] == min(
+            v["iterations"] for v in r["factors"].values() if "iterations" in v))
+        each = [r["factors"][key]["iterations"] for r in done]
+        lines.append(f"| {key} | {sum(each)} | {statistics.median(each):g} | {max(each)} | "
+                     f"{sum(r['factors'][key]['wall_s'] for r in done):.1f} | {len(rows) - len(done)} | "
+                     f"{max(devs, default=0.0):.3f} | {fewest} |")
+    return lines + [""]
 
 
 def run_and_store(spec: dict) -> str:
@@ -137,7 +210,9 @@ def write_report(rows: list[dict]) -> None:
               + "; ".join(f"{name}, {level}, {q}: {v:.3f}" for v, name, level, q in worst) + ".", ""]
     failed = [(row["name"], level, name) for row in rows for level, entry in row.get("levels", {}).items()
               for name in cost if "failed" in entry.get(name, {})]
-    lines.append("Failed enriched solves: " + (", ".join(f"{n} {lv} ({v})" for n, lv, v in failed) or "none") + ".")
+    lines += ["Failed enriched solves: " + (", ".join(f"{n} {lv} ({v})" for n, lv, v in failed) or "none") + ".",
+              ""]
+    lines += factor_report()
     (HERE / "enriched_algebraic.md").write_text("\n".join(lines) + "\n")
 
 
@@ -148,6 +223,9 @@ def main() -> None:
         return
     CASES_DIR.mkdir(exist_ok=True)
     resumable.run(resumable.missing(specs, CASES_DIR), run_and_store, 1, "scenes")
+    if "--factors" in sys.argv and not (CASES_DIR / "factors.json").exists():
+        _, wall = resumable.store(CASES_DIR, "factors", factor_scan)
+        print(f"factors: done in {wall:.0f} s", flush=True)
 
 
 if __name__ == "__main__":

@@ -68,7 +68,10 @@ COARSENING = 2.0  # H / h of the estimate's coarse mesh: 4x fewer cells, so the 
 SINGULAR_ORDER = 1.5
 REGULARISATION_FACTOR = 4.0
 # The enriched estimate's first solve is at this many eps: from the degree-p field, Newton at 4 eps failed in 30
-# iterations on Jop's cell at H/R_s = 0.72, 0.16 rad/s, where at 10 eps it converged in 14 (one run each)
+# iterations on Jop's cell at H/R_s = 0.72, 0.16 rad/s, where at 10 eps it converged in 14 (one run each). Scanned
+# on the 40 level-0 meshes of benchmarks/error_estimates (benchmarks/enriched_algebraic.md): 10 took 804 Newton
+# iterations in all, at most 35 on a mesh; 3 and 5 took fewer on most meshes (medians 18 and 19.5 against 20) but
+# up to 104 and 56 on others (884 and 892 in all), 30 took 1147
 ENRICHED_FACTOR = 10.0
 # Its stages stop where their residual has fallen this much (first at 10 eps, then at eps); the field then takes
 # one more Newton correction (steady.enriched). The first is only the start of the second. Measured on the 80
