@@ -3,6 +3,7 @@ round-off, on the 40 scenes of benchmarks/error_estimates at its levels 0 and -1
 
     python benchmarks/enriched_algebraic.py            # solve what is missing -> benchmarks/enriched_algebraic/
     python benchmarks/enriched_algebraic.py --factors  # ... and the first stage's eps factor scanned (level 0)
+    python benchmarks/enriched_algebraic.py --stones   # ... and the first stage's stop scanned (level 0)
     python benchmarks/enriched_algebraic.py --report   # benchmarks/enriched_algebraic.md
 
 The enriched estimate (studies.error_bars, steady.enriched) solves at degree p + 1 on the solve's own mesh, first
@@ -12,7 +13,8 @@ the difference d = |q_h - q^(p+1)| of each quantity with the shipped stops and t
 the correction, and the reference: the stage at eps run to round-off (rtol 0), without the correction. Scored:
 |d - d_ref| / d_ref, where d_ref > 0. One JSON per scene (atomic), resumable. With --factors: on the level-0
 meshes, the whole enriched solve as shipped with its first stage at each of FACTORS x eps instead of
-ENRICHED_FACTOR (its Newton iterations, seconds, failures and deviation from the same reference), one JSON.
+ENRICHED_FACTOR (its Newton iterations, seconds, failures and deviation from the same reference), one JSON;
+with --stones the same for the first stage's stop (ENRICHED_RTOLS[0]).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ CASES_DIR = HERE / "enriched_algebraic"
 QUANTITIES = error_estimates.QUANTITIES
 VARIANTS = (("shipped", True), ("uncorrected", False))  # (name, steady.enriched's correct)
 FACTORS = (3.0, 5.0, 10.0, 30.0)  # first-stage eps factors of the --factors scan
+STONES = (1e-1, 3e-2, 1e-2, 1e-3)  # first-stage stops of the --stones scan
 
 
 def _iterations(newton_solve, counter: list[int]):
@@ -84,8 +87,14 @@ def solve_scene(spec: dict) -> dict:
     return row
 
 
-def factor_scan() -> dict:
-    """The enriched solve with its first stage at each of FACTORS x eps, on every scene's level-0 mesh."""
+# the --factors and --stones scans: (name, what varies, its values, their keys in the JSON)
+SCANS = {"factors": ("the first stage's eps factor", FACTORS, lambda v: (v, None)),
+         "stones": ("the first stage's stop (rtol of its first residual)", STONES, lambda v: (None, v))}
+
+
+def scan(kind: str) -> dict:
+    """The enriched solve as shipped with one of its settings (SCANS[kind]) at each value, on every scene's
+    level-0 mesh, against the stage at eps run to round-off."""
     import fem_couette
     from fem_couette.errors import ConvergenceError
     from fem_couette.model.scene import replace
@@ -93,6 +102,7 @@ def factor_scan() -> dict:
     from fem_couette.solvers import steady
     from fem_couette.studies import error_bars
 
+    _, values, setting = SCANS[kind]
     counter = [0]
     original = newton_module.Newton.solve
     newton_module.Newton.solve = _iterations(original, counter)
@@ -103,19 +113,22 @@ def factor_scan() -> dict:
             fine = error_estimates._values(sol)
             reference, _ = steady.enriched(sol, error_bars.ENRICHED_FACTOR, (error_bars.ENRICHED_RTOLS[0], 0.0),
                                            correct=False)
-            row = {"name": spec["name"], "reference": _differences(fine, reference), "factors": {}}
-            for factor in FACTORS:
+            row = {"name": spec["name"], "reference": _differences(fine, reference), kind: {}}
+            for value in values:
+                factor, stone = setting(value)
+                factor = error_bars.ENRICHED_FACTOR if factor is None else factor
+                rtols = error_bars.ENRICHED_RTOLS if stone is None else (stone, error_bars.ENRICHED_RTOLS[1])
                 counter[0] = 0
                 t0 = time.perf_counter()
                 try:
-                    richer, _ = steady.enriched(sol, factor, error_bars.ENRICHED_RTOLS)
+                    richer, _ = steady.enriched(sol, factor, rtols)
                 except ConvergenceError as err:
-                    row["factors"][f"{factor:g}"] = {"failed": str(err).splitlines()[0][:200]}
+                    row[kind][f"{value:g}"] = {"failed": str(err).splitlines()[0][:200]}
                     continue
-                row["factors"][f"{factor:g}"] = {"iterations": counter[0], "wall_s": time.perf_counter() - t0,
-                                                 "differences": _differences(fine, richer)}
+                row[kind][f"{value:g}"] = {"iterations": counter[0], "wall_s": time.perf_counter() - t0,
+                                           "differences": _differences(fine, richer)}
             rows.append(row)
-            print(f"factors {spec['name']}: done", flush=True)
+            print(f"{kind} {spec['name']}: done", flush=True)
     finally:
         newton_module.Newton.solve = original
     return {"rows": rows}
@@ -126,27 +139,28 @@ def _differences(fine: dict, richer) -> dict:
             for q in QUANTITIES}
 
 
-def factor_report() -> list[str]:
-    path = CASES_DIR / "factors.json"
+def scan_report(kind: str) -> list[str]:
+    path = CASES_DIR / f"{kind}.json"
     if not path.exists():
         return []
+    what, values, _ = SCANS[kind]
     rows = json.loads(path.read_text())["rows"]
-    lines = [f"## The first stage's eps factor (level 0, {len(rows)} meshes)", "",
-             "The whole enriched solve as shipped (stops and correction) with its first stage at each factor x eps "
-             "(studies.error_bars.ENRICHED_FACTOR ships), against the same reference. Deviation: the largest over "
-             "every quantity and mesh.", "",
-             "| factor | Newton iterations | median per mesh | largest on a mesh | seconds | failed | largest "
+    lines = [f"## {what[0].upper() + what[1:]} (level 0, {len(rows)} meshes)", "",
+             f"The whole enriched solve as shipped (stops and correction) with {what} at each value "
+             "(studies.error_bars.ENRICHED_FACTOR and ENRICHED_RTOLS ship), against the same reference. Deviation: "
+             "the largest over every quantity and mesh.", "",
+             "| value | Newton iterations | median per mesh | largest on a mesh | seconds | failed | largest "
              "deviation | meshes where it takes the fewest iterations |", "|---|---|---|---|---|---|---|---|"]
-    for factor in FACTORS:
-        key = f"{factor:g}"
-        done = [r for r in rows if "iterations" in r["factors"].get(key, {})]
+    for value in values:
+        key = f"{value:g}"
+        done = [r for r in rows if "iterations" in r[kind].get(key, {})]
         devs = [abs(d - ref) / ref for r in done for q in QUANTITIES
-                if (d := r["factors"][key]["differences"][q]) is not None and (ref := r["reference"][q])]
-        fewest = sum(1 for r in done if r["factors"][key]["iterations"] == min(
-            v["iterations"] for v in r["factors"].values() if "iterations" in v))
-        each = [r["factors"][key]["iterations"] for r in done]
+                if (d := r[kind][key]["differences"][q]) is not None and (ref := r["reference"][q])]
+        fewest = sum(1 for r in done if r[kind][key]["iterations"] == min(
+            v["iterations"] for v in r[kind].values() if "iterations" in v))
+        each = [r[kind][key]["iterations"] for r in done]
         lines.append(f"| {key} | {sum(each)} | {statistics.median(each):g} | {max(each)} | "
-                     f"{sum(r['factors'][key]['wall_s'] for r in done):.1f} | {len(rows) - len(done)} | "
+                     f"{sum(r[kind][key]['wall_s'] for r in done):.1f} | {len(rows) - len(done)} | "
                      f"{max(devs, default=0.0):.3f} | {fewest} |")
     return lines + [""]
 
@@ -212,7 +226,7 @@ def write_report(rows: list[dict]) -> None:
               for name in cost if "failed" in entry.get(name, {})]
     lines += ["Failed enriched solves: " + (", ".join(f"{n} {lv} ({v})" for n, lv, v in failed) or "none") + ".",
               ""]
-    lines += factor_report()
+    lines += scan_report("factors") + scan_report("stones")
     (HERE / "enriched_algebraic.md").write_text("\n".join(lines) + "\n")
 
 
@@ -223,9 +237,10 @@ def main() -> None:
         return
     CASES_DIR.mkdir(exist_ok=True)
     resumable.run(resumable.missing(specs, CASES_DIR), run_and_store, 1, "scenes")
-    if "--factors" in sys.argv and not (CASES_DIR / "factors.json").exists():
-        _, wall = resumable.store(CASES_DIR, "factors", factor_scan)
-        print(f"factors: done in {wall:.0f} s", flush=True)
+    for kind in SCANS:
+        if f"--{kind}" in sys.argv and not (CASES_DIR / f"{kind}.json").exists():
+            _, wall = resumable.store(CASES_DIR, kind, lambda kind=kind: scan(kind))
+            print(f"{kind}: done in {wall:.0f} s", flush=True)
 
 
 if __name__ == "__main__":

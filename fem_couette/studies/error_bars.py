@@ -78,7 +78,9 @@ ENRICHED_FACTOR = 10.0
 # meshes of benchmarks/error_estimates (benchmarks/enriched_algebraic.md): |q_h - q^(p+1)| within 5.6 % of its
 # value with the second stage run to round-off for the torque, 1.1 % for the others, with 1542 Newton iterations
 # against 1792; without the correction the torque's was up to 17.6 % off (9 meshes above 5 %): the reaction
-# torque is the residual's own moment at the disc
+# torque is the residual's own moment at the disc. The first stop scanned on the 40 level-0 meshes (the same
+# report): 1e-1 and 3e-2 took 800 and 805 iterations in all against 804 (medians 17 and 18 against 20, but up to
+# 52 and 56 on a mesh against 35) and 47.5 and 45.5 s against 44.4 s; 1e-3 took 932
 ENRICHED_RTOLS = (1e-2, 1e-3)
 # The order in delta assumed by the non-local smoothing's part. |x| and x^+ are changed by O(delta) only within
 # |mu - mu_s| < delta, a layer of width O(delta), so delta^2 as delta -> 0; at the solves' delta the quantities
