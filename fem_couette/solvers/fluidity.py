@@ -371,7 +371,8 @@ def pseudo_transient_path(problem: FluidityProblem, newton: Newton, result: Cont
     stages of half a decade (SMOOTHING_DECADES) paper_open's converged without a cut. The smoothing's stages
     after the eps stages, although at the first stage's eps they took 32 steps on paper_closed as shipped
     against 78 at the target eps: an eps stage at a narrower delta then failed (with all five delta stages
-    first the continuations failed too; with one or two first, 353 steps and a failure, against 143)."""
+    first the continuations failed too; with one first, 353 steps against 143; with two, more than 680 steps of
+    failed and cut eps stages when it was stopped)."""
     scene = problem.scene
     scale = drive_scale(scene)
     start, target = float(problem.eps.value), scene.physics.regularisation_size * scale

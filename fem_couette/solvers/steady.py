@@ -579,8 +579,8 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
     kept only where it lowers ||F|| would never be kept; and the stage at eps started from lambda = g / s took
     17-30 iterations (two of them failed at 30 and were cut), or from the looser stage's own lambda 9-30, where
     lambda = 0 took 7-9. Nor straight at eps with lambda restarted at 0 wherever the last residuals repeat
-    (period 2-4, within 5 %), the two stages as its fallback: on the 40 level-0 meshes of
-    benchmarks/error_estimates 684 Newton iterations against 714 (a median of 14 against 20 per mesh, but 8
+    (period 2-4, within 5 %), the two stages as its fallback: on 36 of the 40 level-0 meshes of
+    benchmarks/error_estimates 684 Newton iterations against 714 (a median of 14 against 20 per mesh, but 7
     meshes cycled and 3 fell back after 30), 38.1 s against 38.8 s, and on one mesh its torque difference
     was 72 % off its round-off value (37 % after the correction) where the stage at eps had stopped one
     iteration before its quadratic end; restarted wherever no new least residual came in 6 iterations
