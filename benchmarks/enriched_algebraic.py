@@ -19,6 +19,7 @@ with --stones the same for the first stage's stop (ENRICHED_RTOLS[0]).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import platform
 import statistics
@@ -37,57 +38,80 @@ FACTORS = (3.0, 5.0, 10.0, 30.0)  # first-stage eps factors of the --factors sca
 STONES = (1e-1, 3e-2, 1e-2, 1e-3)  # first-stage stops of the --stones scan
 
 
-def _iterations(newton_solve, counter: list[int]):
-    """A Newton.solve that adds its iterations to counter[0]."""
+@contextlib.contextmanager
+def _counted_iterations():
+    """Inside the block every Newton.solve adds its iterations to the yielded counter[0] (steady.enriched does
+    not return its stages)."""
+    from fem_couette.solvers import newton as newton_module
+
+    counter = [0]
+    original = newton_module.Newton.solve
+
     def counted(self, *args, **kwargs):
-        stage = newton_solve(self, *args, **kwargs)
+        stage = original(self, *args, **kwargs)
         counter[0] += stage.iterations
         return stage
-    return counted
+
+    newton_module.Newton.solve = counted
+    try:
+        yield counter
+    finally:
+        newton_module.Newton.solve = original
+
+
+def _differences(fine: dict, richer) -> dict:
+    """|q_h - q^(p+1)| of each quantity (None where either is missing)."""
+    return {q: None if fine[q] is None or getattr(richer, q) is None else abs(fine[q] - getattr(richer, q))
+            for q in QUANTITIES}
+
+
+def _enriched_run(sol, fine: dict, factor: float, rtols: tuple[float, float], correct: bool, counter) -> dict:
+    """One steady.enriched solve of ``sol``: its Newton iterations, seconds and differences, or why it failed."""
+    from fem_couette.errors import ConvergenceError
+    from fem_couette.solvers import steady
+
+    counter[0] = 0
+    t0 = time.perf_counter()
+    try:
+        richer, _ = steady.enriched(sol, factor, rtols, correct=correct)
+    except ConvergenceError as err:
+        return {"failed": str(err).splitlines()[0][:200]}
+    return {"iterations": counter[0], "wall_s": time.perf_counter() - t0, "differences": _differences(fine, richer)}
+
+
+def _solved(spec: dict, level: float):
+    """The scene's solve at ``level`` (without error bars) and its quantities."""
+    import fem_couette
+    from fem_couette.model.scene import replace
+
+    sol = fem_couette.solve(replace(error_estimates._scene(spec, level), **{"solver.error_bars": False}))
+    return sol, error_estimates._values(sol)
 
 
 def solve_scene(spec: dict) -> dict:
     """The three enriched solves of one scene at each level of error_estimates.LEVELS."""
-    import fem_couette
     from fem_couette.errors import ConvergenceError
-    from fem_couette.model.scene import replace
-    from fem_couette.solvers import newton as newton_module
-    from fem_couette.solvers import steady
     from fem_couette.studies import error_bars
 
-    counter = [0]
-    original = newton_module.Newton.solve
-    newton_module.Newton.solve = _iterations(original, counter)
+    runs = [(name, error_bars.ENRICHED_RTOLS, correct) for name, correct in VARIANTS]
+    runs.append(("round-off", (error_bars.ENRICHED_RTOLS[0], 0.0), False))
     row = {**spec, "levels": {}}
-    try:
-        for level in error_estimates.LEVELS:
-            sol = fem_couette.solve(replace(error_estimates._scene(spec, level), **{"solver.error_bars": False}))
-            fine = error_estimates._values(sol)
-            entry = {"dofs": sol.dofs, "values": fine}
-            runs = [(name, error_bars.ENRICHED_RTOLS, correct) for name, correct in VARIANTS]
-            runs.append(("round-off", (error_bars.ENRICHED_RTOLS[0], 0.0), False))
-            for name, rtols, correct in runs:
-                counter[0] = 0
-                t0 = time.perf_counter()
-                try:
-                    richer, _ = steady.enriched(sol, error_bars.ENRICHED_FACTOR, rtols, correct=correct)
-                except ConvergenceError as err:
-                    entry[name] = {"failed": str(err).splitlines()[0][:200]}
-                    continue
-                values = {q: getattr(richer, q) for q in QUANTITIES}
-                entry[name] = {"iterations": counter[0], "wall_s": time.perf_counter() - t0,
-                               "differences": {q: None if fine[q] is None or values[q] is None
-                                               else abs(fine[q] - values[q]) for q in QUANTITIES}}
-            row["levels"][str(level)] = entry
-        row["ok"] = True
-    except ConvergenceError as err:
-        row.update(ok=False, diagnosis=" ".join(str(err).splitlines()))
-    finally:
-        newton_module.Newton.solve = original
+    with _counted_iterations() as counter:
+        try:
+            for level in error_estimates.LEVELS:
+                sol, fine = _solved(spec, level)
+                entry = {"dofs": sol.dofs, "values": fine}
+                for name, rtols, correct in runs:
+                    entry[name] = _enriched_run(sol, fine, error_bars.ENRICHED_FACTOR, rtols, correct, counter)
+                row["levels"][str(level)] = entry
+            row["ok"] = True
+        except ConvergenceError as err:
+            row.update(ok=False, diagnosis=" ".join(str(err).splitlines()))
     return row
 
 
-# the --factors and --stones scans: (name, what varies, its values, their keys in the JSON)
+# the --factors and --stones scans: kind -> (what varies, its values, value -> (eps factor, first stop); None
+# keeps the shipped one)
 SCANS = {"factors": ("the first stage's eps factor", FACTORS, lambda v: (v, None)),
          "stones": ("the first stage's stop (rtol of its first residual)", STONES, lambda v: (None, v))}
 
@@ -95,48 +119,24 @@ SCANS = {"factors": ("the first stage's eps factor", FACTORS, lambda v: (v, None
 def scan(kind: str) -> dict:
     """The enriched solve as shipped with one of its settings (SCANS[kind]) at each value, on every scene's
     level-0 mesh, against the stage at eps run to round-off."""
-    import fem_couette
-    from fem_couette.errors import ConvergenceError
-    from fem_couette.model.scene import replace
-    from fem_couette.solvers import newton as newton_module
-    from fem_couette.solvers import steady
     from fem_couette.studies import error_bars
 
     _, values, setting = SCANS[kind]
-    counter = [0]
-    original = newton_module.Newton.solve
-    newton_module.Newton.solve = _iterations(original, counter)
     rows = []
-    try:
+    with _counted_iterations() as counter:
         for spec in error_estimates.scenes():
-            sol = fem_couette.solve(replace(error_estimates._scene(spec, 0), **{"solver.error_bars": False}))
-            fine = error_estimates._values(sol)
-            reference, _ = steady.enriched(sol, error_bars.ENRICHED_FACTOR, (error_bars.ENRICHED_RTOLS[0], 0.0),
-                                           correct=False)
-            row = {"name": spec["name"], "reference": _differences(fine, reference), kind: {}}
+            sol, fine = _solved(spec, 0)
+            reference = _enriched_run(sol, fine, error_bars.ENRICHED_FACTOR, (error_bars.ENRICHED_RTOLS[0], 0.0),
+                                      False, counter)
+            row = {"name": spec["name"], "reference": reference["differences"], kind: {}}
             for value in values:
                 factor, stone = setting(value)
                 factor = error_bars.ENRICHED_FACTOR if factor is None else factor
                 rtols = error_bars.ENRICHED_RTOLS if stone is None else (stone, error_bars.ENRICHED_RTOLS[1])
-                counter[0] = 0
-                t0 = time.perf_counter()
-                try:
-                    richer, _ = steady.enriched(sol, factor, rtols)
-                except ConvergenceError as err:
-                    row[kind][f"{value:g}"] = {"failed": str(err).splitlines()[0][:200]}
-                    continue
-                row[kind][f"{value:g}"] = {"iterations": counter[0], "wall_s": time.perf_counter() - t0,
-                                           "differences": _differences(fine, richer)}
+                row[kind][f"{value:g}"] = _enriched_run(sol, fine, factor, rtols, True, counter)
             rows.append(row)
             print(f"{kind} {spec['name']}: done", flush=True)
-    finally:
-        newton_module.Newton.solve = original
     return {"rows": rows}
-
-
-def _differences(fine: dict, richer) -> dict:
-    return {q: None if fine[q] is None or getattr(richer, q) is None else abs(fine[q] - getattr(richer, q))
-            for q in QUANTITIES}
 
 
 def scan_report(kind: str) -> list[str]:
@@ -170,18 +170,18 @@ def run_and_store(spec: dict) -> str:
     return f"{spec['name']}: done in {wall:.0f} s"
 
 
-def deviations(rows: list[dict], variant: str) -> dict[str, list[float]]:
-    """|d - d_ref| / d_ref of each quantity over every mesh where both solves converged and d_ref > 0."""
-    out: dict[str, list[float]] = {q: [] for q in QUANTITIES}
+def deviations(rows: list[dict], variant: str) -> list[tuple[float, str, str, str]]:
+    """(|d - d_ref| / d_ref, scene, level, quantity) over every mesh where both solves converged and d_ref > 0."""
+    out = []
     for row in rows:
-        for entry in row.get("levels", {}).values():
+        for level, entry in row.get("levels", {}).items():
             run, ref = entry.get(variant, {}), entry.get("round-off", {})
             if "differences" not in run or "differences" not in ref:
                 continue
             for q in QUANTITIES:
                 d, d_ref = run["differences"][q], ref["differences"][q]
                 if d is not None and d_ref:
-                    out[q].append(abs(d - d_ref) / d_ref)
+                    out.append((abs(d - d_ref) / d_ref, row["name"], level, q))
     return out
 
 
@@ -198,7 +198,7 @@ def write_report(rows: list[dict]) -> None:
              "| above 5 % | above 2 % |", "|---|---|---|---|---|---|---|---|"]
     shipped, uncorrected = deviations(rows, "shipped"), deviations(rows, "uncorrected")
     for q in QUANTITIES:
-        a, b = shipped[q], uncorrected[q]
+        a, b = [v[0] for v in shipped if v[3] == q], [v[0] for v in uncorrected if v[3] == q]
         if not a:
             continue
         lines.append(f"| {q} | {len(a)} | {max(a):.3f} | {sum(v > 0.05 for v in a)} | {sum(v > 0.02 for v in a)} "
@@ -214,12 +214,7 @@ def write_report(rows: list[dict]) -> None:
     lines += ["", "Newton iterations and seconds over the meshes (the correction is no iteration: one residual and "
               "one back substitution): " + "; ".join(f"{name} {n} iterations, {t:.1f} s on {m} meshes"
                                                      for name, (n, t, m) in cost.items()) + ".", ""]
-    worst = sorted(((v, row["name"], level, q) for row in rows for level, entry in row.get("levels", {}).items()
-                    for q in QUANTITIES
-                    if "differences" in entry.get("shipped", {}) and "differences" in entry.get("round-off", {})
-                    and entry["shipped"]["differences"][q] is not None and entry["round-off"]["differences"][q]
-                    for v in [abs(entry["shipped"]["differences"][q] - entry["round-off"]["differences"][q])
-                              / entry["round-off"]["differences"][q]]), reverse=True)[:5]
+    worst = sorted(shipped, reverse=True)[:5]
     lines += ["Largest deviations as shipped (scene, level, quantity): "
               + "; ".join(f"{name}, {level}, {q}: {v:.3f}" for v, name, level, q in worst) + ".", ""]
     failed = [(row["name"], level, name) for row in rows for level, entry in row.get("levels", {}).items()
