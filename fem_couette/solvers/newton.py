@@ -140,16 +140,44 @@ class ContinuationResult:
 SMALL_SYSTEM = 2000  # unknowns: below, serial solves factorise with PETSc's own LU
 # MUMPS analyses (orders) a sparsity pattern once; each step then pays the numeric factorisation, which no
 # ordering changed: on paper_closed's non-local system (10851 unknowns, 1.9e5 nonzeros) 19-20 ms with ICNTL(7) =
-# 0, 2, 3, 4, 5 or 7 alike, against 69 ms for PETSc's LU with nested dissection, and 13 ms for the Jacobian
+# 0, 2, 3, 4, 5 or 7 alike, against 69 ms for PETSc's LU with nested dissection, and 13 ms for the Jacobian.
+# The analysis is what the ordering changes: below LARGE_SYSTEM unknowns MUMPS orders with AMF (approximate
+# minimum fill, ICNTL(7) = 2), above it by its own choice, whose analysis costs several numeric
+# factorisations but whose factors stay sparser as the mesh is refined (benchmarks/lu_ordering.md: every ordering
+# on P2, P3 and non-local systems of 466-73625 unknowns, and whole solves with and without this rule)
+LARGE_SYSTEM = 50_000
+AMF = 2  # MUMPS ICNTL(7)
+# Not set: MUMPS's scaling off (ICNTL(8) = 0). It factorised 15-20 % faster (P3 on Jop's cell at level 0, H/R_s
+# 0.5-0.9, in one process), the solutions within 1e-13, but the rows of a Jacobian span the plugs' viscosities
+# (~ 1 / eps) and unscaled pivoting was not tried on the hard cases
 
 
 def lu_package(u) -> str:
     """MUMPS, except for a small serial system, where PETSc's LU (nested dissection) has less overhead per
-    factorisation, measured faster below SMALL_SYSTEM unknowns and slower above (P2, paper_open); PETSc's LU
-    is serial only."""
+    factorisation, measured faster below SMALL_SYSTEM unknowns and slower above (P2, paper_open;
+    benchmarks/lu_ordering.md); PETSc's LU is serial only."""
     V = u.function_space
-    size = V.dofmap.index_map.size_global * V.dofmap.index_map_bs
-    return "petsc" if V.mesh.comm.size == 1 and size < SMALL_SYSTEM else "mumps"
+    return "petsc" if V.mesh.comm.size == 1 and _size(u) < SMALL_SYSTEM else "mumps"
+
+
+def _size(u) -> int:
+    V = u.function_space
+    return V.dofmap.index_map.size_global * V.dofmap.index_map_bs
+
+
+def lu_options(u, petsc_options: dict | None = None) -> dict:
+    """The PETSc options of a direct solve of a system in u's space, ``petsc_options`` (the user's) on top: the
+    package (lu_package) and its ordering (PETSc's nested dissection; MUMPS's AMF below LARGE_SYSTEM unknowns,
+    else its automatic choice), the ordering set only for the package that reads it (PETSc warns at exit of an
+    option never read)."""
+    options = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": lu_package(u),
+               **(petsc_options or {})}
+    package = options["pc_factor_mat_solver_type"]
+    if package == "petsc":
+        options.setdefault("pc_factor_mat_ordering_type", "nd")
+    elif package == "mumps" and _size(u) < LARGE_SYSTEM:
+        options.setdefault("mat_mumps_icntl_7", AMF)
+    return options
 
 
 class Newton:
@@ -179,19 +207,14 @@ class Newton:
             "snes_max_it": max_iterations,
             "snes_max_funcs": 20 * max_iterations + 10,  # also for iteration_budget(2 x)
             "snes_divergence_tolerance": -1,
-            "ksp_type": "preonly",
-            "pc_type": "lu",
-            "pc_factor_mat_solver_type": lu_package(u),
             "snes_error_if_not_converged": False,
             "ksp_error_if_not_converged": False,
         }
-        if options["pc_factor_mat_solver_type"] == "petsc":
-            options["pc_factor_mat_ordering_type"] = "nd"
         if dual is not None:
             # lambda, not a line search, keeps the primal-dual step in check; bt halves it where it need not
             # (paper_transition: 64 iterations with full steps, 79 with bt).
             options["snes_linesearch_type"] = "basic"
-        options.update(petsc_options or {})
+        options.update(lu_options(u, petsc_options))  # the user's options on top
         J = dual.jacobian(F, ufl.TestFunction(u.function_space)) if dual is not None else ufl.derivative(F, u)
         self._args = (F, u, bcs, J, prefix, options, jit_options, max_iterations)
         self._budget = max_iterations
