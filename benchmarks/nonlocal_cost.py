@@ -18,6 +18,7 @@ Resumable: one JSON per case (benchmarks/resumable.py).
 
 from __future__ import annotations
 
+import json
 import math
 import platform
 import statistics
@@ -180,7 +181,22 @@ def paper_report() -> list[str]:
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", f"- g of degree 1 (default): {sum(within)} of {len(rows)} scenes converged within {TARGET:g}x "
               "the local solve."]
+    spread = _round_off_spread()
+    if spread:
+        lines.append("- How much of a step count is round-off: the same solves with each of MUMPS's orderings "
+                     "(benchmarks/lu_ordering.md, section 3, which changes only the linear solves' round-off) took "
+                     + ", ".join(f"{name} {lo}-{hi}" for name, (lo, hi) in spread.items()) + " steps.")
     return lines
+
+
+def _round_off_spread() -> dict:
+    """scene -> (fewest, most) steps of the non-local paper scenes over MUMPS's orderings (lu_ordering.json)."""
+    path = HERE / "lu_ordering.json"
+    if not path.exists():
+        return {}
+    steps = json.loads(path.read_text()).get("path_steps", {})
+    return {name: (min(r["steps"] for r in rows.values()), max(r["steps"] for r in rows.values()))
+            for name, rows in steps.items()}
 
 
 def report() -> None:

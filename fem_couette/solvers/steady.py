@@ -584,7 +584,10 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
     meshes cycled and 3 fell back after 30), 38.1 s against 38.8 s, and on one mesh its torque difference
     was 72 % off its round-off value (37 % after the correction) where the stage at eps had stopped one
     iteration before its quadratic end; restarted wherever no new least residual came in 6 iterations
-    instead, 6 meshes fell back."""
+    instead, 6 meshes fell back. Nor from the degree-p field at ``looser`` x eps (a warm degree-p solve there, 4-5
+    iterations): on 6 level-0 meshes of benchmarks/error_estimates (H/R_s 0.3-0.9, 0.0016-3.2 rad/s) the
+    degree p + 1 stage at ``looser`` x eps took as many iterations or more (8-12 against 8-10; the stages after it
+    alike): what it spends is the difference of the degrees, not of the eps."""
     s = sol.scene.solver
     scene = replace(sol.scene, **{"solver.degree": s.degree + 1, "solver.error_bars": False,
                                   "solver.error_estimate": "two-level",
