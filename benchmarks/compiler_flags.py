@@ -14,7 +14,6 @@ reorder sums: the results may differ in round-off, never in the converged flow).
 
 from __future__ import annotations
 
-import json
 import platform
 import statistics
 import sys
@@ -127,14 +126,5 @@ def report(data: dict) -> None:
     resumable.savefig(HERE / "compiler_flags.png", draw, (7, 3.2))
 
 
-def main(argv: list[str]) -> None:
-    """Solve and report; ``--report``: the report of the stored data alone."""
-    from fem_couette.output.folders import write_json
-
-    if "--report" not in argv:
-        write_json(HERE / "compiler_flags.json", run())
-    report(json.loads((HERE / "compiler_flags.json").read_text()))
-
-
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    resumable.single(HERE / "compiler_flags.json", run, report, sys.argv[1:])

@@ -24,7 +24,6 @@ factorisation per step, which the ordering also sets through the factors' fill. 
 
 from __future__ import annotations
 
-import json
 import platform
 import statistics
 import sys
@@ -277,10 +276,12 @@ def report(data: dict) -> None:
               "run:", ""]
     for rule in rules:
         runs = data["solves"][rule]
-        nonlocal_, local = (_median(r["solve_s"] for r in runs[f"paper_closed ({kind})"]) for kind in ("non-local", "local"))
+        nonlocal_, local = (_median(r["solve_s"] for r in runs[f"paper_closed ({kind})"])
+                            for kind in ("non-local", "local"))
         lines.append(f"- {rule}: {nonlocal_ / local:.2f}")
     lines += ["", "## 3. The non-local path's steps from rest under each ordering (round-off)", "",
-              "The paper scenes as shipped, non-local, each MUMPS ordering set by solver.petsc_options; the quantities' "
+              "The paper scenes as shipped, non-local, each MUMPS ordering set by solver.petsc_options; the "
+              "quantities' "
               "largest relative spread over the orderings beside.", "",
               "| scene | " + " | ".join(ORDERINGS) + " | range | torque, relative spread |",
               "|---|" + "---|" * (len(ORDERINGS) + 2)]
@@ -308,14 +309,5 @@ def report(data: dict) -> None:
     resumable.savefig(HERE / "lu_ordering.png", draw, (6, 3.4))
 
 
-def main(argv: list[str]) -> None:
-    """Measure and report; ``--report``: the report of the stored data alone."""
-    from fem_couette.output.folders import write_json
-
-    if "--report" not in argv:
-        write_json(HERE / "lu_ordering.json", run())
-    report(json.loads((HERE / "lu_ordering.json").read_text()))
-
-
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    resumable.single(HERE / "lu_ordering.json", run, report, sys.argv[1:])

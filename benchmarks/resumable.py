@@ -66,3 +66,14 @@ def main(specs: Callable[[], list[dict]], folder: Path, worker: Callable[[dict],
         folder.mkdir(exist_ok=True)
         run(missing(specs(), folder), worker, processes=1)
     report()
+
+
+def single(path: Path, measure: Callable[[], dict], report: Callable[[dict], None], argv: list[str]) -> None:
+    """The command line of a benchmark stored as one JSON at ``path``: measure() written there (atomically,
+    fem-couette's own writer), then report(data) of it; with --report in ``argv`` only the report of the
+    stored data."""
+    from fem_couette.output.folders import write_json
+
+    if "--report" not in argv:
+        write_json(path, measure())
+    report(json.loads(path.read_text()))
