@@ -13,8 +13,8 @@ factorisation per step, which the ordering also sets through the factors' fill. 
    (REPEATS rounds, the orderings alternated): the first factorisation (the analysis with it) and the numeric
    refactorisations' median; the solution's relative difference from the automatic ordering's.
 2. Whole solves: the paper scenes as shipped (local law, error bars on: the enriched estimate) and paper_closed
-   under the non-local model, each with fem-couette's rule (newton.lu_options) and with MUMPS's automatic
-   ordering everywhere (LARGE_SYSTEM = 0), alternated, REPEATS each after one untimed solve: wall times of the
+   under the non-local model, each with fem-couette's rule (newton.lu_options: AMF for the enriched solve) and
+   with MUMPS's automatic ordering everywhere (LARGE_SYSTEM = 0), alternated, REPEATS each after one untimed solve: wall times of the
    solve and of its error bars, PETSc's event times of the analyses and factorisations, and how far the
    quantities move.
 3. The non-local path's steps from rest on the three paper scenes as shipped with each MUMPS ordering
@@ -255,8 +255,9 @@ def report(data: dict) -> None:
         lines.append(f"| {name} | {m['unknowns']} | {m['nonzeros']} | " + " | ".join(row) + " |")
     lines += ["", "Each cell: first / numeric / first + 19 numeric (ms); difference.", ""]
     lines += ["## 2. Whole solves: fem-couette's rule against MUMPS's automatic ordering everywhere", "",
-              f"fem-couette's rule (newton.lu_options): MUMPS with AMF below {newton.LARGE_SYSTEM} unknowns, its "
-              "automatic ordering above; PETSc's own LU below newton.SMALL_SYSTEM in serial. Medians of "
+              "fem-couette's rule (newton.lu_options): MUMPS with AMF for the enriched error bars' degree p + 1 "
+              f"solve below {newton.LARGE_SYSTEM} unknowns, its automatic ordering elsewhere; PETSc's own LU below "
+              "newton.SMALL_SYSTEM unknowns in serial. Medians of "
               f"{data['repeats']} solves each, alternated. Error bars: the enriched estimate's time (a degree p + 1 "
               "solve on the same mesh); cost = error bars / solve.", "",
               "| case | ordering | Newton | solve s | error bars s | cost | analyses s | factorisations s | "

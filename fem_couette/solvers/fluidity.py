@@ -34,7 +34,7 @@ from fem_couette.model.rheology import Fluidity, bottom_pressure, drive_inertial
 from fem_couette.model.scene import Scene, drive_scale, replace, walls
 from fem_couette.solvers import pseudo_transient
 from fem_couette.solvers.boundary import torque_record, torque_scale, wall_indicators, wall_values
-from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation, lu_options
+from fem_couette.solvers.newton import ContinuationResult, ConvergenceError, Newton, continuation
 
 
 @dataclass
@@ -173,21 +173,21 @@ def start_from_local(problem: FluidityProblem, omega_local, viscosity_local) -> 
                                            Q.element.interpolation_points))
     # a P2 node on the free surface can see P = -1e-20 (H - z in round-off): sqrt(P) of the local law is NaN
     mu0.x.array[~np.isfinite(mu0.x.array)] = 0.0
+    options = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
 
     g, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
     distance = model.distance(mu0)
     g_loc = model.local_fluidity(mu0, problem.pressure, weakform.excess(model, mu0))
     fluidity_solve = dolfinx.fem.petsc.LinearProblem(
         (model.length_squared() * ufl.inner(ufl.grad(g), ufl.grad(q)) + distance * g * q) * r * problem.dx,
-        distance * g_loc * q * r * problem.dx, u=problem.fluidity, bcs=[],
-        petsc_options=lu_options(problem.fluidity),
+        distance * g_loc * q * r * problem.dx, u=problem.fluidity, bcs=[], petsc_options=options,
         petsc_options_prefix=f"fem_couette_fluidity_{id(problem)}_", jit_options=JIT_OPTIONS)
     omega, w = ufl.TrialFunction(V), ufl.TestFunction(V)
     eta = problem.pressure / weakform.fluidity_floor_rate(problem.fluidity, problem.floor)
     momentum_solve = dolfinx.fem.petsc.LinearProblem(
         eta * r**2 * ufl.inner(ufl.grad(omega), ufl.grad(w)) * r * problem.dx,
         dolfinx.fem.Constant(mesh, PETSc.ScalarType(0.0)) * w * problem.dx, u=problem.omega,
-        bcs=[problem.omega_bc], petsc_options=lu_options(problem.omega),
+        bcs=[problem.omega_bc], petsc_options=options,
         petsc_options_prefix=f"fem_couette_omega_{id(problem)}_", jit_options=JIT_OPTIONS)
     def mean(expression):
         value = dolfinx.fem.assemble_scalar(dolfinx.fem.form(expression * r * problem.dx, jit_options=JIT_OPTIONS))

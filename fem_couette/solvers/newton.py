@@ -141,10 +141,14 @@ SMALL_SYSTEM = 2000  # unknowns: below, serial solves factorise with PETSc's own
 # MUMPS analyses (orders) a sparsity pattern once; each step then pays the numeric factorisation, which no
 # ordering changed: on paper_closed's non-local system (10851 unknowns, 1.9e5 nonzeros) 19-20 ms with ICNTL(7) =
 # 0, 2, 3, 4, 5 or 7 alike, against 69 ms for PETSc's LU with nested dissection, and 13 ms for the Jacobian.
-# The analysis is what the ordering changes: below LARGE_SYSTEM unknowns MUMPS orders with AMF (approximate
-# minimum fill, ICNTL(7) = 2), above it by its own choice, whose analysis costs several numeric
-# factorisations but whose factors stay sparser as the mesh is refined (benchmarks/lu_ordering.md: every ordering
-# on P2, P3 and non-local systems of 466-73625 unknowns, and whole solves with and without this rule)
+# The analysis is what the ordering changes: the enriched error bars' degree p + 1 solve (steady.enriched) has MUMPS
+# order by AMF (approximate minimum fill, ICNTL(7) = 2) below LARGE_SYSTEM unknowns, whose analysis costs a third of
+# the automatic choice's and whose numeric factorisations cost the same (benchmarks/lu_ordering.md: every ordering
+# on P2, P3 and non-local systems of 466-73625 unknowns; the automatic choice cost least at 73625). Not every
+# solve: with AMF everywhere the hard case at eps = 1e-9 Omega_0 with the centripetal pressure
+# (benchmarks/error_bars_hard_cases.py) failed its fixed point (a change of 6.1e-7 Pa against 9.1e-8 after 100
+# iterations; the automatic choice's met it at the 97th), and the non-local paths' steps moved by round-off
+# (benchmarks/lu_ordering.md, section 3: paper_closed's over the orderings)
 LARGE_SYSTEM = 50_000
 AMF = 2  # MUMPS ICNTL(7)
 # Not set: MUMPS's scaling off (ICNTL(8) = 0). It factorised 15-20 % faster (P3 on Jop's cell at level 0, H/R_s
@@ -165,17 +169,17 @@ def _size(u) -> int:
     return V.dofmap.index_map.size_global * V.dofmap.index_map_bs
 
 
-def lu_options(u, petsc_options: dict | None = None) -> dict:
+def lu_options(u, petsc_options: dict | None = None, amf: bool = False) -> dict:
     """The PETSc options of a direct solve of a system in u's space, ``petsc_options`` (the user's) on top: the
-    package (lu_package) and its ordering (PETSc's nested dissection; MUMPS's AMF below LARGE_SYSTEM unknowns,
-    else its automatic choice), the ordering set only for the package that reads it (PETSc warns at exit of an
-    option never read)."""
+    package (lu_package) and its ordering (PETSc's nested dissection; MUMPS's automatic choice, or with ``amf``
+    AMF below LARGE_SYSTEM unknowns), the ordering set only for the package that reads it (PETSc warns at exit of
+    an option never read)."""
     options = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": lu_package(u),
                **(petsc_options or {})}
     package = options["pc_factor_mat_solver_type"]
     if package == "petsc":
         options.setdefault("pc_factor_mat_ordering_type", "nd")
-    elif package == "mumps" and _size(u) < LARGE_SYSTEM:
+    elif package == "mumps" and amf and _size(u) < LARGE_SYSTEM:
         options.setdefault("mat_mumps_icntl_7", AMF)
     return options
 
@@ -188,10 +192,12 @@ class Newton:
     ``bounds``: a converged field outside them is a failure (DIVERGED_OUT_OF_BOUNDS). Omega obeys a maximum
     principle, so a "solution" beyond the boundary values is spurious: with mu(I) saturating at mu_2 the law
     is rate-independent at large I, and Newton can land on fields with |Omega| ~ 1e150 and a small residual.
+    ``amf``: MUMPS orders by AMF (lu_options).
     """
 
     def __init__(self, F, u, bcs, atol: float, max_iterations: int = 30, petsc_options: dict | None = None,
-                 jit_options: dict | None = None, bounds: tuple[float, float] | None = None, dual=None):
+                 jit_options: dict | None = None, bounds: tuple[float, float] | None = None, dual=None,
+                 amf: bool = False):
         check_petsc_options(dict(petsc_options or {}))  # a misspelt option fails here, by name, before any work
         self.u = u
         self.bounds = bounds
@@ -214,7 +220,7 @@ class Newton:
             # lambda, not a line search, keeps the primal-dual step in check; bt halves it where it need not
             # (paper_transition: 64 iterations with full steps, 79 with bt).
             options["snes_linesearch_type"] = "basic"
-        options.update(lu_options(u, petsc_options))  # the user's options on top
+        options.update(lu_options(u, petsc_options, amf))  # the user's options on top
         J = dual.jacobian(F, ufl.TestFunction(u.function_space)) if dual is not None else ufl.derivative(F, u)
         self._args = (F, u, bcs, J, prefix, options, jit_options, max_iterations)
         self._budget = max_iterations

@@ -462,13 +462,14 @@ def _pressure_spacing(scene: Scene, mesh) -> float:
     return size / scene.solver.degree
 
 
-def build(scene: Scene, section: SectionMesh) -> tuple[FlowProblem, Newton]:
-    """The problem on ``section`` and its Newton solver (exact Jacobian, or primal-dual where it applies)."""
+def build(scene: Scene, section: SectionMesh, amf: bool = False) -> tuple[FlowProblem, Newton]:
+    """The problem on ``section`` and its Newton solver (exact Jacobian, or primal-dual where it applies; ``amf``:
+    its LU ordered by AMF, Newton's)."""
     s = scene.solver
     problem = build_problem(scene, section)
     newton = Newton(problem.residual, problem.omega, [problem.bc], atol=s.torque_tolerance * torque_scale(scene),
                     max_iterations=s.max_iterations, petsc_options=s.petsc_options, bounds=omega_bounds(scene),
-                    dual=dual_direction(problem))
+                    dual=dual_direction(problem), amf=amf)
     return problem, newton
 
 
@@ -594,7 +595,9 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
                                   "solver.regularisation_start": looser * sol.scene.physics.regularisation_size,
                                   "solver.continuation_factor": 1.0 / looser})
     for resume in (False, True):
-        problem, newton = build(scene, sol.section)  # afresh: a failed try may leave its pressure behind
+        # afresh: a failed try may leave its pressure behind. AMF: its analysis is a third of the automatic
+        # choice's (newton.LARGE_SYSTEM says where it is measured)
+        problem, newton = build(scene, sol.section, amf=True)
         try:
             converge(problem, newton, sol.omega, Counts(), log, at_target=False, resume=resume,
                      rtols=rtols)
