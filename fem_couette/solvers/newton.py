@@ -142,8 +142,8 @@ SMALL_SYSTEM = 2000  # unknowns: below, serial solves factorise with PETSc's own
 # ordering changed: on paper_closed's non-local system (10851 unknowns, 1.9e5 nonzeros) 19-20 ms with ICNTL(7) =
 # 0, 2, 3, 4, 5 or 7 alike, against 69 ms for PETSc's LU with nested dissection, and 13 ms for the Jacobian.
 # The analysis is what the ordering changes: the enriched error bars' degree p + 1 solve (steady.enriched) has MUMPS
-# order by AMF (approximate minimum fill, ICNTL(7) = 2) below LARGE_SYSTEM unknowns, whose analysis costs a third of
-# the automatic choice's and whose numeric factorisations cost the same (benchmarks/lu_ordering.md: every ordering
+# order by AMF (approximate minimum fill, ICNTL(7) = 2) below LARGE_SYSTEM unknowns, whose first factorisation (the
+# analysis with it) costs a third of the automatic choice's and whose numeric ones cost the same (benchmarks/lu_ordering.md: every ordering
 # on P2, P3 and non-local systems of 466-73625 unknowns; the automatic choice cost least at 73625). Not every
 # solve: with AMF everywhere the hard case at eps = 1e-9 Omega_0 with the centripetal pressure
 # (benchmarks/error_bars_hard_cases.py) failed its fixed point (a change of 6.1e-7 Pa against 9.1e-8 after 100

@@ -595,8 +595,8 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
                                   "solver.regularisation_start": looser * sol.scene.physics.regularisation_size,
                                   "solver.continuation_factor": 1.0 / looser})
     for resume in (False, True):
-        # afresh: a failed try may leave its pressure behind. AMF: its analysis is a third of the automatic
-        # choice's (newton.LARGE_SYSTEM says where it is measured)
+        # afresh: a failed try may leave its pressure behind. AMF: its first factorisation costs a third of the
+        # automatic ordering's (newton.LARGE_SYSTEM says where it is measured)
         problem, newton = build(scene, sol.section, amf=True)
         try:
             converge(problem, newton, sol.omega, Counts(), log, at_target=False, resume=resume,
