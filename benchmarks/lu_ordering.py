@@ -77,8 +77,8 @@ class _Captured:
 
 
 def matrices():
-    """(name, an assembled Jacobian) of each part-1 system, in turn: each matrix lives while its solve's objects
-    do (the mesh's communicator with them), so use it before asking for the next."""
+    """(name, an assembled Jacobian) of each part-1 system, in turn: each matrix lives while the Newton objects
+    that _Captured holds do (the mesh's communicator with them), so use it before asking for the next."""
     import fem_couette
     from fem_couette.model.scene import replace, scale_mesh_sizes
     from fem_couette.studies import error_bars
@@ -86,7 +86,7 @@ def matrices():
     local = _paper("paper_open", {"solver.error_bars": False})
     for level in (-2, -1, 0, 1, 2):
         with _Captured() as c:
-            sol = fem_couette.solve(scale_mesh_sizes(local, 2.0**-level))
+            fem_couette.solve(scale_mesh_sizes(local, 2.0**-level))
             yield f"P2 local, paper_open level {level}", c.largest()
     for level in (-1, 0, 1):
         sol = fem_couette.solve(scale_mesh_sizes(replace(local, **{"solver.error_bars": True}), 2.0**-level))
@@ -95,9 +95,8 @@ def matrices():
             yield f"P3 local (enriched), paper_open level {level}", c.largest()
     for name in ("paper_open", "paper_closed"):
         with _Captured() as c:
-            sol = fem_couette.solve(_paper(name, {"solver.error_bars": False, "material.rheology": "nonlocal"}))
+            fem_couette.solve(_paper(name, {"solver.error_bars": False, "material.rheology": "nonlocal"}))
             yield f"non-local (Omega P2, g P1), {name}", c.largest()
-    del sol
 
 
 def _solver(A, options: dict, prefix: str):
@@ -109,7 +108,7 @@ def _solver(A, options: dict, prefix: str):
     ksp = PETSc.KSP().create(A.comm)
     ksp.setOptionsPrefix(prefix)
     ksp.setOperators(A)
-    ksp.setFromOptions()
+    ksp.setFromOptions()  # the options stay in the database: MUMPS reads its own at setUp (prefixes are unique)
     return ksp
 
 
