@@ -13,7 +13,7 @@ factorisation per step, which the ordering also sets through the factors' fill. 
    (REPEATS rounds, the orderings alternated): the first factorisation (the analysis with it) and the numeric
    refactorisations' median; the solution's relative difference from the automatic ordering's.
 2. Whole solves: the paper scenes as shipped (local law, error bars on: the enriched estimate) and paper_closed
-   under the non-local model, each with fem-couette's rule (newton.lu_options: AMF for the enriched solve) and
+   under the non-local model, each with fem-couette's rule (newton.factorisation_options: AMF for the enriched solve) and
    with MUMPS's automatic ordering everywhere (LARGE_SYSTEM = 0), alternated, REPEATS each after one untimed solve: wall times of the
    solve and of its error bars, PETSc's event times of the analyses and factorisations, and how far the
    quantities move.
@@ -151,7 +151,8 @@ def _timed_solve(scene) -> dict:
     from fem_couette.studies import error_bars
 
     def events():
-        return {name: PETSc.Log.Event(name).getPerfInfo()["time"] for name in ("MatLUFactorSym", "MatLUFactorNum")}
+        return {name: PETSc.Log.Event(name).getPerfInfo()["time"]
+                for name in ("MatLUFactorSym", "MatLUFactorNum", "MatCholFctrSym", "MatCholFctrNum")}
 
     e0 = events()
     t0 = time.perf_counter()
@@ -165,8 +166,8 @@ def _timed_solve(scene) -> dict:
     e1 = events()
     q = sol.quantities
     return {"solve_s": wall - sol.qoi.get("_error_bars_s", 0.0), "estimate_s": estimate,
-            "analysis_s": e1["MatLUFactorSym"] - e0["MatLUFactorSym"],
-            "factorisation_s": e1["MatLUFactorNum"] - e0["MatLUFactorNum"],
+            "analysis_s": sum(e1[k] - e0[k] for k in ("MatLUFactorSym", "MatCholFctrSym")),
+            "factorisation_s": sum(e1[k] - e0[k] for k in ("MatLUFactorNum", "MatCholFctrNum")),
             "newton_iterations": sol.continuation.iterations, **{n: getattr(q, n) for n in QUANTITIES}}
 
 
@@ -211,9 +212,11 @@ def path_steps() -> dict:
 
 def run() -> dict:
     from fem_couette._backend import PETSc
+    from fem_couette.solvers import newton
 
     PETSc.Log.begin()
     return {"machine": f"{platform.machine()}, Python {platform.python_version()}", "repeats": REPEATS,
+            "local_factorisation": "L D L^T", "small_symmetric_system": newton.SMALL_SYMMETRIC_SYSTEM,
             "matrices": {name: factorise(A) for name, A in matrices()}, "solves": whole_solves(),
             "path_steps": path_steps()}
 
@@ -227,6 +230,18 @@ def _total(variant: dict) -> float:
     return min(variant["first_s"]) + (FACTORISATIONS - 1) * _median(variant["numeric_s"])
 
 
+def _factorisation_note(data: dict) -> str:
+    """What the whole solves factorised the local law's systems with when the data were made: data made before
+    the local law's L D L^T (commit c4ebbef) record neither."""
+    if data.get("local_factorisation") == "L D L^T":
+        return (f"The whole solves (section 2) factorise the local law's systems as L D L^T, PETSc's own below "
+                f"{data['small_symmetric_system']} unknowns (benchmarks/symmetric_factorisation.md); section 1 is "
+                "LU throughout.\n")
+    return ("Measured at commit c4ebbef, when every system was factorised by LU (PETSc's own below 2000 "
+            "unknowns); the local law's systems are now L D L^T (benchmarks/symmetric_factorisation.md), which "
+            "changes the whole solves' times of section 2, not the orderings' comparison.\n")
+
+
 def report(data: dict) -> None:
     from fem_couette.solvers import newton
 
@@ -237,7 +252,7 @@ def report(data: dict) -> None:
              f"({data['repeats']} rounds, the orderings alternated; {data['repeats']} refactorisations a round), "
              f"and first + {FACTORISATIONS - 1} refactorisations: a Newton object's {FACTORISATIONS} "
              "factorisations. Difference: the solution's relative difference from the automatic ordering's "
-             "(round-off).", "",
+             "(round-off).", "", _factorisation_note(data),
              "## 1. The orderings on fem-couette's Jacobians", "",
              "| system | unknowns | nonzeros | " + " | ".join(labels) + " |",
              "|---|---|---|" + "---|" * len(labels)]
@@ -254,9 +269,9 @@ def report(data: dict) -> None:
         lines.append(f"| {name} | {m['unknowns']} | {m['nonzeros']} | " + " | ".join(row) + " |")
     lines += ["", "Each cell: first / numeric / first + 19 numeric (ms); difference.", ""]
     lines += ["## 2. Whole solves: fem-couette's rule against MUMPS's automatic ordering everywhere", "",
-              "fem-couette's rule (newton.lu_options): MUMPS with AMF for the enriched error bars' degree p + 1 "
-              f"solve below {newton.LARGE_SYSTEM} unknowns, its automatic ordering elsewhere; PETSc's own LU below "
-              "newton.SMALL_SYSTEM unknowns in serial. Medians of "
+              "fem-couette's rule (newton.factorisation_options): MUMPS with AMF for the enriched error bars' "
+              f"degree p + 1 solve below {newton.LARGE_SYSTEM} unknowns, its automatic ordering elsewhere; PETSc's "
+              "own factorisation below newton.SMALL_SYSTEM unknowns in serial. Medians of "
               f"{data['repeats']} solves each, alternated. Error bars: the enriched estimate's time (a degree p + 1 "
               "solve on the same mesh); cost = error bars / solve.", "",
               "| case | ordering | Newton | solve s | error bars s | cost | analyses s | factorisations s | "

@@ -1,5 +1,6 @@
-"""solvers.newton.lu_options: which sparse LU factorises Newton's systems, and with which ordering
-(benchmarks/lu_ordering.md measures why)."""
+"""solvers.newton.factorisation_options: which sparse factorisation (LU, or L D L^T for a symmetric Jacobian)
+factorises Newton's systems, and with which ordering (benchmarks/lu_ordering.md and
+benchmarks/symmetric_factorisation.md measure why)."""
 
 from __future__ import annotations
 
@@ -12,16 +13,17 @@ from fem_couette.solvers import newton as newton_module
 from fem_couette.solvers.newton import Newton
 
 
-def _solved(cells: int, petsc_options: dict | None = None, amf: bool = False):
-    """Newton on -div((1 + u^2) grad u) = 1, u = 0 on the boundary of the unit square (P2): the solver and u."""
+def _solved(cells: int, petsc_options: dict | None = None, amf: bool = False, symmetric: bool = False):
+    """Newton on -div((1 + |grad u|^2) grad u) = 1, u = 0 on the boundary of the unit square (P2), whose Jacobian
+    is symmetric (the stress is the gradient of (|grad u|^2 + |grad u|^4 / 2) / 2): the solver and u."""
     mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, cells, cells)
     V = dolfinx.fem.functionspace(mesh, ("Lagrange", 2))
     u, w = dolfinx.fem.Function(V), ufl.TestFunction(V)
     dx = ufl.dx(metadata={"quadrature_degree": 6})
-    F = ((1 + u**2) * ufl.inner(ufl.grad(u), ufl.grad(w)) - w) * dx
+    F = ((1 + ufl.inner(ufl.grad(u), ufl.grad(u))) * ufl.inner(ufl.grad(u), ufl.grad(w)) - w) * dx
     facets = dolfinx.mesh.locate_entities_boundary(mesh, 1, lambda x: np.full(x.shape[1], True))
     bc = dolfinx.fem.dirichletbc(0.0, dolfinx.fem.locate_dofs_topological(V, 1, facets), V)
-    solver = Newton(F, u, [bc], atol=1e-11, petsc_options=petsc_options, amf=amf)
+    solver = Newton(F, u, [bc], atol=1e-11, petsc_options=petsc_options, amf=amf, symmetric=symmetric)
     assert solver.solve().converged
     return solver, u
 
@@ -32,26 +34,26 @@ def _factor(solver: Newton):
 
 
 def test_mumps_orders_by_amf_where_asked_below_the_large_system_size(monkeypatch):
-    """A system of 2401 unknowns (above SMALL_SYSTEM): MUMPS with its automatic ordering (ICNTL(7) = 7, its
+    """A system of 4225 unknowns (above SMALL_SYSTEM): MUMPS with its automatic ordering (ICNTL(7) = 7, its
     default), with amf ICNTL(7) = 2 (AMF), and with amf above LARGE_SYSTEM the automatic one again; the same
     solution to round-off."""
-    automatic, u_auto = _solved(24)
+    automatic, u_auto = _solved(32)
     package, factor = _factor(automatic)
     assert package == "mumps"
     assert factor.getMumpsIcntl(7) == 7
-    amf, u_amf = _solved(24, amf=True)
+    amf, u_amf = _solved(32, amf=True)
     assert _factor(amf)[1].getMumpsIcntl(7) == newton_module.AMF == 2
     assert np.allclose(u_amf.x.array, u_auto.x.array, rtol=0, atol=1e-12 * np.abs(u_auto.x.array).max())
     monkeypatch.setattr(newton_module, "LARGE_SYSTEM", 1000)
-    assert _factor(_solved(24, amf=True)[0])[1].getMumpsIcntl(7) == 7
+    assert _factor(_solved(32, amf=True)[0])[1].getMumpsIcntl(7) == 7
 
 
 def test_the_users_ordering_and_package_come_first():
     """solver.petsc_options win: an ICNTL(7) of the user's own is MUMPS's; with PETSc's LU asked for, no MUMPS
     option is set (PETSc would warn at exit of an option never read)."""
-    chosen, _ = _solved(24, {"mat_mumps_icntl_7": 5}, amf=True)
+    chosen, _ = _solved(32, {"mat_mumps_icntl_7": 5}, amf=True)
     assert _factor(chosen)[1].getMumpsIcntl(7) == 5
-    options = newton_module.lu_options(_solved(24)[1], {"pc_factor_mat_solver_type": "petsc"}, amf=True)
+    options = newton_module.factorisation_options(_solved(32)[1], {"pc_factor_mat_solver_type": "petsc"}, amf=True)
     assert options["pc_factor_mat_solver_type"] == "petsc"
     assert not any(key.startswith("mat_mumps") for key in options)
 
@@ -60,5 +62,21 @@ def test_the_users_ordering_and_package_come_first():
 def test_a_small_serial_system_is_factorised_by_petscs_own_lu():
     small, _ = _solved(8, amf=True)  # 289 unknowns
     assert _factor(small)[0] == "petsc"
-    assert newton_module.lu_options(small.u, amf=True)["pc_factor_mat_ordering_type"] == "nd"
+    assert newton_module.factorisation_options(small.u, amf=True)["pc_factor_mat_ordering_type"] == "nd"
     assert PETSc.Options().hasName(small.snes.getOptionsPrefix() + "mat_mumps_icntl_7") is False
+
+
+@pytest.mark.parametrize("cells", [8, 32])  # 289 unknowns (PETSc's own in serial) and 4225 (MUMPS)
+def test_a_symmetric_jacobian_is_factorised_as_ldlt_to_the_same_solution(cells):
+    """symmetric: PETSc's Cholesky (L D L^T), its factor stored as a symmetric (upper) matrix by PETSc's own
+    and MUMPS alike; the same Newton iterates to round-off as LU's, so the same iterations and solution."""
+    lu, u_lu = _solved(cells)
+    ldlt, u_ldlt = _solved(cells, symmetric=True)
+    assert lu.snes.getKSP().getPC().getType() == "lu"
+    assert ldlt.snes.getKSP().getPC().getType() == "cholesky"
+    package, factor = _factor(ldlt)
+    assert package == _factor(lu)[0]
+    if package == "petsc":
+        assert factor.getType() == "seqsbaij"
+    assert ldlt.snes.getIterationNumber() == lu.snes.getIterationNumber()
+    assert np.allclose(u_ldlt.x.array, u_lu.x.array, rtol=0, atol=1e-12 * np.abs(u_lu.x.array).max())

@@ -137,7 +137,13 @@ class ContinuationResult:
         return sum(s.iterations for s in self.stages)
 
 
-SMALL_SYSTEM = 2000  # unknowns: below, serial solves factorise with PETSc's own LU
+# unknowns: below, serial solves factorise with PETSc's own L D L^T or LU (nested dissection). Its first
+# factorisation and 19 more cost least up to 3220 unknowns and MUMPS's from 5041, L D L^T and LU alike, on
+# the local law's P2 and P3 systems (benchmarks/symmetric_factorisation.md). LU's threshold stays where
+# benchmarks/lu_ordering.md put it, between 1463 and 5041: the LU systems are the non-local model's, whose
+# paths are sensitive to round-off (its section 3) and whose studies were made with it
+SMALL_SYMMETRIC_SYSTEM = 4000
+SMALL_SYSTEM = 2000
 # MUMPS analyses (orders) a sparsity pattern once; each step then pays the numeric factorisation, which no
 # ordering changed: on paper_closed's non-local system (10851 unknowns, 1.9e5 nonzeros) 19-20 ms with ICNTL(7) =
 # 0, 2, 3, 4, 5 or 7 alike, against 69 ms for PETSc's LU with nested dissection, and 13 ms for the Jacobian.
@@ -156,12 +162,13 @@ AMF = 2  # MUMPS ICNTL(7)
 # (~ 1 / eps) and unscaled pivoting was not tried on the hard cases
 
 
-def lu_package(u) -> str:
-    """MUMPS, except for a small serial system, where PETSc's LU (nested dissection) has less overhead per
-    factorisation, measured faster below SMALL_SYSTEM unknowns and slower above (P2, paper_open;
-    benchmarks/lu_ordering.md); PETSc's LU is serial only."""
+def factorisation_package(u, symmetric: bool = False) -> str:
+    """MUMPS, except for a small serial system, where PETSc's own factorisation (nested dissection) has less
+    overhead per factorisation, measured faster below SMALL_SYMMETRIC_SYSTEM (L D L^T) or SMALL_SYSTEM (LU)
+    unknowns and slower above; PETSc's own is serial only."""
     V = u.function_space
-    return "petsc" if V.mesh.comm.size == 1 and _size(u) < SMALL_SYSTEM else "mumps"
+    small = SMALL_SYMMETRIC_SYSTEM if symmetric else SMALL_SYSTEM
+    return "petsc" if V.mesh.comm.size == 1 and _size(u) < small else "mumps"
 
 
 def _size(u) -> int:
@@ -169,13 +176,17 @@ def _size(u) -> int:
     return V.dofmap.index_map.size_global * V.dofmap.index_map_bs
 
 
-def lu_options(u, petsc_options: dict | None = None, amf: bool = False) -> dict:
+def factorisation_options(u, petsc_options: dict | None = None, amf: bool = False,
+                          symmetric: bool = False) -> dict:
     """The PETSc options of a direct solve of a system in u's space, ``petsc_options`` (the user's) on top: the
-    package (lu_package) and its ordering (PETSc's nested dissection; MUMPS's automatic choice, or with ``amf``
-    AMF below LARGE_SYSTEM unknowns), the ordering set only for the package that reads it (PETSc warns at exit of
-    an option never read)."""
-    options = {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": lu_package(u),
-               **(petsc_options or {})}
+    factorisation, LU, or with ``symmetric`` L D L^T (PETSc's "cholesky": MUMPS's symmetric indefinite
+    factorisation, SYM = 2, which pivots; PETSc's own is L D L^T without pivoting, for the positive definite
+    systems it meets here), the package (factorisation_package) and its ordering (PETSc's nested dissection;
+    MUMPS's automatic choice, or with ``amf`` AMF below LARGE_SYSTEM unknowns), the ordering set only for the
+    package that reads it (PETSc warns at exit of an option never read). ``symmetric`` is the caller's promise
+    that the Jacobian is symmetric: only its upper triangle is factorised."""
+    options = {"ksp_type": "preonly", "pc_type": "cholesky" if symmetric else "lu",
+               "pc_factor_mat_solver_type": factorisation_package(u, symmetric), **(petsc_options or {})}
     package = options["pc_factor_mat_solver_type"]
     if package == "petsc":
         options.setdefault("pc_factor_mat_ordering_type", "nd")
@@ -192,12 +203,13 @@ class Newton:
     ``bounds``: a converged field outside them is a failure (DIVERGED_OUT_OF_BOUNDS). Omega obeys a maximum
     principle, so a "solution" beyond the boundary values is spurious: with mu(I) saturating at mu_2 the law
     is rate-independent at large I, and Newton can land on fields with |Omega| ~ 1e150 and a small residual.
-    ``amf``: MUMPS orders by AMF (lu_options).
+    ``amf``: MUMPS orders by AMF; ``symmetric``: the Jacobian is symmetric, factorised as L D L^T
+    (factorisation_options).
     """
 
     def __init__(self, F, u, bcs, atol: float, max_iterations: int = 30, petsc_options: dict | None = None,
                  jit_options: dict | None = None, bounds: tuple[float, float] | None = None, dual=None,
-                 amf: bool = False):
+                 amf: bool = False, symmetric: bool = False):
         check_petsc_options(dict(petsc_options or {}))  # a misspelt option fails here, by name, before any work
         self.u = u
         self.bounds = bounds
@@ -220,7 +232,7 @@ class Newton:
             # lambda, not a line search, keeps the primal-dual step in check; bt halves it where it need not
             # (paper_transition: 64 iterations with full steps, 79 with bt).
             options["snes_linesearch_type"] = "basic"
-        options.update(lu_options(u, petsc_options, amf))  # the user's options on top
+        options.update(factorisation_options(u, petsc_options, amf, symmetric))  # the user's options on top
         J = dual.jacobian(F, ufl.TestFunction(u.function_space)) if dual is not None else ufl.derivative(F, u)
         self._args = (F, u, bcs, J, prefix, options, jit_options, max_iterations)
         self._budget = max_iterations

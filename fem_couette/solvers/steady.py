@@ -33,9 +33,9 @@ class Timings:
     solve: float = 0.0  # the whole continuation
     residual_assembly: float = 0.0
     jacobian_assembly: float = 0.0
-    factorisation: float = 0.0  # MUMPS symbolic + numeric LU
+    factorisation: float = 0.0  # symbolic + numeric factorisations (LU or L D L^T; MUMPS or PETSc)
     linear_solve: float = 0.0  # forward and backward substitution
-    one_factorisation: float = 0.0  # mean time of one numeric LU: the floor for one Newton step
+    one_factorisation: float = 0.0  # mean time of one numeric factorisation: the floor for one Newton step
     analysis: float = 0.0
     error_bars: float = 0.0  # set by studies.error_bars: its coarse solves
     earlier_steps: float = 0.0  # set by --tolerance: the meshes before the last one, their solves and error bars
@@ -49,20 +49,24 @@ class Counts:
 
     newton_iterations: int = 0
     centripetal_fixed_point: int = 0  # Newton re-solves of the centripetal pressure's fixed point
-    numeric_factorisations: int = 0  # MUMPS (or PETSc) numeric LUs, one per Newton step
+    numeric_factorisations: int = 0  # MUMPS (or PETSc) numeric factorisations, one per Newton step
 
 
-_EVENTS = ("SNESFunctionEval", "SNESJacobianEval", "MatLUFactorSym", "MatLUFactorNum", "KSPSolve")
+_EVENTS = ("SNESFunctionEval", "SNESJacobianEval", "MatLUFactorSym", "MatLUFactorNum", "MatCholFctrSym",
+           "MatCholFctrNum", "KSPSolve")
 
 
 def _event_times() -> dict[str, float]:
-    """Cumulative PETSc event times (SNES sets up the LU before KSPSolve, so KSPSolve is the substitutions)."""
+    """Cumulative PETSc event times (SNES sets up the factorisation before KSPSolve, so KSPSolve is the
+    substitutions); a factorisation is LU or L D L^T (Cholesky's events: the local law's, newton.Newton)."""
     info = {name: PETSc.Log.Event(name).getPerfInfo() for name in _EVENTS}
     t = {name: i.get("time", 0.0) for name, i in info.items()}
+    numeric = ("MatLUFactorNum", "MatCholFctrNum")
     return {"residual_assembly": t["SNESFunctionEval"], "jacobian_assembly": t["SNESJacobianEval"],
-            "factorisation": t["MatLUFactorSym"] + t["MatLUFactorNum"], "linear_solve": t["KSPSolve"],
-            "_numeric_factorisations": int(info["MatLUFactorNum"].get("count", 0)),
-            "_numeric_time": t["MatLUFactorNum"]}
+            "factorisation": sum(t[k] for k in ("MatLUFactorSym", "MatCholFctrSym", *numeric)),
+            "linear_solve": t["KSPSolve"],
+            "_numeric_factorisations": sum(int(info[k].get("count", 0)) for k in numeric),
+            "_numeric_time": sum(t[k] for k in numeric)}
 
 
 @dataclass
@@ -278,8 +282,14 @@ def solve_nonlocal(scene: Scene, comm=MPI.COMM_WORLD, log=None, initial=None, se
     drive first (reference_drive, change_drive), and so again for any other drive where the path from its own
     drive failed."""
     t_start = time.perf_counter()
-    # no error bars of its own: the local flow is a start and a pressure here
-    local_scene = replace(scene, **{"material.rheology": "local", "solver.error_bars": False})
+    # no error bars of its own: the local flow is a start and a pressure here. Factorised by LU, not L D L^T
+    # (build): the non-local path from it is sensitive to the start's round-off (its steps spread by 15 % over
+    # the LU orderings, benchmarks/lu_ordering.md section 3), and with L D L^T's round-off the two-grain cell
+    # with a round-off floor 1000 times too high stopped its stages at ||F|| ~ 1e-4, where its polish left W
+    # 0.69 of its unpolished distance off (tests/test_pseudo_transient.py; LU's path: 1e-5). LU keeps the
+    # non-local solves, and their stored studies, as they were; L D L^T would save ~1 % of a non-local solve
+    local_scene = replace(scene, **{"material.rheology": "local", "solver.error_bars": False,
+                                    "solver.petsc_options": {"pc_type": "lu", **scene.solver.petsc_options}})
     if section is None:
         section, _ = build_section(local_scene, comm, log, guide)
     timings, counts = Timings(), Counts()
@@ -464,12 +474,18 @@ def _pressure_spacing(scene: Scene, mesh) -> float:
 
 def build(scene: Scene, section: SectionMesh, amf: bool = False) -> tuple[FlowProblem, Newton]:
     """The problem on ``section`` and its Newton solver (exact Jacobian, or primal-dual where it applies; ``amf``:
-    its LU ordered by AMF, Newton's)."""
+    its factorisation ordered by AMF, Newton's).
+
+    The Jacobian is symmetric, so Newton factorises it as L D L^T: the stress tau = eta(|r grad Omega|, P) r grad
+    Omega is the gradient of a potential of r grad Omega (the pressure is fixed within a Newton solve, the
+    centripetal part updated between them), the primal-dual term is symmetrised (solvers.primal_dual), and
+    dolfinx's Dirichlet rows and columns are zeroed alike. Its numeric factorisations cost about two thirds of
+    LU's (benchmarks/symmetric_factorisation.md, which measures ||J - J^T|| / ||J|| on every cell kind)."""
     s = scene.solver
     problem = build_problem(scene, section)
     newton = Newton(problem.residual, problem.omega, [problem.bc], atol=s.torque_tolerance * torque_scale(scene),
                     max_iterations=s.max_iterations, petsc_options=s.petsc_options, bounds=omega_bounds(scene),
-                    dual=dual_direction(problem), amf=amf)
+                    dual=dual_direction(problem), amf=amf, symmetric=True)
     return problem, newton
 
 

@@ -70,10 +70,12 @@ def extrapolate(times: list[float], states: list[np.ndarray], t: float) -> np.nd
 
 class TimeStepper:
     """One implicit step of the steady terms plus "inertia" (model.forms), mass density phi rho_s:
-    ``steady_terms`` are the named terms of the steady problem (or a single steady form)."""
+    ``steady_terms`` are the named terms of the steady problem (or a single steady form); ``symmetric``: their
+    Jacobian is symmetric, as the local law's (steady.build), and so is the step's (the mass term is)."""
 
     def __init__(self, omega, w, steady_terms, mass_density, bcs, dx, atol: float,
-                 max_iterations: int = 30, petsc_options: dict | None = None, bounds=None):
+                 max_iterations: int = 30, petsc_options: dict | None = None, bounds=None,
+                 symmetric: bool = False):
         mesh = omega.function_space.mesh
         V = omega.function_space
         self.omega = omega
@@ -86,7 +88,7 @@ class TimeStepper:
         self.terms = {**terms, "inertia": forms.inertia(rate, w, mass_density, dx)}
         self.residual = forms.weak_form(self.terms)
         self.newton = Newton(self.residual, omega, bcs, atol=atol, max_iterations=max_iterations,
-                             petsc_options=petsc_options, bounds=bounds)
+                             petsc_options=petsc_options, bounds=bounds, symmetric=symmetric)
 
     def set_history(self, current: np.ndarray, before: np.ndarray | None) -> None:
         """Omega^n and Omega^{n-1} of the BDF2 formula (the same twice for the first step)."""
@@ -175,7 +177,7 @@ def _build(scene, comm, log):
     stepper = TimeStepper(problem.omega, problem.w, problem.terms, m.volume_fraction * m.grain_density,
                           [problem.bc], problem.dx, atol=scene.solver.torque_tolerance * torque_scale(scene),
                           max_iterations=scene.solver.max_iterations, petsc_options=scene.solver.petsc_options,
-                          bounds=omega_bounds(scene, margin=1.0))
+                          bounds=omega_bounds(scene, margin=1.0), symmetric=True)
     return section, problem, stepper
 
 
