@@ -308,7 +308,14 @@ def test_the_nonlocal_solve_is_polished_where_its_round_off_stop_came_early(monk
     polish (its last stage, Newton steps, halved where the full one does not lower ||F||: here it did not)
     brings W and the torque to within a tenth of their unpolished distance from the solve with the true floor
     (measured 1e-5 and 3e-3), and their algebraic parts (one more Newton correction) down at least tenfold
-    (measured 1.5e4 and 1.6e3 times)."""
+    (measured 1.5e4 and 1.6e3 times).
+
+    Where the stages stop follows round-off, and this holds for the round-off of the solve as shipped only.
+    With the local start factorised by L D L^T instead of LU (solvers.steady.solve_nonlocal says why it is not)
+    the stages stopped at ||F|| ~ 8.6e-5, W 3 % off, and the polish left W 0.69 of that off; with the floor
+    that high in the last stage only, it stopped at 3.9e-5 and three Newton steps took ||F|| to 1.8e-5 while
+    the torque moved from 1.3e-6 to 1.9e-6 relative off: the polish is for a state in Newton's basin, and a
+    step that lowers ||F|| from outside it need not bring the quantities closer."""
     scene = replace(jop_cell_on_cells_of_two_grains(), **{"solver.error_bars": True})
     reference = fem_couette.solve(scene).quantities
     floor = Newton.roundoff_floor
