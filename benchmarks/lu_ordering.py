@@ -112,19 +112,16 @@ def _solver(A, options: dict, prefix: str):
     return ksp
 
 
-def factorise(A) -> dict:
-    """Every ordering's first factorisation and numeric refactorisations of A, alternated (REPEATS rounds)."""
-    variants = {label: {"pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": value}
-                for label, value in ORDERINGS.items()}
-    if A.comm.size == 1:
-        variants[PETSC_ND] = {"pc_factor_mat_solver_type": "petsc", "pc_factor_mat_ordering_type": "nd"}
+def time_factorisations(A, variants: dict, reference: str, prefix: str) -> dict:
+    """Each variant's (label -> its KSP options) first factorisation of A and its numeric refactorisations,
+    alternated (REPEATS rounds), and its solution's relative difference from the ``reference`` variant's."""
     b = A.createVecLeft()
     b.setRandom()
     rows = {label: {"first_s": [], "numeric_s": []} for label in variants}
     solutions = {}
     for round_ in range(REPEATS):
         for i, (label, options) in enumerate(variants.items()):
-            ksp = _solver(A, {"ksp_type": "preonly", "pc_type": "lu", **options}, f"lu_ordering_{round_}_{i}_")
+            ksp = _solver(A, {"ksp_type": "preonly", **options}, f"{prefix}_{round_}_{i}_")
             x = b.duplicate()
             t0 = time.perf_counter()
             ksp.setUp()
@@ -138,9 +135,19 @@ def factorise(A) -> dict:
                 rows[label]["numeric_s"].append(time.perf_counter() - t0)
             solutions[label] = x
             ksp.destroy()
-    reference = solutions["automatic (7)"]
     for label, x in solutions.items():
-        rows[label]["difference"] = (x - reference).norm() / reference.norm()
+        rows[label]["difference"] = (x - solutions[reference]).norm() / solutions[reference].norm()
+    return rows
+
+
+def factorise(A) -> dict:
+    """Every ordering's first factorisation and numeric refactorisations of A, alternated (REPEATS rounds)."""
+    variants = {label: {"pc_type": "lu", "pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": value}
+                for label, value in ORDERINGS.items()}
+    if A.comm.size == 1:
+        variants[PETSC_ND] = {"pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
+                              "pc_factor_mat_ordering_type": "nd"}
+    rows = time_factorisations(A, variants, "automatic (7)", "lu_ordering")
     info = A.getInfo()
     return {"unknowns": A.getSize()[0], "nonzeros": int(info["nz_used"]), "variants": rows}
 
@@ -230,6 +237,20 @@ def _total(variant: dict) -> float:
     return min(variant["first_s"]) + (FACTORISATIONS - 1) * _median(variant["numeric_s"])
 
 
+def whole_solve_rows(solves: dict):
+    """(case, rule, its runs, median solve s, median error bars s, the quantities' largest relative difference
+    from the last rule's first run) of stored whole solves (rule -> case -> runs), case by case."""
+    rules = list(solves)
+    for name in solves[rules[0]]:
+        ref = solves[rules[-1]][name][0]
+        for rule in rules:
+            rows = solves[rule][name]
+            diff = max(abs(rows[0][q] - ref[q]) / max(abs(ref[q]), 1e-300) for q in QUANTITIES
+                       if ref[q] is not None)
+            yield (name, rule, rows, _median(r["solve_s"] for r in rows), _median(r["estimate_s"] for r in rows),
+                   diff)
+
+
 def _factorisation_note(data: dict) -> str:
     """What the whole solves factorised the local law's systems with when the data were made: data made before
     the local law's L D L^T (commit c4ebbef) record neither."""
@@ -277,16 +298,10 @@ def report(data: dict) -> None:
               "| case | ordering | Newton | solve s | error bars s | cost | analyses s | factorisations s | "
               "largest relative difference of the quantities |", "|---|---|---|---|---|---|---|---|---|"]
     rules = list(data["solves"])
-    for name in data["solves"][rules[0]]:
-        ref = data["solves"][rules[1]][name][0]
-        for rule in rules:
-            rows = data["solves"][rule][name]
-            solve, bars = _median(r["solve_s"] for r in rows), _median(r["estimate_s"] for r in rows)
-            diff = max(abs(rows[0][q] - ref[q]) / max(abs(ref[q]), 1e-300) for q in QUANTITIES
-                       if ref[q] is not None)
-            lines.append(f"| {name} | {rule} | {rows[0]['newton_iterations']} | {solve:.2f} | "
-                         f"{bars:.2f} | {bars / solve:.2f} | {_median(r['analysis_s'] for r in rows):.3f} | "
-                         f"{_median(r['factorisation_s'] for r in rows):.2f} | {diff:.1e} |")
+    for name, rule, rows, solve, bars, diff in whole_solve_rows(data["solves"]):
+        lines.append(f"| {name} | {rule} | {rows[0]['newton_iterations']} | {solve:.2f} | "
+                     f"{bars:.2f} | {bars / solve:.2f} | {_median(r['analysis_s'] for r in rows):.3f} | "
+                     f"{_median(r['factorisation_s'] for r in rows):.2f} | {diff:.1e} |")
     lines += ["", "Non-local over local, paper_closed as shipped (issue 17, item 6; target 5), medians of the same "
               "run:", ""]
     for rule in rules:

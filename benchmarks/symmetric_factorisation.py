@@ -27,15 +27,20 @@ from __future__ import annotations
 import platform
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import resumable  # benchmarks/resumable.py
-from lu_ordering import _Captured, _paper, _solver  # benchmarks/lu_ordering.py
+from lu_ordering import (  # benchmarks/lu_ordering.py
+    REPEATS,
+    _Captured,
+    _paper,
+    _timed_solve,
+    time_factorisations,
+    whole_solve_rows,
+)
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-REPEATS = 3
 FACTORISATIONS = 20  # a solve's typical count of factorisations per Newton object, for the totals
 QUANTITIES = ("precession", "surface_centre", "surface_width", "torque")
 REFERENCE = "LU, MUMPS"
@@ -48,7 +53,6 @@ VARIANTS = {
     "LU, MUMPS AMF": {"pc_type": "lu", "pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": 2},
     "L D L^T, MUMPS AMF": {"pc_type": "cholesky", "pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": 2},
 }
-EVENTS = ("MatLUFactorSym", "MatLUFactorNum", "MatCholFctrSym", "MatCholFctrNum")
 
 
 def asymmetry(A) -> float:
@@ -92,54 +96,7 @@ def matrices():
 def factorise(A) -> dict:
     """Every variant's first factorisation and numeric refactorisations of A, alternated (REPEATS rounds)."""
     variants = {k: v for k, v in VARIANTS.items() if A.comm.size == 1 or "PETSc" not in k}
-    b = A.createVecLeft()
-    b.setRandom()
-    rows = {label: {"first_s": [], "numeric_s": []} for label in variants}
-    solutions = {}
-    for round_ in range(REPEATS):
-        for i, (label, options) in enumerate(variants.items()):
-            ksp = _solver(A, {"ksp_type": "preonly", **options}, f"symmetric_factorisation_{round_}_{i}_")
-            x = b.duplicate()
-            t0 = time.perf_counter()
-            ksp.setUp()
-            ksp.solve(b, x)
-            rows[label]["first_s"].append(time.perf_counter() - t0)
-            for _ in range(REPEATS):
-                A.assemble()  # a new state of the same values: setUp factorises again, numerically only
-                ksp.setOperators(A)
-                t0 = time.perf_counter()
-                ksp.setUp()
-                rows[label]["numeric_s"].append(time.perf_counter() - t0)
-            solutions[label] = x
-            ksp.destroy()
-    reference = solutions[REFERENCE]
-    for label, x in solutions.items():
-        rows[label]["difference"] = (x - reference).norm() / reference.norm()
-    return {"variants": rows}
-
-
-def _timed_solve(scene) -> dict:
-    import fem_couette
-    from fem_couette._backend import PETSc
-    from fem_couette.studies import error_bars
-
-    def events():
-        return {name: PETSc.Log.Event(name).getPerfInfo()["time"] for name in EVENTS}
-
-    e0 = events()
-    t0 = time.perf_counter()
-    sol = fem_couette.solve(scene)
-    wall = time.perf_counter() - t0
-    estimate = sol.qoi.get("_error_bars_s", 0.0)
-    if scene.solver.error_bars and scene.material.rheology == "local":
-        t1 = time.perf_counter()
-        error_bars.enriched_errors(sol)  # what the solve's error bars computed (fem_couette.solve left it out)
-        estimate += time.perf_counter() - t1
-    e1 = events()
-    q = sol.quantities
-    return {"solve_s": wall - sol.qoi.get("_error_bars_s", 0.0), "estimate_s": estimate,
-            "factorisation_s": sum(e1[k] - e0[k] for k in EVENTS),
-            "newton_iterations": sol.continuation.iterations, **{n: getattr(q, n) for n in QUANTITIES}}
+    return {"variants": time_factorisations(A, variants, REFERENCE, "symmetric_factorisation")}
 
 
 def whole_solves() -> dict:
@@ -185,6 +142,12 @@ def _median(values) -> float:
 def _total(variant: dict) -> float:
     """A Newton object's FACTORISATIONS factorisations: the first (its analysis with it) and the others."""
     return min(variant["first_s"]) + (FACTORISATIONS - 1) * _median(variant["numeric_s"])
+
+
+def _factorisations(run: dict) -> float:
+    """A solve's analyses and numeric factorisations, s (stored apart by lu_ordering._timed_solve; the data of
+    the first run of this benchmark stored their sum as factorisation_s)."""
+    return run.get("analysis_s", 0.0) + run["factorisation_s"]
 
 
 def numeric_ratio(m: dict, package: str) -> float:
@@ -238,16 +201,10 @@ def report(data: dict) -> None:
               "| case | factorisation | Newton | solve s | error bars s | cost | factorisations s | "
               "largest relative difference of the quantities |", "|---|---|---|---|---|---|---|---|"]
     rules = list(data["solves"])
-    for name in data["solves"][rules[0]]:
-        ref = data["solves"][rules[1]][name][0]
-        for rule in rules:
-            rows = data["solves"][rule][name]
-            solve, bars = _median(r["solve_s"] for r in rows), _median(r["estimate_s"] for r in rows)
-            diff = max(abs(rows[0][q] - ref[q]) / max(abs(ref[q]), 1e-300) for q in QUANTITIES
-                       if ref[q] is not None)
-            cost = f"{bars / solve:.2f}" if bars > 0 else "-"
-            lines.append(f"| {name} | {rule} | {rows[0]['newton_iterations']} | {solve:.2f} | {bars:.2f} | {cost} | "
-                         f"{_median(r['factorisation_s'] for r in rows):.2f} | {diff:.1e} |")
+    for name, rule, rows, solve, bars, diff in whole_solve_rows(data["solves"]):
+        cost = f"{bars / solve:.2f}" if bars > 0 else "-"
+        lines.append(f"| {name} | {rule} | {rows[0]['newton_iterations']} | {solve:.2f} | {bars:.2f} | {cost} | "
+                     f"{_median(_factorisations(r) for r in rows):.2f} | {diff:.1e} |")
     lines += ["", "Speed-ups in the same run (LU's median over L D L^T's):", ""]
     for name in data["solves"][rules[0]]:
         shipped, lu = (data["solves"][rule][name] for rule in rules)

@@ -80,3 +80,14 @@ def test_a_symmetric_jacobian_is_factorised_as_ldlt_to_the_same_solution(cells):
         assert factor.getType() == "seqsbaij"
     assert ldlt.snes.getIterationNumber() == lu.snes.getIterationNumber()
     assert np.allclose(u_ldlt.x.array, u_lu.x.array, rtol=0, atol=1e-12 * np.abs(u_lu.x.array).max())
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="PETSc's own factorisation is serial")
+def test_lu_asked_for_on_a_symmetric_system_takes_lus_package_threshold():
+    """A symmetric system of 3249 unknowns (between SMALL_SYSTEM and SMALL_SYMMETRIC_SYSTEM): L D L^T by PETSc's
+    own; with pc_type = lu from the user, LU by MUMPS, as for any LU system of that size."""
+    assert newton_module.SMALL_SYSTEM < 3249 < newton_module.SMALL_SYMMETRIC_SYSTEM
+    ldlt, _ = _solved(28, symmetric=True)
+    assert _factor(ldlt)[0] == "petsc" and ldlt.snes.getKSP().getPC().getType() == "cholesky"
+    lu, _ = _solved(28, {"pc_type": "lu"}, symmetric=True)
+    assert _factor(lu)[0] == "mumps" and lu.snes.getKSP().getPC().getType() == "lu"

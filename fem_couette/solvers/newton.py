@@ -184,9 +184,12 @@ def factorisation_options(u, petsc_options: dict | None = None, amf: bool = Fals
     systems it meets here), the package (factorisation_package) and its ordering (PETSc's nested dissection;
     MUMPS's automatic choice, or with ``amf`` AMF below LARGE_SYSTEM unknowns), the ordering set only for the
     package that reads it (PETSc warns at exit of an option never read). ``symmetric`` is the caller's promise
-    that the Jacobian is symmetric: only its upper triangle is factorised."""
-    options = {"ksp_type": "preonly", "pc_type": "cholesky" if symmetric else "lu",
-               "pc_factor_mat_solver_type": factorisation_package(u, symmetric), **(petsc_options or {})}
+    that the Jacobian is symmetric: only its upper triangle is factorised. A pc_type of the user's chooses the
+    factorisation, and the package follows it (LU asked for on a symmetric system: LU's threshold)."""
+    user = petsc_options or {}
+    factorisation = user.get("pc_type", "cholesky" if symmetric else "lu")
+    options = {"ksp_type": "preonly", "pc_type": factorisation,
+               "pc_factor_mat_solver_type": factorisation_package(u, factorisation == "cholesky"), **user}
     package = options["pc_factor_mat_solver_type"]
     if package == "petsc":
         options.setdefault("pc_factor_mat_ordering_type", "nd")
