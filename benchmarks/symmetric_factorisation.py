@@ -12,8 +12,8 @@ factorisation does about half the work of LU on half the factors. Two parts, one
    the cells' sizes), P3 at levels -1, -0.5, 0, 1 (the enriched error bars' system), paper_closed with its centripetal pressure,
    the annular shear cell; and, for its asymmetry only, paper_closed's non-local (Omega, g) system, which stays
    LU. Each: ||J - J^T|| / ||J||, and every factorisation in turn (REPEATS rounds, alternated): LU and L D L^T
-   by PETSc's own (serial) and by MUMPS (its automatic ordering and AMF): the first factorisation (the
-   analysis with it), the numeric refactorisations' median, and the solution's relative difference from
+   by PETSc's own (serial) and by MUMPS (its automatic ordering and AMF; and AMF without MUMPS's
+   scaling, ICNTL(8) = 0, as the enriched error bars' solve): the first factorisation (the analysis with it), the numeric refactorisations' median, and the solution's relative difference from
    MUMPS LU's.
 2. Whole solves: the paper scenes as shipped (local law, enriched error bars) and paper_closed under the
    non-local model (its local start is a local solve), each as shipped (L D L^T) and with LU
@@ -44,6 +44,7 @@ ROOT = HERE.parent
 FACTORISATIONS = 20  # a solve's typical count of factorisations per Newton object, for the totals
 QUANTITIES = ("precession", "surface_centre", "surface_width", "torque")
 REFERENCE = "LU, MUMPS"
+UNSCALED = "L D L^T, MUMPS AMF unscaled"  # the enriched error bars' solve (newton.UNSCALED)
 VARIANTS = {
     "LU, PETSc (nd)": {"pc_type": "lu", "pc_factor_mat_solver_type": "petsc", "pc_factor_mat_ordering_type": "nd"},
     "L D L^T, PETSc (nd)": {"pc_type": "cholesky", "pc_factor_mat_solver_type": "petsc",
@@ -52,6 +53,8 @@ VARIANTS = {
     "L D L^T, MUMPS": {"pc_type": "cholesky", "pc_factor_mat_solver_type": "mumps"},
     "LU, MUMPS AMF": {"pc_type": "lu", "pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": 2},
     "L D L^T, MUMPS AMF": {"pc_type": "cholesky", "pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": 2},
+    UNSCALED: {"pc_type": "cholesky", "pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": 2,
+               "mat_mumps_icntl_8": 0},
 }
 
 
@@ -194,6 +197,13 @@ def report(data: dict) -> None:
               f"newton.SMALL_SYMMETRIC_SYSTEM = {newton.SMALL_SYMMETRIC_SYSTEM} unknowns in serial, else MUMPS "
               "(AMF for the enriched error bars' solve, benchmarks/lu_ordering.md); LU for the non-local system, "
               f"PETSc's own below newton.SMALL_SYSTEM = {newton.SMALL_SYSTEM}.", ""]
+    unscaled = {name: _median(m["variants"][UNSCALED]["numeric_s"])
+                / _median(m["variants"]["L D L^T, MUMPS AMF"]["numeric_s"]) for name, m in data["matrices"].items()
+                if "variants" in m}
+    p3 = [r for name, r in unscaled.items() if name.startswith("P3")]
+    lines += [f"MUMPS's L D L^T (AMF) without its scaling (newton.UNSCALED, the enriched error bars' solve) over "
+              f"with it, numeric refactorisations: {min(p3):.2f}-{max(p3):.2f} on the P3 systems, "
+              f"{min(unscaled.values()):.2f}-{max(unscaled.values()):.2f} on all.", ""]
     lines += ["## 2. Whole solves: L D L^T (shipped) against LU", "",
               f"Medians of {data['repeats']} solves each, alternated. Error bars: the enriched estimate's time (a "
               "degree p + 1 solve on the same mesh); cost = error bars / solve; factorisations: PETSc's events "

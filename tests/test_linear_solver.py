@@ -13,7 +13,8 @@ from fem_couette.solvers import newton as newton_module
 from fem_couette.solvers.newton import Newton
 
 
-def _solved(cells: int, petsc_options: dict | None = None, amf: bool = False, symmetric: bool = False):
+def _solved(cells: int, petsc_options: dict | None = None, amf: bool = False, symmetric: bool = False,
+            scaled: bool = True):
     """Newton on -div((1 + |grad u|^2) grad u) = 1, u = 0 on the boundary of the unit square (P2), whose Jacobian
     is symmetric (the stress is the gradient of (|grad u|^2 + |grad u|^4 / 2) / 2): the solver and u."""
     mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, cells, cells)
@@ -23,7 +24,8 @@ def _solved(cells: int, petsc_options: dict | None = None, amf: bool = False, sy
     F = ((1 + ufl.inner(ufl.grad(u), ufl.grad(u))) * ufl.inner(ufl.grad(u), ufl.grad(w)) - w) * dx
     facets = dolfinx.mesh.locate_entities_boundary(mesh, 1, lambda x: np.full(x.shape[1], True))
     bc = dolfinx.fem.dirichletbc(0.0, dolfinx.fem.locate_dofs_topological(V, 1, facets), V)
-    solver = Newton(F, u, [bc], atol=1e-11, petsc_options=petsc_options, amf=amf, symmetric=symmetric)
+    solver = Newton(F, u, [bc], atol=1e-11, petsc_options=petsc_options, amf=amf, symmetric=symmetric,
+                    scaled=scaled)
     assert solver.solve().converged
     return solver, u
 
@@ -91,3 +93,17 @@ def test_lu_asked_for_on_a_symmetric_system_takes_lus_package_threshold():
     assert _factor(ldlt)[0] == "petsc" and ldlt.snes.getKSP().getPC().getType() == "cholesky"
     lu, _ = _solved(28, {"pc_type": "lu"}, symmetric=True)
     assert _factor(lu)[0] == "mumps" and lu.snes.getKSP().getPC().getType() == "lu"
+
+
+def test_unscaled_is_mumps_without_scaling_to_the_same_solution():
+    """scaled=False (the enriched error bars' solve): MUMPS's ICNTL(8) = 0, where it scales by default
+    (ICNTL(8) = 77, its automatic choice); the same iterates to round-off. PETSc's own gets no MUMPS option."""
+    scaled, u_scaled = _solved(32, symmetric=True)
+    unscaled, u_unscaled = _solved(32, symmetric=True, scaled=False)
+    assert _factor(scaled)[1].getMumpsIcntl(8) == 77
+    assert _factor(unscaled)[1].getMumpsIcntl(8) == newton_module.UNSCALED == 0
+    assert unscaled.snes.getIterationNumber() == scaled.snes.getIterationNumber()
+    assert np.allclose(u_unscaled.x.array, u_scaled.x.array, rtol=0, atol=1e-12 * np.abs(u_scaled.x.array).max())
+    if MPI.COMM_WORLD.size == 1:
+        small = newton_module.factorisation_options(_solved(8)[1], scaled=False, symmetric=True)
+        assert small["pc_factor_mat_solver_type"] == "petsc" and not any(k.startswith("mat_mumps") for k in small)

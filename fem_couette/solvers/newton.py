@@ -157,9 +157,16 @@ SMALL_SYSTEM = 2000
 # (benchmarks/lu_ordering.md, section 3: paper_closed's over the orderings)
 LARGE_SYSTEM = 50_000
 AMF = 2  # MUMPS ICNTL(7)
-# Not set: MUMPS's scaling off (ICNTL(8) = 0). It factorised 15-20 % faster (P3 on Jop's cell at level 0, H/R_s
-# 0.5-0.9, in one process), the solutions within 1e-13, but the rows of a Jacobian span the plugs' viscosities
-# (~ 1 / eps) and unscaled pivoting was not tried on the hard cases
+# MUMPS's scaling off (ICNTL(8) = 0), for the enriched solve only (``scaled=False``): its L D L^T numeric
+# factorisations of P3 on paper_open's mesh at levels -1 to 1 take 0.83-0.89 of the scaled ones' time
+# (benchmarks/symmetric_factorisation.md), and over benchmarks/error_estimates' 40 level-0 meshes the enriched
+# estimate's cost fell from a median of 1.50 to 1.43 of the solve (29 of 40 within 1.5, was 19), no solve
+# failing and no discretisation part moving by more than 1.1e-4 of itself (one run, the two alternated per
+# mesh; the benchmark made again with it: 1.42, 29 of 40). Not tried on every solve: the rows of a Jacobian
+# span the plugs' viscosities (~ 1 / eps) and a solve from rest meets them far from its solution, where the
+# enriched one starts at its degree-p neighbour, and where it fails the two-level estimate stands in
+# (benchmarks/error_bars_hard_cases.md: the same 3 of 34 hard cases failed it with and without the scaling)
+UNSCALED = 0  # MUMPS ICNTL(8)
 
 
 def factorisation_package(u, symmetric: bool = False) -> str:
@@ -177,7 +184,7 @@ def _size(u) -> int:
 
 
 def factorisation_options(u, petsc_options: dict | None = None, amf: bool = False,
-                          symmetric: bool = False) -> dict:
+                          symmetric: bool = False, scaled: bool = True) -> dict:
     """The PETSc options of a direct solve of a system in u's space, ``petsc_options`` (the user's) on top: the
     factorisation, LU, or with ``symmetric`` L D L^T (PETSc's "cholesky": MUMPS's symmetric indefinite
     factorisation, SYM = 2, which pivots; PETSc's own is L D L^T without pivoting, for the positive definite
@@ -185,7 +192,8 @@ def factorisation_options(u, petsc_options: dict | None = None, amf: bool = Fals
     MUMPS's automatic choice, or with ``amf`` AMF below LARGE_SYSTEM unknowns), the ordering set only for the
     package that reads it (PETSc warns at exit of an option never read). ``symmetric`` is the caller's promise
     that the Jacobian is symmetric: only its upper triangle is factorised. A pc_type of the user's chooses the
-    factorisation, and the package follows it (LU asked for on a symmetric system: LU's threshold)."""
+    factorisation, and the package follows it (LU asked for on a symmetric system: LU's threshold). Not
+    ``scaled``: MUMPS does not scale the matrix (ICNTL(8) = UNSCALED; measured where UNSCALED is set)."""
     user = petsc_options or {}
     factorisation = user.get("pc_type", "cholesky" if symmetric else "lu")
     options = {"ksp_type": "preonly", "pc_type": factorisation,
@@ -193,8 +201,11 @@ def factorisation_options(u, petsc_options: dict | None = None, amf: bool = Fals
     package = options["pc_factor_mat_solver_type"]
     if package == "petsc":
         options.setdefault("pc_factor_mat_ordering_type", "nd")
-    elif package == "mumps" and amf and _size(u) < LARGE_SYSTEM:
-        options.setdefault("mat_mumps_icntl_7", AMF)
+    elif package == "mumps":
+        if amf and _size(u) < LARGE_SYSTEM:
+            options.setdefault("mat_mumps_icntl_7", AMF)
+        if not scaled:
+            options.setdefault("mat_mumps_icntl_8", UNSCALED)
     return options
 
 
@@ -206,13 +217,13 @@ class Newton:
     ``bounds``: a converged field outside them is a failure (DIVERGED_OUT_OF_BOUNDS). Omega obeys a maximum
     principle, so a "solution" beyond the boundary values is spurious: with mu(I) saturating at mu_2 the law
     is rate-independent at large I, and Newton can land on fields with |Omega| ~ 1e150 and a small residual.
-    ``amf``: MUMPS orders by AMF; ``symmetric``: the Jacobian is symmetric, factorised as L D L^T
-    (factorisation_options).
+    ``amf``: MUMPS orders by AMF; ``symmetric``: the Jacobian is symmetric, factorised as L D L^T; not
+    ``scaled``: MUMPS does not scale it (factorisation_options).
     """
 
     def __init__(self, F, u, bcs, atol: float, max_iterations: int = 30, petsc_options: dict | None = None,
                  jit_options: dict | None = None, bounds: tuple[float, float] | None = None, dual=None,
-                 amf: bool = False, symmetric: bool = False):
+                 amf: bool = False, symmetric: bool = False, scaled: bool = True):
         check_petsc_options(dict(petsc_options or {}))  # a misspelt option fails here, by name, before any work
         self.u = u
         self.bounds = bounds
@@ -235,7 +246,7 @@ class Newton:
             # lambda, not a line search, keeps the primal-dual step in check; bt halves it where it need not
             # (paper_transition: 64 iterations with full steps, 79 with bt).
             options["snes_linesearch_type"] = "basic"
-        options.update(factorisation_options(u, petsc_options, amf, symmetric))  # the user's options on top
+        options.update(factorisation_options(u, petsc_options, amf, symmetric, scaled))  # the user's options on top
         J = dual.jacobian(F, ufl.TestFunction(u.function_space)) if dual is not None else ufl.derivative(F, u)
         self._args = (F, u, bcs, J, prefix, options, jit_options, max_iterations)
         self._budget = max_iterations

@@ -472,9 +472,10 @@ def _pressure_spacing(scene: Scene, mesh) -> float:
     return size / scene.solver.degree
 
 
-def build(scene: Scene, section: SectionMesh, amf: bool = False) -> tuple[FlowProblem, Newton]:
+def build(scene: Scene, section: SectionMesh, amf: bool = False,
+          scaled: bool = True) -> tuple[FlowProblem, Newton]:
     """The problem on ``section`` and its Newton solver (exact Jacobian, or primal-dual where it applies; ``amf``:
-    its factorisation ordered by AMF, Newton's).
+    its factorisation ordered by AMF, not ``scaled``: unscaled, Newton's).
 
     The Jacobian is symmetric, so Newton factorises it as L D L^T: the stress tau = eta(|r grad Omega|, P) r grad
     Omega is the gradient of a potential of r grad Omega (the pressure is fixed within a Newton solve, the
@@ -485,7 +486,7 @@ def build(scene: Scene, section: SectionMesh, amf: bool = False) -> tuple[FlowPr
     problem = build_problem(scene, section)
     newton = Newton(problem.residual, problem.omega, [problem.bc], atol=s.torque_tolerance * torque_scale(scene),
                     max_iterations=s.max_iterations, petsc_options=s.petsc_options, bounds=omega_bounds(scene),
-                    dual=dual_direction(problem), amf=amf, symmetric=True)
+                    dual=dual_direction(problem), amf=amf, symmetric=True, scaled=scaled)
     return problem, newton
 
 
@@ -612,8 +613,9 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
                                   "solver.continuation_factor": 1.0 / looser})
     for resume in (False, True):
         # afresh: a failed try may leave its pressure behind. AMF: its first factorisation costs a third of the
-        # automatic ordering's (newton.LARGE_SYSTEM says where it is measured)
-        problem, newton = build(scene, sol.section, amf=True)
+        # automatic ordering's (newton.LARGE_SYSTEM says where it is measured); unscaled: its numeric ones cost
+        # 0.83-0.89 of the scaled ones' (newton.UNSCALED)
+        problem, newton = build(scene, sol.section, amf=True, scaled=False)
         try:
             converge(problem, newton, sol.omega, Counts(), log, at_target=False, resume=resume,
                      rtols=rtols)
