@@ -51,10 +51,13 @@ def test_mumps_orders_by_amf_where_asked_below_the_large_system_size(monkeypatch
 
 
 def test_the_users_ordering_and_package_come_first():
-    """solver.petsc_options win: an ICNTL(7) of the user's own is MUMPS's; with PETSc's LU asked for, no MUMPS
-    option is set (PETSc would warn at exit of an option never read)."""
+    """solver.petsc_options win: an ICNTL(7) of the user's own is MUMPS's, and asks for MUMPS where PETSc's own
+    would factorise by size; with PETSc's LU asked for, no MUMPS option is set (PETSc would warn at exit of an
+    option never read)."""
     chosen, _ = _solved(32, {"mat_mumps_icntl_7": 5}, amf=True)
     assert _factor(chosen)[1].getMumpsIcntl(7) == 5
+    small, _ = _solved(8, {"mat_mumps_icntl_7": 5}, symmetric=True)  # PETSc's own by size: MUMPS, as asked
+    assert _factor(small)[0] == "mumps" and _factor(small)[1].getMumpsIcntl(7) == 5
     options = newton_module.factorisation_options(_solved(32)[1], {"pc_factor_mat_solver_type": "petsc"}, amf=True)
     assert options["pc_factor_mat_solver_type"] == "petsc"
     assert not any(key.startswith("mat_mumps") for key in options)

@@ -15,6 +15,7 @@ import fem_couette
 from fem_couette._backend import MPI
 from fem_couette.model.scene import scale_mesh_sizes
 from fem_couette.solvers import steady, transient
+from fem_couette.solvers.newton import Newton
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "demos" / "scenes"
@@ -36,11 +37,12 @@ CELLS = {
 
 def _asymmetry(A) -> float:
     """||A - A^T||_F / ||A||_F."""
-    transposed = A.copy()
-    transposed.transpose()
     difference = A.copy()
-    difference.axpy(-1.0, transposed)
-    return difference.norm() / A.norm()
+    difference.transpose()
+    difference.axpy(-1.0, A)
+    out = difference.norm() / A.norm()
+    difference.destroy()
+    return out
 
 
 def _jacobian(newton):
@@ -52,17 +54,22 @@ def _jacobian(newton):
     return A
 
 
-def _state(scene):
-    """A problem of ``scene`` and its Newton at a field that is not a solution: the rigid rotation of the driving
-    walls' data plus a smooth bump, and, where there is one, lambda set to a field of |lambda| < 1 that is not
-    g / s."""
-    section, _ = steady.build_section(scene, MPI.COMM_WORLD, None)
-    problem, newton = steady.build(scene, section)
+def _perturbed(problem) -> None:
+    """Omega set to a field that is not a solution, with a gradient in every direction (at Omega = 0 the
+    rate-dependent part of the Jacobian, g (g . dg) terms, would vanish): the walls' data plus a smooth bump."""
     x = problem.omega.function_space.tabulate_dof_coordinates()
     r, z = x[:, 0], x[:, 1]
     size = max(float(MPI.COMM_WORLD.allreduce(np.abs(problem.full_drive.x.array).max(initial=0.0), op=MPI.MAX)), 1.0)
     problem.omega.x.array[:] = problem.full_drive.x.array + 0.3 * size * np.sin(40 * r) * np.cos(30 * z)
     problem.eps.value = 1e-3 * size
+
+
+def _state(scene):
+    """A problem of ``scene`` and its Newton at a field that is not a solution (_perturbed), and, where there is
+    one, lambda set to a field of |lambda| < 1 that is not g / s."""
+    section, _ = steady.build_section(scene, MPI.COMM_WORLD, None)
+    problem, newton = steady.build(scene, section)
+    _perturbed(problem)
     if newton.dual is not None:
         values = newton.dual.direction.x.array
         values[:] = 0.4 * np.sin(np.arange(values.size))
@@ -77,7 +84,7 @@ def test_the_local_jacobian_is_symmetric(cell):
     _, newton = _state(scene)
     A = _jacobian(newton)
     assert A.norm() > 0
-    assert _asymmetry(A) <= 1e-13  # round-off: a form that were not symmetric would differ at O(1)
+    assert _asymmetry(A) <= 1e-13  # round-off; a form that is not symmetric is far above it (the last test)
     assert newton.snes.getKSP().getPC().getType() == "cholesky"
 
 
@@ -87,6 +94,7 @@ def test_a_spin_up_steps_jacobian_is_symmetric():
     section, problem, stepper = transient._build(scene, MPI.COMM_WORLD, None)
     stepper.set_history(problem.full_drive.x.array.copy(), None)
     stepper.dt.value = 1e-3
+    _perturbed(problem)
     A = _jacobian(stepper.newton)
     assert _asymmetry(A) <= 1e-13
     assert stepper.newton.snes.getKSP().getPC().getType() == "cholesky"
@@ -96,9 +104,7 @@ def test_a_form_that_is_not_symmetric_is_seen():
     """The check itself: a Jacobian made non-symmetric by a first-order term (Omega_r w) is measured so."""
     scene = scale_mesh_sizes(fem_couette.load_scene(SCENES / "paper_open.toml", {"solver.tolerances": {}}),
                              1.0 / COARSE)
-    problem, newton = _state(scene)
-    from fem_couette.solvers.newton import Newton
-
+    problem, _ = _state(scene)
     skewed = problem.residual + 1e3 * problem.omega.dx(0) * problem.w * problem.dx
     other = Newton(skewed, problem.omega, [problem.bc], atol=1.0)
     assert _asymmetry(_jacobian(other)) > 1e-3

@@ -192,12 +192,15 @@ def factorisation_options(u, petsc_options: dict | None = None, amf: bool = Fals
     MUMPS's automatic choice, or with ``amf`` AMF below LARGE_SYSTEM unknowns), the ordering set only for the
     package that reads it (PETSc warns at exit of an option never read). ``symmetric`` is the caller's promise
     that the Jacobian is symmetric: only its upper triangle is factorised. A pc_type of the user's chooses the
-    factorisation, and the package follows it (LU asked for on a symmetric system: LU's threshold). Not
+    factorisation, and the package follows it (LU asked for on a symmetric system: LU's threshold); a MUMPS
+    option of the user's (mat_mumps_...) chooses MUMPS, whatever the size. Not
     ``scaled``: MUMPS does not scale the matrix (ICNTL(8) = UNSCALED; measured where UNSCALED is set)."""
     user = petsc_options or {}
     factorisation = user.get("pc_type", "cholesky" if symmetric else "lu")
-    options = {"ksp_type": "preonly", "pc_type": factorisation,
-               "pc_factor_mat_solver_type": factorisation_package(u, factorisation == "cholesky"), **user}
+    # a MUMPS option of the user's asks for MUMPS at any size (PETSc's own would leave it unread)
+    package = ("mumps" if any(key.startswith("mat_mumps_") for key in user)
+               else factorisation_package(u, factorisation == "cholesky"))
+    options = {"ksp_type": "preonly", "pc_type": factorisation, "pc_factor_mat_solver_type": package, **user}
     package = options["pc_factor_mat_solver_type"]
     if package == "petsc":
         options.setdefault("pc_factor_mat_ordering_type", "nd")
