@@ -9,12 +9,13 @@ factorisation does about half the work of LU on half the factors. Two parts, one
 
 1. The matrices: the last Jacobian of a solve, captured from its own Newton object (benchmarks/lu_ordering's
    capture) - P2 on paper_open's mesh at levels -2, -1, -0.5, 0, 1, 2 (level 0 as shipped, each level halving
-   the cells' sizes), P3 at levels -1, -0.5, 0, 1 (the enriched error bars' system), paper_closed with its centripetal pressure,
-   the annular shear cell; and, for its asymmetry only, paper_closed's non-local (Omega, g) system, which stays
-   LU. Each: ||J - J^T|| / ||J||, and every factorisation in turn (REPEATS rounds, alternated): LU and L D L^T
-   by PETSc's own (serial) and by MUMPS (its automatic ordering and AMF; and AMF without MUMPS's
-   scaling, ICNTL(8) = 0, as the enriched error bars' solve): the first factorisation (the analysis with it), the numeric refactorisations' median, and the solution's relative difference from
-   MUMPS LU's.
+   the cells' sizes), P3 at levels -1, -0.5, 0, 1 (the enriched error bars' system), paper_closed with its
+   centripetal pressure, the annular shear cell; and, for its asymmetry only, paper_closed's non-local
+   (Omega, g) system, which stays LU. Each: ||J - J^T|| / ||J|| (newton.relative_asymmetry), and every
+   factorisation in turn (REPEATS rounds, alternated): LU and L D L^T by PETSc's own (serial) and by MUMPS (its
+   automatic ordering and AMF; and AMF without MUMPS's scaling, ICNTL(8) = 0, as the enriched error bars'
+   solve): the first factorisation (the analysis with it), the numeric refactorisations' median, and the
+   solution's relative difference from MUMPS LU's.
 2. Whole solves: the paper scenes as shipped (local law, enriched error bars) and paper_closed under the
    non-local model (its local start is a local solve), each as shipped (L D L^T) and with LU
    (solver.petsc_options pc_type = lu), alternated, REPEATS each after one untimed solve: wall times of the
@@ -56,16 +57,6 @@ VARIANTS = {
     UNSCALED: {"pc_type": "cholesky", "pc_factor_mat_solver_type": "mumps", "mat_mumps_icntl_7": 2,
                "mat_mumps_icntl_8": 0},
 }
-
-
-def asymmetry(A) -> float:
-    """||A - A^T||_F / ||A||_F."""
-    transposed = A.copy()
-    transposed.transpose()
-    transposed.axpy(-1.0, A)
-    out = transposed.norm() / A.norm()
-    transposed.destroy()
-    return out
 
 
 def matrices():
@@ -127,13 +118,14 @@ def whole_solves() -> dict:
 
 def run() -> dict:
     from fem_couette._backend import PETSc
+    from fem_couette.solvers import newton
 
     PETSc.Log.begin()
     systems = {}
     for name, A, factorised in matrices():
         info = A.getInfo()
-        systems[name] = {"unknowns": A.getSize()[0], "nonzeros": int(info["nz_used"]), "asymmetry": asymmetry(A),
-                         **(factorise(A) if factorised else {})}
+        systems[name] = {"unknowns": A.getSize()[0], "nonzeros": int(info["nz_used"]),
+                         "asymmetry": newton.relative_asymmetry(A), **(factorise(A) if factorised else {})}
     return {"machine": f"{platform.machine()}, Python {platform.python_version()}", "repeats": REPEATS,
             "matrices": systems, "solves": whole_solves()}
 
@@ -220,7 +212,8 @@ def report(data: dict) -> None:
         shipped, lu = (data["solves"][rule][name] for rule in rules)
         parts = [f"solve {_median(r['solve_s'] for r in lu) / _median(r['solve_s'] for r in shipped):.2f}"]
         if _median(r["estimate_s"] for r in shipped) > 0:
-            parts.append(f"error bars {_median(r['estimate_s'] for r in lu) / _median(r['estimate_s'] for r in shipped):.2f}")
+            ratio = _median(r["estimate_s"] for r in lu) / _median(r["estimate_s"] for r in shipped)
+            parts.append(f"error bars {ratio:.2f}")
         lines.append(f"- {name}: " + ", ".join(parts))
     (HERE / "symmetric_factorisation.md").write_text("\n".join(lines) + "\n")
 

@@ -15,7 +15,7 @@ import fem_couette
 from fem_couette._backend import MPI
 from fem_couette.model.scene import scale_mesh_sizes
 from fem_couette.solvers import steady, transient
-from fem_couette.solvers.newton import Newton
+from fem_couette.solvers.newton import Newton, relative_asymmetry
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "demos" / "scenes"
@@ -33,16 +33,6 @@ CELLS = {
     "frictionless bottom": ("annular_shear", {}),
     "Fenistein's cell": ("fenistein2004", {}),
 }
-
-
-def _asymmetry(A) -> float:
-    """||A - A^T||_F / ||A||_F."""
-    difference = A.copy()
-    difference.transpose()
-    difference.axpy(-1.0, A)
-    out = difference.norm() / A.norm()
-    difference.destroy()
-    return out
 
 
 def _jacobian(newton):
@@ -84,7 +74,7 @@ def test_the_local_jacobian_is_symmetric(cell):
     _, newton = _state(scene)
     A = _jacobian(newton)
     assert A.norm() > 0
-    assert _asymmetry(A) <= 1e-13  # round-off; a form that is not symmetric is far above it (the last test)
+    assert relative_asymmetry(A) <= 1e-13  # round-off; a form that is not symmetric is far above it (the last test)
     assert newton.snes.getKSP().getPC().getType() == "cholesky"
 
 
@@ -96,7 +86,7 @@ def test_a_spin_up_steps_jacobian_is_symmetric():
     stepper.dt.value = 1e-3
     _perturbed(problem)
     A = _jacobian(stepper.newton)
-    assert _asymmetry(A) <= 1e-13
+    assert relative_asymmetry(A) <= 1e-13
     assert stepper.newton.snes.getKSP().getPC().getType() == "cholesky"
 
 
@@ -107,4 +97,4 @@ def test_a_form_that_is_not_symmetric_is_seen():
     problem, _ = _state(scene)
     skewed = problem.residual + 1e3 * problem.omega.dx(0) * problem.w * problem.dx
     other = Newton(skewed, problem.omega, [problem.bc], atol=1.0)
-    assert _asymmetry(_jacobian(other)) > 1e-3
+    assert relative_asymmetry(_jacobian(other)) > 1e-3

@@ -169,6 +169,18 @@ AMF = 2  # MUMPS ICNTL(7)
 UNSCALED = 0  # MUMPS ICNTL(8)
 
 
+def relative_asymmetry(A) -> float:
+    """||A - A^T||_F / ||A||_F of an assembled PETSc matrix: round-off (~1e-16) for the local law's Jacobians,
+    the promise on which steady.build asks for L D L^T (tests/test_symmetric_jacobian.py,
+    benchmarks/symmetric_factorisation.py)."""
+    difference = A.copy()
+    difference.transpose()
+    difference.axpy(-1.0, A)
+    out = difference.norm() / A.norm()
+    difference.destroy()
+    return out
+
+
 def factorisation_package(u, symmetric: bool = False) -> str:
     """MUMPS, except for a small serial system, where PETSc's own factorisation (nested dissection) has less
     overhead per factorisation, measured faster below SMALL_SYMMETRIC_SYSTEM (L D L^T) or SMALL_SYSTEM (LU)
