@@ -140,9 +140,8 @@ def _total(variant: dict) -> float:
 
 
 def _factorisations(run: dict) -> float:
-    """A solve's analyses and numeric factorisations, s (stored apart by lu_ordering._timed_solve; the data of
-    the first run of this benchmark stored their sum as factorisation_s)."""
-    return run.get("analysis_s", 0.0) + run["factorisation_s"]
+    """A solve's analyses and numeric factorisations, s (stored apart by lu_ordering._timed_solve)."""
+    return run["analysis_s"] + run["factorisation_s"]
 
 
 def numeric_ratio(m: dict, package: str) -> float:

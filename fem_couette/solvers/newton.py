@@ -210,10 +210,10 @@ def factorisation_options(u, petsc_options: dict | None = None, amf: bool = Fals
     user = petsc_options or {}
     factorisation = user.get("pc_type", "cholesky" if symmetric else "lu")
     # a MUMPS option of the user's asks for MUMPS at any size (PETSc's own would leave it unread)
-    package = ("mumps" if any(key.startswith("mat_mumps_") for key in user)
-               else factorisation_package(u, factorisation == "cholesky"))
-    options = {"ksp_type": "preonly", "pc_type": factorisation, "pc_factor_mat_solver_type": package, **user}
-    package = options["pc_factor_mat_solver_type"]
+    chosen = ("mumps" if any(key.startswith("mat_mumps_") for key in user)
+              else factorisation_package(u, factorisation == "cholesky"))
+    options = {"ksp_type": "preonly", "pc_type": factorisation, "pc_factor_mat_solver_type": chosen, **user}
+    package = options["pc_factor_mat_solver_type"]  # the user's, where given
     if package == "petsc":
         options.setdefault("pc_factor_mat_ordering_type", "nd")
     elif package == "mumps":
