@@ -48,6 +48,8 @@ VARIANTS = (
     ("delta stages' budget 20 steps", "fluidity", "SMOOTHING_BUDGET", 20),
     ("divergence at 2x the least ||F||", "pseudo_transient", "DIVERGENCE", 2.0),
     ("divergence at 5x the least ||F||", "pseudo_transient", "DIVERGENCE", 5.0),
+    ("first and eps stages' smoothing 30 b I_drive", "fluidity", "SMOOTHING_START", 30.0),
+    ("first and eps stages' smoothing 300 b I_drive", "fluidity", "SMOOTHING_START", 300.0),
 )
 
 
