@@ -43,6 +43,11 @@ __all__ = ["JIT_OPTIONS", "MPI", "PETSc", "dolfinx", "ufl"]
 # cache on a home shared by machines of different CPUs would hand one machine's instructions to another.
 # Compile flags only: the kernels' shared objects are linked without -ffast-math, so they do not carry GCC's
 # crtfastmath (which would set flush-to-zero for the whole process, PETSc and MUMPS included).
+# Not kept: -march=x86-64-v3 (AVX2 and FMA: libmvec's 4-wide maths) where the CPU has it. FFCx puts the compile
+# arguments into a kernel's cache name, so a machine without them would not load such a kernel; but measured on
+# benchmarks/compiler_flags.py's three solves (medians of 3, alternated, one run) the assembly took 0.89-0.96
+# of its time under -O3 -ffast-math alone and the solves 0.94-0.98 of theirs (the non-local one's steps moved
+# by round-off, 111 against 107): less than these machines' noise between runs
 COMPILE_ARGS = ["-O3", "-ffast-math", "-g0"]
 JIT_OPTIONS = {"cache_dir": os.environ.get("FEM_COUETTE_JIT_CACHE",
                                            str(Path("~/.cache/fem-couette/jit").expanduser())),

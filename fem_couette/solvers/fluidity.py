@@ -111,6 +111,10 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
     V, to_omega = W.sub(0).collapse()
     Q, to_fluidity = W.sub(1).collapse()
     state = dolfinx.fem.Function(W, name="state")
+    # g itself is the unknown. Not kept: u = ln g (g = exp(u_h), u_h of the same degree; the same path, the
+    # start's g below 1e-3 of its largest set to that): paper_open took 253 steps against 97 and paper_closed
+    # 4127 against 143 (its stages failed with singular factorisations: the fluidity's rows scale with exp(u),
+    # which vanishes in the plugs), and paper_transition failed
     omega_part, g_part = ufl.split(state)
     w, q = ufl.TestFunctions(W)
 
@@ -205,7 +209,19 @@ def start_from_local(problem: FluidityProblem, omega_local, viscosity_local) -> 
 
 
 NONLOCAL_FACTOR = 0.5  # eps ratio per stage, never accelerated: squared steps failed after nearly every easy stage
-SMOOTHING_START = 100.0  # delta of the eps continuation, in b I_drive (physics.fluidity_smoothing's unit)
+# delta of the first and eps stages, in b I_drive (physics.fluidity_smoothing's unit). Measured with the
+# pseudo-transient path (benchmarks/nonlocal_path_variants.md, 14 cases): 30 took 2860 steps against 1584,
+# more on every case (paper scenes 307 / 203 / 350 against 97 / 102 / 143), and 300 failed 5 of the 14 (its
+# continuations stalled in eps) and took 356 / 265 / 233 on the paper scenes; on those, 10 failed paper_open
+# and took 811 and 962 steps on the others, and from 1000 the first stage failed on all three.
+# Not kept either, on the paper scenes as shipped: a continuation in A from the local flow (the problem built
+# at A / 16 and the target eps and delta, A doubled per stage), whose first stage failed, 50 steps twice, on
+# all three (at the target eps the plugs are as hard for g_loc as for the local law, which needs its eps
+# continuation); and the first and eps stages on cells twice as coarse, where the path converged in 219 / 152
+# / 130 steps (paper_open's first stage failed in 50 and Newton did it again) at 9-21 ms a step against 40-59
+# (wall time over steps): it would save at most the fine mesh's 46 / 40 / 61 steps of those stages, less the
+# re-solve after the transfer, for a ratio to the local solve of about 8 on paper_closed, not 5
+SMOOTHING_START = 100.0
 RECOVER_ITERATIONS = 6  # a stage this easy lets a cut step grow back (at 10: more failed stages, 376 against 301)
 STAGE_BUDGET = 12  # Newton iterations per stage: a stage that needs more is cut (a failure cost 30 before)
 
@@ -328,9 +344,10 @@ PREDICTOR = True
 # benchmarks/nonlocal_cost.py (0.0016 rad/s: 191 against 349; the others within 10 either way) and 355 against
 # 388 over the three paper scenes (paper_open 106 against 142; paper_closed 128 against 123)
 # On today's path (the predictor, the halving polish; benchmarks/nonlocal_path_variants.md, the 11 cases and the
-# three paper scenes) 1 decade took 1556 steps against 1588 (fewer in 9 cases, more in 3: paper_open 97 -> 127,
-# paper_closed 143 -> 111) and 0.25 took 1712: a 2 % difference, less than most single changes of the path move
-# one case, and the other way on the former path; kept at 0.5
+# three paper scenes) 1 decade took 1551 steps against 1584 (fewer in 9 cases, more in 3: paper_open 97 -> 127,
+# paper_closed 143 -> 111) and 0.25 took 1924 (1712 in the run before: round-off moves such totals by 10 %): a
+# 2 % difference, less than most single changes of the path move one case, and the other way on the former
+# path; kept at 0.5
 SMOOTHING_DECADES = 0.5
 SMOOTHING_BUDGET = 50  # steps of a smoothing stage (those that converged took up to 32), then it is halved;
 # a stage that diverges stops sooner (pseudo_transient.DIVERGENCE)

@@ -165,7 +165,12 @@ AMF = 2  # MUMPS ICNTL(7)
 # mesh; the benchmark made again with it: 1.42, 29 of 40). Not tried on every solve: the rows of a Jacobian
 # span the plugs' viscosities (~ 1 / eps) and a solve from rest meets them far from its solution, where the
 # enriched one starts at its degree-p neighbour, and where it fails the two-level estimate stands in
-# (benchmarks/error_bars_hard_cases.md: the same 3 of 34 hard cases failed it with and without the scaling)
+# (benchmarks/error_bars_hard_cases.md: the same 3 of 34 hard cases failed it with and without the scaling).
+# Measured on the non-local path from rest (benchmarks/nonlocal_cost.py's 14 cases, solver.petsc_options
+# mat_mumps_icntl_8 = 0, one run against the default): the factorisations took 0.81-0.87 of their time on
+# paper_open and paper_transition (the same steps, two runs), but the steps moved by round-off, 1672 in all
+# against 1584 (paper_closed 125 against 143; Jop's cell at H/R_s = 0.8, 90 -> 146; at 0.0016 rad/s, 183 ->
+# 227), 88.8 s against 88.2 s: not set there
 UNSCALED = 0  # MUMPS ICNTL(8)
 
 

@@ -44,6 +44,10 @@ ACCEPTED_GROWTH = 1.2  # ||F|| may grow by this factor in one step (a monotone t
 # (paper_closed): the matrix changes too much from one step to the next
 LINE_SEARCH_CUTS = 8  # halvings of lambda before a step is rejected
 GROWTH = 2.0  # the least factor on tau after a full step
+# Not kept: a shortened step of length lambda setting tau to at most lambda / (1 - lambda) (the unknowns' own
+# damping in place of a global one: the smoothing's stages, which start as Newton at tau = 1e10, crawl at lambda
+# = 1/4 for up to 13 steps, paper_closed's first one from ||F|| = 4.9e-4 to 1.5e-4): on the paper scenes as
+# shipped paper_open failed and the others took 515 and 566 steps, against 97 / 102 / 143
 TAU_MAX = 1e14  # tau beyond this is Newton's step to round-off
 # ||F|| / its least value in the stage beyond which the steps have left the path. Measured on the non-local
 # model's stages (14 cases of benchmarks/nonlocal_cost.py): a failed smoothing stage's ||F|| rose steadily,
