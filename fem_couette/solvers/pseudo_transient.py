@@ -43,6 +43,8 @@ ACCEPTED_GROWTH = 1.2  # ||F|| may grow by this factor in one step (a monotone t
 # refactorised after 10 or 30 iterations, refactorised at 131 of 153 steps or took 16.9 s against 8.2 s
 # (paper_closed): the matrix changes too much from one step to the next
 LINE_SEARCH_CUTS = 8  # halvings of lambda before a step is rejected
+# Not kept: a shortened step's length lambda also tried at sqrt(2) lambda, the lower ||F|| kept (one residual
+# more a shortened step): 101 / 102 / 204 steps on the paper scenes as shipped against 97 / 102 / 143
 GROWTH = 2.0  # the least factor on tau after a full step
 # Not kept: a shortened step of length lambda setting tau to at most lambda / (1 - lambda) (the unknowns' own
 # damping in place of a global one: the smoothing's stages, which start as Newton at tau = 1e10, crawl at lambda
@@ -257,7 +259,17 @@ def polish(newton: Newton, budget: int = POLISH_STEPS, eps: float = math.nan) ->
     (tests/test_pseudo_transient.py) ended at ||F|| = 1.5e-5 with W 2.5e-4 R_s off, and its full step raised
     ||F||; with them three steps brought W to 3e-9 and the torque from 8.7e-5 to 2.9e-7 relative.
     Each step, dropped ones included, costs a Jacobian and a factorisation and is counted in the Stage. The
-    result is always converged: a state that was."""
+    result is always converged: a state that was.
+
+    Not always at round-off: at the target smoothing delta Newton's full step can overshoot even at ||F|| ~
+    1e-8. Measured after the polish on benchmarks/nonlocal_cost.py's 14 cases (default path): one more Newton
+    correction was 7e-14 - 8e-10 ||u||_inf on 8 of them, 3.4e-9 on paper_open and 2.5e-8 - 1.0e-6 on 5, whose
+    polish lowered ||F|| by a few % a step (Jop's cell at 0.0016 rad/s: 7.4e-8 -> 7.2e-8, atol 1.8e-11). On
+    paper_transition reached with the first and eps stages' smoothing at 30 b I_drive instead of 100 (a path
+    variant, benchmarks/nonlocal_path_variants.md) the stages ended at ||F|| = 8.1e-7 under a round-off floor
+    of 8.0e-7, where the Newton step raised ||F|| at every length tried (1 to 1/100) and from which pseudo-time
+    steps at tau0 = 1 or 1e10 diverged: omega_p / Omega_0 4.2e-4 off the default path's flow (||F|| = 6e-14),
+    which is what the error bars' algebraic part (one more Newton correction) reported for it."""
     problem = newton.problem
     snes = newton.snes
     x, b, A = problem.x, problem.b, problem.A
