@@ -2,6 +2,9 @@ import datetime
 import json
 import math
 import re
+import signal
+
+import pytest
 
 import fem_couette
 
@@ -15,6 +18,16 @@ COARSE = {
 def coarse_scene(**changes):
     """The default scene (R_s = 180 d, R_o = 1.5 R_s, glass beads) on a coarse P1 mesh, with dotted-key changes."""
     return fem_couette.load_scene(None, {**COARSE, **changes})
+
+
+@pytest.fixture
+def ctrl_c():
+    """SIGINT raises KeyboardInterrupt while the test runs, as in a terminal, for tests that raise it in their own
+    process (signal.raise_signal): a job started in the background (``./run test &``, nohup) inherits SIGINT
+    ignored, and such a test then saw no signal at all (tests/test_reliability.py's moved-in case exited 0)."""
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, inherited)
 
 
 # TOML writing for the tests that build scene files (tomllib only reads)

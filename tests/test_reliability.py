@@ -317,7 +317,7 @@ def test_signal_ends_with_one_line(tmp_path, command, signum):
     assert not list(tmp_path.rglob(f"{folders.STAGE_PREFIX}*"))
 
 
-def test_a_signal_as_the_result_is_moved_in_reports_it_written(tmp_path, monkeypatch, capsys):
+def test_a_signal_as_the_result_is_moved_in_reports_it_written(tmp_path, monkeypatch, capsys, ctrl_c):
     """A Ctrl-C that comes while the result's files are moved into --out (here: as the last one has moved) is
     delivered once the folder records the result as its own: exit 130, the one line says the result was
     written, complete, and it is. It used to be raised between the moves and that record, and the line said

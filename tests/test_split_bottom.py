@@ -199,7 +199,7 @@ def test_a_finished_solve_is_freed():
     assert mesh() is None
 
 
-def test_ctrl_c_inside_newton_is_an_interrupt_not_a_failed_solve(monkeypatch):
+def test_ctrl_c_inside_newton_is_an_interrupt_not_a_failed_solve(monkeypatch, ctrl_c):
     """Ctrl-C inside a PETSc callback used to reach Python as a PETSc error: the Newton solve "failed" and the
     continuation went on. It now stops SNES at its next convergence test, one step later, and raises
     KeyboardInterrupt. (Here the signal comes from the primal-dual update, called by SNES before step 2.)"""
@@ -219,10 +219,6 @@ def test_ctrl_c_inside_newton_is_an_interrupt_not_a_failed_solve(monkeypatch):
 
     monkeypatch.setattr(solver.Newton, "_converged", counting)
     monkeypatch.setattr(solver.Newton, "_update_dual", interrupting)
-    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)  # a background job ignores SIGINT
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            fem_couette.solve(coarse_scene())
-    finally:
-        signal.signal(signal.SIGINT, inherited)
+    with pytest.raises(KeyboardInterrupt):
+        fem_couette.solve(coarse_scene())
     assert tests == [0, 1, 2, 3]
