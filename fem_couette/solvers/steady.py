@@ -605,7 +605,12 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
     instead, 6 meshes fell back. Nor from the degree-p field at ``looser`` x eps (a warm degree-p solve there, 4-5
     iterations): on 6 level-0 meshes of benchmarks/error_estimates (H/R_s 0.3-0.9, 0.0016-3.2 rad/s) the
     degree p + 1 stage at ``looser`` x eps took as many iterations or more (8-12 against 8-10; the stages after it
-    alike): what it spends is the difference of the degrees, not of the eps."""
+    alike): what it spends is the difference of the degrees, not of the eps. Nor the difference at ``looser`` x
+    eps alone, q_h and q^(p+1) both there (a warm degree-p solve at 10 eps, 7-8 iterations, then the degree p + 1
+    stage to 1e-3 of its first residual): on 4 level-0 meshes of benchmarks/error_estimates (H/R_s 0.5-0.9) it
+    cost 0.81-1.55 of this estimate's time (the stage took about the iterations of both stages here, and at
+    H/R_s = 0.6 it failed from lambda = 0 first), the fitted quantities' and the torque's differences within 6 %
+    of these, and omega_p's 7-11 times larger on the three where the plugs' creep at 10 eps sets it."""
     s = sol.scene.solver
     scene = replace(sol.scene, **{"solver.degree": s.degree + 1, "solver.error_bars": False,
                                   "solver.error_estimate": "two-level",
