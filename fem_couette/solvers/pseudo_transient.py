@@ -261,15 +261,17 @@ def polish(newton: Newton, budget: int = POLISH_STEPS, eps: float = math.nan) ->
     Each step, dropped ones included, costs a Jacobian and a factorisation and is counted in the Stage. The
     result is always converged: a state that was.
 
-    Not always at round-off: at the target smoothing delta Newton's full step can overshoot even at ||F|| ~
-    1e-8. Measured after the polish on benchmarks/nonlocal_cost.py's 14 cases (default path): one more Newton
-    correction was 7e-14 - 8e-10 ||u||_inf on 8 of them, 3.4e-9 on paper_open and 2.5e-8 - 1.0e-6 on 5, whose
-    polish lowered ||F|| by a few % a step (Jop's cell at 0.0016 rad/s: 7.4e-8 -> 7.2e-8, atol 1.8e-11). On
-    paper_transition reached with the first and eps stages' smoothing at 30 b I_drive instead of 100 (a path
-    variant, benchmarks/nonlocal_path_variants.md) the stages ended at ||F|| = 8.1e-7 under a round-off floor
-    of 8.0e-7, where the Newton step raised ||F|| at every length tried (1 to 1/100) and from which pseudo-time
-    steps at tau0 = 1 or 1e10 diverged: omega_p / Omega_0 4.2e-4 off the default path's flow (||F|| = 6e-14),
-    which is what the error bars' algebraic part (one more Newton correction) reported for it."""
+    What it leaves, measured after the polish on benchmarks/nonlocal_cost.py's 14 cases (default path): one more
+    Newton correction of 7e-14 - 8e-10 ||u||_inf on 8 of them, 3.4e-9 on paper_open, and 2.5e-8 - 1.0e-6 on 5
+    whose polish lowered ||F|| by a few % a step, below the round-off floor (Jop's cell at 0.0016 rad/s: 7.4e-8
+    -> 7.2e-8, floor 2.6e-7); there the error bars' algebraic part (that correction's change of each quantity)
+    was at most 1.1e-7 in omega_p / Omega_0, 6.6e-8 R_s in W and 5e-6 of the torque: noise in directions the
+    quantities barely see. Where a state only looks converged the algebraic part says so: on paper_transition
+    reached with the first and eps stages' smoothing at 30 b I_drive instead of 100 (a path variant,
+    benchmarks/nonlocal_path_variants.md) the stages ended at ||F|| = 8.1e-7 under a floor of 8.0e-7, where the
+    Newton step raised ||F|| at every length tried (1 to 1/100) and from which pseudo-time steps at tau0 = 1 or
+    1e10 diverged; its omega_p / Omega_0 was 4.2e-4 off the default path's flow (||F|| = 6e-14 on the same
+    mesh), and its algebraic part 4.2e-4."""
     problem = newton.problem
     snes = newton.snes
     x, b, A = problem.x, problem.b, problem.A
