@@ -26,23 +26,24 @@ factorisation does about half the work of LU on half the factors. Two parts, one
 from __future__ import annotations
 
 import platform
-import statistics
 import sys
 from pathlib import Path
 
 import resumable  # benchmarks/resumable.py
 from lu_ordering import (  # benchmarks/lu_ordering.py
+    FACTORISATIONS,
     REPEATS,
     _Captured,
+    _median,
     _paper,
     _timed_solve,
+    _total,
     time_factorisations,
     whole_solve_rows,
 )
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-FACTORISATIONS = 20  # a solve's typical count of factorisations per Newton object, for the totals
 QUANTITIES = ("precession", "surface_centre", "surface_width", "torque")
 REFERENCE = "LU, MUMPS"
 UNSCALED = "L D L^T, MUMPS AMF unscaled"  # the enriched error bars' solve (newton.UNSCALED)
@@ -128,15 +129,6 @@ def run() -> dict:
                          "asymmetry": newton.relative_asymmetry(A), **(factorise(A) if factorised else {})}
     return {"machine": f"{platform.machine()}, Python {platform.python_version()}", "repeats": REPEATS,
             "matrices": systems, "solves": whole_solves()}
-
-
-def _median(values) -> float:
-    return statistics.median(values)
-
-
-def _total(variant: dict) -> float:
-    """A Newton object's FACTORISATIONS factorisations: the first (its analysis with it) and the others."""
-    return min(variant["first_s"]) + (FACTORISATIONS - 1) * _median(variant["numeric_s"])
 
 
 def _factorisations(run: dict) -> float:
