@@ -359,6 +359,17 @@ SMOOTHING_BUDGET = 50  # steps of a smoothing stage (those that converged took u
 STAGE_CUTS = 3
 NEWTON_TAU = 1e10  # the smoothing's stages start as Newton: damped only after repeated shortened steps (1e4: more
 # steps in 13 of 14 cases, benchmarks/nonlocal_path_variants.md)
+# Not kept: nonlinear elimination of Omega (Lanzkron, Rose & Wilkes 1996): with g fixed "momentum" is linear in
+# Omega, so each line-search trial's Omega was replaced by the solution for the trial's g (L D L^T of Omega's block,
+# 14 ms on paper_closed), the momentum rows then zero at every trial. Measured on nonlocal_cost's 14 cases: in
+# the eps stages only, 1712 steps against 1584; the single eps stage, where it converged, took 7-18 steps
+# against 21-44 on Jop's cell at h = 1 d and 0.16 rad/s (paper_closed 18 against 42, its solve 5.7 s against
+# 8.1), but it failed (||F|| wandering at 0.1-0.4 to DIVERGED_DTOL) on cells of 2 grains, at the reference
+# drive of 0.0016 and 3.2 rad/s and in Fenistein's cell, whose halves then cost more (154 -> 283, 183 -> 221,
+# 164 -> 226); eliminating the stage's start too and damping g's rows alone (the reduced system's own
+# pseudo-time) did not save them (109 -> 137) and took paper_closed to 167. In the eps and smoothing stages:
+# 89 / 105 / 81 steps on the paper scenes, but 4.2 / 6.3 / 6.5 s against 3.4 / 4.2 / 8.1 (1.0-1.8 s of Omega
+# solves); in every stage paper_open's first stage failed in 50 steps
 
 
 def _stages(start: float, target: float, decades: float) -> list[float]:

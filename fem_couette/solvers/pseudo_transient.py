@@ -55,7 +55,9 @@ TAU_MAX = 1e14  # tau beyond this is Newton's step to round-off
 # model's stages (14 cases of benchmarks/nonlocal_cost.py): a failed smoothing stage's ||F|| rose steadily,
 # 13 % a step, to 5-40 times its least value by the budget of 50 steps, while stages that converged rose
 # to at most 2-3 times; at 3 a failed stage stopped after 22-29 steps, at 4 after 24-45 (paper_closed: 20
-# steps more), and at 2 a converging eps stage stopped (284 steps in all against 96)
+# steps more), and at 2 a converging eps stage stopped (284 steps in all against 96). Not kept either, from the
+# step lengths of the 14 cases' stages (3 failed, 71 of their 1584 steps): a stop after 3 steps in a row at
+# lambda <= 1/32 would have saved 26 steps and stopped a stage that converged; at 1/64, 15 and the same stage
 DIVERGENCE = 3.0
 # ||lambda du||_inf / ||u||_inf of the last step below which ||F|| at round-off (Newton.roundoff_floor) means
 # converged; a larger step there converges after one more step from the floor. The floor scales with ||J||_inf,
