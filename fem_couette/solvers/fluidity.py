@@ -114,7 +114,17 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
     # g itself is the unknown. Not kept: u = ln g (g = exp(u_h), u_h of the same degree; the same path, the
     # start's g below 1e-3 of its largest set to that): paper_open took 253 steps against 97 and paper_closed
     # 4127 against 143 (its stages failed with singular factorisations: the fluidity's rows scale with exp(u),
-    # which vanishes in the plugs), and paper_transition failed
+    # which vanishes in the plugs), and paper_transition failed.
+    # Where the steps crawl: on paper_closed's eps stage the full steps that the line search cut to lambda =
+    # 1/16-1/128 raised the fluidity rows to ||F|| ~ 20-1000 (the momentum rows to 0.1-6) at r = 100-109 mm, z =
+    # 56-65 mm (the free surface is at 65 mm), where the P1 g undershoots (-6e-5 to 1e-5 1/s): below zero g+ ->
+    # g_min^2 / |g| and mu = |gamma_dot| / g+ explodes; the converged flows keep 140-199 negative nodes (of
+    # 1302-2207; g down to -8.6e-5 1/s, mu up to 6.3). Not kept, on the paper scenes as shipped: mu capped at
+    # 100 (or 20) in "fluidity" only (the flows unchanged, to 4e-9: the cap is never reached there) took 97 /
+    # 164 / 134 steps (96 / 285 / 246) against 97 / 102 / 143; the reaction term lumped (vertex quadrature:
+    # no negative node left on paper_closed and paper_transition, g >= 1e-27 1/s) took 172 / 91 / 96 (paper_open's
+    # eps stage failed and was halved) and is another discretisation: R_c moved by 2.4e-3 - 1.0e-2 R_s, the
+    # torque by 0.5 %, g's largest value (at the disc's edge) from 123 to 139 1/s
     omega_part, g_part = ufl.split(state)
     w, q = ufl.TestFunctions(W)
 
