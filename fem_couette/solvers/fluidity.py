@@ -124,7 +124,9 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
     # 164 / 134 steps (96 / 285 / 246) against 97 / 102 / 143; the reaction term lumped (vertex quadrature:
     # no negative node left on paper_closed and paper_transition, g >= 1e-27 1/s) took 172 / 91 / 96 (paper_open's
     # eps stage failed and was halved) and is another discretisation: R_c moved by 2.4e-3 - 1.0e-2 R_s, the
-    # torque by 0.5 %, g's largest value (at the disc's edge) from 123 to 139 1/s
+    # torque by 0.5 %, g's largest value (at the disc's edge) from 123 to 139 1/s; on all 14 cases of
+    # benchmarks/nonlocal_cost it took 3714 steps against 1584 and failed at 0.0016 rad/s, and on the P1 Omega
+    # cells W moved by up to 0.086 R_s
     omega_part, g_part = ufl.split(state)
     w, q = ufl.TestFunctions(W)
 
