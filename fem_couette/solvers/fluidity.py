@@ -121,7 +121,10 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
     # g_min^2 / |g| and mu = |gamma_dot| / g+ explodes; the converged flows keep 140-199 negative nodes (of
     # 1302-2207; g down to -8.6e-5 1/s, mu up to 6.3). Not kept, on the paper scenes as shipped: mu capped at
     # 100 (or 20) in "fluidity" only (the flows unchanged, to 4e-9: the cap is never reached there) took 97 /
-    # 164 / 134 steps (96 / 285 / 246) against 97 / 102 / 143; the reaction term lumped (vertex quadrature:
+    # 164 / 134 steps (96 / 285 / 246) against 97 / 102 / 143; a floor bounded below, g+ = g_min + (g + sqrt(g^2
+    # + 4 g_min^2)) / 2 (or g_min / 2 + (g + sqrt(g^2 + g_min^2)) / 2), which moved the flows by a regularisation's
+    # change (omega_p 7e-5 Omega_0, W 2e-5 R_s), took 131 / 126 / 125 (107 / 222 / 96): the smoothing stages
+    # shorter (39-40 steps against 44-76), the eps stage longer or failed; the reaction term lumped (vertex quadrature:
     # no negative node left on paper_closed and paper_transition, g >= 1e-27 1/s) took 172 / 91 / 96 (paper_open's
     # eps stage failed and was halved) and is another discretisation: R_c moved by 2.4e-3 - 1.0e-2 R_s, the
     # torque by 0.5 %, g's largest value (at the disc's edge) from 123 to 139 1/s; on all 14 cases of
