@@ -610,7 +610,13 @@ def enriched(sol: Solution, looser: float, rtols: tuple[float, float], log=None,
     stage to 1e-3 of its first residual): on 4 level-0 meshes of benchmarks/error_estimates (H/R_s 0.5-0.9) it
     cost 0.81-1.55 of this estimate's time (the stage took about the iterations of both stages here, and at
     H/R_s = 0.6 it failed from lambda = 0 first), the fitted quantities' and the torque's differences within 6 %
-    of these, and omega_p's 7-11 times larger on the three where the plugs' creep at 10 eps sets it."""
+    of these, and omega_p's 7-11 times larger on the three where the plugs' creep at 10 eps sets it. Nor a
+    linearised estimate, the quantities after one Newton correction (primal, the exact Jacobian) of the degree
+    p + 1 problem at eps from the degree-p field, with no stage at all: on 7 level-0 meshes of
+    benchmarks/error_estimates (H/R_s 0.3-0.9, 0.0016-3.2 rad/s) its differences from q_h were 0.6-31 times
+    the converged ones above for the fitted quantities and omega_p, and 51-4900 times for the torque (a second
+    and third correction took them further off): from the degree-p field the plugs' viscosity ~ 1 / eps is far
+    outside its linear range, as the cycling Newton above says."""
     s = sol.scene.solver
     scene = replace(sol.scene, **{"solver.degree": s.degree + 1, "solver.error_bars": False,
                                   "solver.error_estimate": "two-level",
