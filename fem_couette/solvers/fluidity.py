@@ -124,10 +124,10 @@ def build(scene: Scene, section: SectionMesh, pressure) -> tuple[FluidityProblem
     # 164 / 134 steps (96 / 285 / 246) against 97 / 102 / 143; a floor bounded below, g+ = g_min + (g + sqrt(g^2
     # + 4 g_min^2)) / 2 (or g_min / 2 + (g + sqrt(g^2 + g_min^2)) / 2), which moved the flows by a regularisation's
     # change (omega_p 7e-5 Omega_0, W 2e-5 R_s), took 131 / 126 / 125 (107 / 222 / 96): the smoothing stages
-    # shorter (39-40 steps against 44-76), the eps stage longer or failed; the reaction term lumped (vertex quadrature:
-    # no negative node left on paper_closed and paper_transition, g >= 1e-27 1/s) took 172 / 91 / 96 (paper_open's
-    # eps stage failed and was halved) and is another discretisation: R_c moved by 2.4e-3 - 1.0e-2 R_s, the
-    # torque by 0.5 %, g's largest value (at the disc's edge) from 123 to 139 1/s; on all 14 cases of
+    # shorter (39-40 steps against 44-76), the eps stage longer or failed; the reaction term lumped (vertex
+    # quadrature: no negative node left on paper_closed and paper_transition, g >= 1e-27 1/s) took 172 / 91 / 96
+    # (paper_open's eps stage failed and was halved) and is another discretisation: R_c moved by 2.4e-3 - 1.0e-2
+    # R_s, the torque by 0.5 %, g's largest value (at the disc's edge) from 123 to 139 1/s; on all 14 cases of
     # benchmarks/nonlocal_cost it took 3714 steps against 1584 and failed at 0.0016 rad/s, and on the P1 Omega
     # cells W moved by up to 0.086 R_s
     omega_part, g_part = ufl.split(state)
@@ -375,8 +375,8 @@ STAGE_CUTS = 3
 NEWTON_TAU = 1e10  # the smoothing's stages start as Newton: damped only after repeated shortened steps (1e4: more
 # steps in 13 of 14 cases, benchmarks/nonlocal_path_variants.md)
 # Not kept: nonlinear elimination of Omega (Lanzkron, Rose & Wilkes 1996): with g fixed "momentum" is linear in
-# Omega, so each line-search trial's Omega was replaced by the solution for the trial's g (L D L^T of Omega's block,
-# 14 ms on paper_closed), the momentum rows then zero at every trial. Measured on nonlocal_cost's 14 cases: in
+# Omega, so each line-search trial's Omega was replaced by the solution for the trial's g (L D L^T of Omega's
+# block, 14 ms on paper_closed), the momentum rows then zero at every trial. Measured on nonlocal_cost's 14 cases: in
 # the eps stages only, 1712 steps against 1584; the single eps stage, where it converged, took 7-18 steps
 # against 21-44 on Jop's cell at h = 1 d and 0.16 rad/s (paper_closed 18 against 42, its solve 5.7 s against
 # 8.1), but it failed (||F|| wandering at 0.1-0.4 to DIVERGED_DTOL) on cells of 2 grains, at the reference
