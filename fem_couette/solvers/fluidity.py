@@ -384,7 +384,8 @@ NEWTON_TAU = 1e10  # the smoothing's stages start as Newton: damped only after r
 # 164 -> 226); eliminating the stage's start too and damping g's rows alone (the reduced system's own
 # pseudo-time) did not save them (109 -> 137) and took paper_closed to 167. In the eps and smoothing stages:
 # 89 / 105 / 81 steps on the paper scenes, but 4.2 / 6.3 / 6.5 s against 3.4 / 4.2 / 8.1 (1.0-1.8 s of Omega
-# solves); in every stage paper_open's first stage failed in 50 steps
+# solves), and eliminated trials only for a step that 3 ordinary halvings did not pass, 169 / 98 / 167; in every
+# stage paper_open's first stage failed in 50 steps
 
 
 def _stages(start: float, target: float, decades: float) -> list[float]:
