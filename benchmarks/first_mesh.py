@@ -11,7 +11,9 @@ benchmark, each level halving the cells' sizes) with the two-level and with the 
 quantity's estimate is compared with its true error against that benchmark's Richardson reference (stored in
 benchmarks/error_estimates/). Under: the estimate below a third of the true error less the reference's own
 error (as that benchmark scores: its finest level's distance from the extrapolation), a false "met" for a
-tolerance between them. Also the solve's and its bars' wall time (one process).
+tolerance between them. Also the solve's and its bars' wall time (one process). The report also replays a
+--tolerance loop from each first level on the stored rows, no new solve (``start_simulation``): how often it
+would stop within the tolerance, and its time against the cheapest level that meets it.
 """
 
 from __future__ import annotations
@@ -121,7 +123,86 @@ def report(data: dict) -> None:
     lines += ["", "--tolerance starts on the scene's mesh (level 0) with the two-level estimate "
               "(studies.error_bars.solve_to_tolerance), which stops where every estimate is within its tolerance: "
               "an estimate below the true error can stop it short of the tolerance, one far below it far short."]
+    lines += start_report(rows, finest)
     (HERE / "first_mesh.md").write_text("\n".join(lines) + "\n")
+
+
+TOLERANCES = (1e-2, 3e-3, 1e-3)  # absolute, on omega_p (Omega_0) and a band centre (R_s): the --tolerance runs'
+
+
+def _asked(row: dict) -> tuple[str, ...]:
+    """The quantities a --tolerance run of benchmarks/error_estimates asks for on this scene: omega_p and the
+    surface centre, or the axis centre where the band does not reach the surface, or omega_p alone."""
+    centre = next((n for n in ("surface_centre", "axis_centre") if n in row["quantities"]), None)
+    return ("precession",) + ((centre,) if centre else ())
+
+
+def start_simulation(rows: list[dict], finest: dict, estimate: str, start: float, tolerance: float) -> list[dict]:
+    """A --tolerance loop replayed on the stored rows, scene by scene: from level ``start``, the first level
+    whose estimates of the asked quantities are all within ``tolerance``, else the next finer, at most level 0
+    (a loop that would refine beyond it is marked so). Per scene where some level's true errors are within the
+    tolerance: whether the level it stops on is one of them, its seconds (the levels it visits, each solved with
+    its bars on its own) over the cheapest such level's (also with its bars), and the levels it visits."""
+    by = {(r["scene"], r["level"]): r for r in rows if r["estimate"] == estimate and "failed" not in r}
+    out = []
+    for scene in sorted({r["scene"] for r in rows}):
+        if any((scene, level) not in by for level in LEVELS):
+            continue
+        names = _asked(by[scene, 0.0])
+        best = [by[scene, level]["wall_s"] for level in LEVELS
+                if _true_within(by[scene, level], names, tolerance, finest)]
+        if not best:
+            continue
+        level, seconds, visited = start, 0.0, 0
+        while True:
+            row = by[scene, level]
+            seconds, visited = seconds + row["wall_s"], visited + 1
+            if _estimated_within(row, names, tolerance) or level == LEVELS[-1]:
+                break
+            level += 1.0
+        out.append({"scene": scene, "met": _true_within(row, names, tolerance, finest),
+                    "beyond": not _estimated_within(row, names, tolerance), "ratio": seconds / min(best),
+                    "visited": visited})
+    return out
+
+
+def _true_within(row: dict, names: tuple, tolerance: float, finest: dict) -> bool:
+    """The row's true errors of ``names`` within ``tolerance`` plus the reference's own error."""
+    return all(abs(row["quantities"][n]["value"] - row["quantities"][n]["reference"])
+               <= tolerance + finest[row["scene"], n] for n in names if n in row["quantities"])
+
+
+def _estimated_within(row: dict, names: tuple, tolerance: float) -> bool:
+    """The row's estimates of ``names`` within ``tolerance`` (a quantity without one is not)."""
+    return all(n in row["quantities"] and row["quantities"][n]["error"] <= tolerance for n in names)
+
+
+def start_report(rows: list[dict], finest: dict) -> list[str]:
+    """The section on a loop's first level, replayed on the stored rows (``start_simulation``)."""
+    lines = ["", "## A first level replayed", "",
+             "The --tolerance loop replayed on these rows (``start_simulation``): from the first level, the first "
+             "whose estimates are within the tolerance, else the next finer, up to level 0; tolerances "
+             + ", ".join(f"{t:g}" for t in TOLERANCES) + " on omega_p and the band's centre (surface, else axis), "
+             "each scene where some level meets it. Met: the true errors of the level it stops on within the "
+             "tolerance (plus the reference's error); beyond 0: its estimates still above the tolerance at level 0 "
+             "(the loop would refine further; such a case counts as met only if level 0 meets). Time: the levels "
+             "it visits, each solved with its bars on its own, over the cheapest level that meets the tolerance, "
+             "with the same bars (an oracle that knows the true errors; issue 18's compares with a plain solve). A "
+             "real loop warm-starts its next level, and with the two-level estimate uses the level before as the "
+             "coarse one, so a visit after the first costs less than here.", "",
+             "| estimate | first level | cases | met | beyond 0 | time / oracle: median | 90 % | largest | "
+             "within 2x | levels visited (mean) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for estimate in ESTIMATES:
+        for start in LEVELS:
+            cases = [c for t in TOLERANCES for c in start_simulation(rows, finest, estimate, start, t)]
+            if not cases:
+                continue
+            ratios = sorted(c["ratio"] for c in cases)
+            lines.append(f"| {estimate} | {start:g} | {len(cases)} | {sum(c['met'] for c in cases)} | "
+                         f"{sum(c['beyond'] for c in cases)} | {statistics.median(ratios):.2f} | "
+                         f"{ratios[int(0.9 * (len(ratios) - 1))]:.2f} | {ratios[-1]:.2f} | "
+                         f"{sum(r <= 2.0 for r in ratios)} | {statistics.mean(c['visited'] for c in cases):.2f} |")
+    return lines
 
 
 if __name__ == "__main__":
