@@ -12,7 +12,10 @@ Polish: the algebraic part (one more Newton correction) with and without the sol
 steps kept where they lower ||F|| (solvers.pseudo_transient.polish): the three paper scenes as shipped and the
 hard cases of paper/NONLOCAL.md at A = 0.1 and 1, each solved both ways in one process, in turn.
 
-Effectivity: no new solve. The two-level estimate |q_h - q_2h| / (2^p - 1) (p = 1 for P1, what
+Effectivity on the paper scenes as shipped: each solved from rest with its error bars, then on its mesh with every
+size halved and quartered (warm from the level before), the finest the reference (``solve_shipped_case``).
+
+Effectivity on a mesh sequence: no new solve. The two-level estimate |q_h - q_2h| / (2^p - 1) (p = 1 for P1, what
 studies.error_bars.assumed_order gives) of the stored P1 meshes of paper/NONLOCAL.md's objectivity group
 (Jop's cell, d = 1 mm, 0.016 rad/s, uniform cells of h = 2, 1.4, 1, 0.7, 0.5 grains; benchmarks/nonlocal_study/),
 against the finest P2 solve (h = 0.7) as the reference; a case is scored only where its true error exceeds 3
@@ -52,8 +55,40 @@ def polish_cases() -> list[dict]:
     return [{**c, "name": f"polish_{c['name']}", "kind": "polish"} for c in nonlocal_cost.paper_cases() + hard]
 
 
+def shipped_cases() -> list[dict]:
+    """The paper scenes as shipped (nonlocal_cost.paper_cases), for the effectivity on their own meshes."""
+    return [{**c, "name": f"shipped_{c['name']}", "kind": "shipped"} for c in nonlocal_cost.paper_cases()]
+
+
 def cases() -> list[dict]:
-    return [c for c in nonlocal_cost.cases() if c["name"] in COST_CASES] + polish_cases()
+    return [c for c in nonlocal_cost.cases() if c["name"] in COST_CASES] + polish_cases() + shipped_cases()
+
+
+REFERENCE_LEVELS = (1, 2)  # a shipped case's reference meshes: every size / 2, / 4
+
+
+def solve_shipped_case(spec: dict) -> dict:
+    """A paper scene as shipped, solved from rest with its error bars; then on its mesh refined twice
+    (REFERENCE_LEVELS), each solve warm from the one before (a coarser mesh's flow, solvers.fluidity.warm_start;
+    from rest where that fails): the reference of its effectivity."""
+    import fem_couette
+    from fem_couette.model.scene import scale_mesh_sizes
+    from fem_couette.studies import error_bars
+
+    scene = nonlocal_cost.scene(spec)
+    t0 = time.perf_counter()
+    sol = error_bars.attach(fem_couette.solve(scene))
+    row = {**spec, "dofs": sol.dofs, "wall_s": time.perf_counter() - t0, "method": error_bars.METHOD,
+           "bars": {name: getattr(sol.error_bars, name).row() for name in QUANTITIES}, "levels": []}
+    previous = sol
+    for level in REFERENCE_LEVELS:
+        t0 = time.perf_counter()
+        fine = fem_couette.solve(scale_mesh_sizes(scene, 2.0**-level), initial=previous)
+        row["levels"].append({"level": level, "dofs": fine.dofs, "wall_s": time.perf_counter() - t0,
+                              "newton_iterations": fine.continuation.iterations,
+                              **{name: getattr(fine.quantities, name) for name in QUANTITIES}})
+        previous = fine
+    return row
 
 
 def _polish_scene(spec: dict):
@@ -94,6 +129,8 @@ def solve_case(spec: dict) -> dict:
 
     if spec.get("kind") == "polish":
         return solve_polish_case(spec)
+    if spec.get("kind") == "shipped":
+        return solve_shipped_case(spec)
     scene = study._load(spec["scene"], spec["changes"])
     t0 = time.perf_counter()
     sol = fem_couette.solve(scene)
@@ -109,6 +146,9 @@ def run_and_store(spec: dict) -> str:
     row, wall = resumable.store(CASES_DIR, spec["name"], lambda: solve_case(spec))
     if spec.get("kind") == "polish":
         return f"{spec['name']}: polish kept {row['on']['polish_kept']} of {row['on']['polish_steps']} ({wall:.0f} s)"
+    if spec.get("kind") == "shipped":
+        dofs = ", ".join(str(level["dofs"]) for level in row["levels"])
+        return f"{spec['name']}: reference levels of {dofs} dofs ({wall:.0f} s)"
     return f"{spec['name']}: estimate / solve {row['error_bars_s'] / row['solve_s']:.2f} ({wall:.0f} s)"
 
 
@@ -130,6 +170,53 @@ def effectivities() -> list[dict]:
             out.append({"h": float(h), "quantity": name, "estimate": estimate, "true": true, "reference_bound": bound,
                         "scored": true > 3 * bound, "effectivity": estimate / true if true > 0 else math.nan})
     return out
+
+
+def shipped_effectivities(rows: list[dict]) -> list[dict]:
+    """Per shipped case and quantity: the estimate on the shipped mesh, its true error against the finest
+    reference level, the reference's own bound (its distance from the level before), scored where the true error
+    exceeds 3 times that bound (as ``effectivities``)."""
+    out = []
+    for row in rows:
+        finest, before = row["levels"][-1], row["levels"][-2]
+        for name in QUANTITIES:
+            bar = row["bars"][name]
+            if bar["value"] is None or bar["error"] is None or finest[name] is None or before[name] is None:
+                continue
+            true, bound = abs(bar["value"] - finest[name]), abs(finest[name] - before[name])
+            out.append({"scene": row["name"].removeprefix("shipped_"), "quantity": name, "value": bar["value"],
+                        "estimate": bar["error"], "discretisation": bar["discretisation"],
+                        "levels": [level[name] for level in row["levels"]], "true": true, "reference_bound": bound,
+                        "scored": true > 3 * bound, "effectivity": bar["error"] / true if true > 0 else math.nan})
+    return out
+
+
+def shipped_report(rows: list[dict]) -> list[str]:
+    """The section on the effectivity on the paper scenes' own meshes."""
+    if not rows:
+        return []
+    scored = shipped_effectivities(rows)
+    sizes = "; ".join(f"{r['name'].removeprefix('shipped_')} {r['dofs']} -> "
+                      + " -> ".join(str(level["dofs"]) for level in r["levels"]) for r in rows)
+    lines = ["", "## Effectivity on the paper scenes as shipped", "",
+             "Each paper scene (P2, its graded mesh, the non-local model) solved from rest with its error bars (the "
+             "bar: its whole error, discretisation, regularisation and algebraic parts together), then on its mesh "
+             f"with every size / 2 and / 4, each solve warm from the one before (dofs: {sizes}). True error: "
+             "against the finest; reference bound: the finest's distance from the one before; scored where the "
+             "true error exceeds 3 times the bound.", "",
+             "| scene | quantity | value | estimate | sizes / 2 | sizes / 4 | true error | reference bound | scored | "
+             "effectivity |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for case in scored:
+        lines.append(f"| {case['scene']} | {case['quantity']} | {case['value']:.5g} | {case['estimate']:.1e} | "
+                     + " | ".join(f"{v:.5g}" for v in case["levels"])
+                     + f" | {case['true']:.1e} | {case['reference_bound']:.1e} | {'yes' if case['scored'] else 'no'}"
+                     f" | {case['effectivity']:.2f} |")
+    kept = [c for c in scored if c["scored"]]
+    outside = [f"{c['scene']} {c['quantity']} ({c['effectivity']:.2f})" for c in kept
+               if not 1 / 3 <= c["effectivity"] <= 3]
+    lines += ["", f"In [1/3, 3]: {len(kept) - len(outside)} of {len(kept)} scored cases"
+                  + (f"; outside: {', '.join(outside)}." if outside else ".")]
+    return lines
 
 
 def polish_report(rows: list[dict]) -> list[str]:
@@ -160,7 +247,7 @@ def polish_report(rows: list[dict]) -> list[str]:
 
 def report() -> None:
     every = resumable.load(cases(), CASES_DIR)
-    rows = [r for r in every if r.get("kind") != "polish"]
+    rows = [r for r in every if r.get("kind") not in ("polish", "shipped")]
     lines = ["# Error bars of the non-local model", "",
              f"Generated by `python benchmarks/nonlocal_error_bars.py --report` ({platform.machine()}, "
              f"{platform.python_version()}). The method: studies.error_bars (docs/studies.md#error-bars): two levels "
@@ -206,6 +293,7 @@ def report() -> None:
                   f"({', '.join(sorted({c['quantity'] for c in kept if c not in within})) or 'none'} outside). "
                   "One cell, one rate and one rheology's P1 sequence: an indication, not issue 18's 40-scene "
                   "measurement (benchmarks/error_estimates.md, local law)."]
+    lines += shipped_report([r for r in every if r.get("kind") == "shipped"])
     lines += polish_report([r for r in every if r.get("kind") == "polish"])
     (HERE / "nonlocal_error_bars.md").write_text("\n".join(lines) + "\n")
 
