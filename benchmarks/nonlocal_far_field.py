@@ -10,19 +10,17 @@ and a P1 g undershoots below zero where the cells do not resolve that decay (sol
 the non-local steps crawl). Each paper scene, as shipped but with mesh.size (the far field's cells) at each of
 FAR_FIELD grain diameters (mesh.surface_size at most that), and then with each of BAND_VARIANTS (a wider zone
 of band_size cells around the local band, or finer cells in it, the far field as shipped), is solved with the
-local law (after an untimed solve, the median of LOCAL_REPEATS timed ones) and with the non-local model from
-rest (after an untimed solve, one timed), in one process, in turn. Errors: against the finest mesh of benchmarks/nonlocal_error_bars' shipped
-cases (the shipped mesh with every size / 4), beside its own bound (its distance from the mesh with every size
-/ 2).
+local law (after an untimed solve, the median of nonlocal_cost.LOCAL_REPEATS timed ones) and with the
+non-local model from rest (after an untimed solve, one timed), in one process, in turn. Errors: against the
+finest mesh of benchmarks/nonlocal_error_bars' shipped cases (the shipped mesh with every size / 4), beside its
+own bound (its distance from the mesh with every size / 2).
 """
 
 from __future__ import annotations
 
 import json
 import platform
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import nonlocal_cost  # benchmarks/nonlocal_cost.py
@@ -32,20 +30,13 @@ HERE = Path(__file__).resolve().parent
 FAR_FIELD = (8.0, 6.0, 4.0, 3.0)  # mesh.size, grain diameters (8: as shipped)
 # mesh changes around the band, the far field as shipped (mesh.band_zone: 15 d, band_size: 3 d as shipped)
 BAND_VARIANTS = ({"mesh.band_zone": 30.0}, {"mesh.band_zone": 45.0}, {"mesh.band_size": 2.0})
-LOCAL_REPEATS = 3
 QUANTITIES = ("precession", "surface_centre", "surface_width", "torque")
 
 
-def _timed(scene) -> dict:
-    import fem_couette
-
-    t0 = time.perf_counter()
-    sol = fem_couette.solve(scene)
-    return {"wall_s": time.perf_counter() - t0, "dofs": sol.dofs, "steps": sol.continuation.iterations,
-            **{name: getattr(sol.quantities, name) for name in QUANTITIES}}
-
-
 def measure() -> dict:
+    """Every variant of every paper scene, timed as benchmarks/nonlocal_cost times them: the local law by its
+    ``_with_local`` (the median of its LOCAL_REPEATS after an untimed solve), the non-local model by its
+    ``_warmed`` (one timed solve after an untimed one)."""
     from fem_couette.model.scene import replace
 
     rows = []
@@ -55,18 +46,15 @@ def measure() -> dict:
                     for size in FAR_FIELD] + list(BAND_VARIANTS)
         for changes in variants:
             scene = replace(shipped, **changes)
-            local = replace(scene, **{"material.rheology": "local"})
-            _timed(local)  # untimed: the process's first solve of a model loads its kernels
-            runs = [_timed(local) for _ in range(LOCAL_REPEATS)]
-            _timed(scene)
-            nonlocal_run = _timed(scene)
-            rows.append({"scene": spec["name"], "changes": changes, "size": scene.mesh.size,
-                         "surface_size": scene.mesh.surface_size, "band_zone": scene.mesh.band_zone,
-                         "band_size": scene.mesh.band_size,
-                         "local": {**runs[-1], "wall_s": statistics.median(r["wall_s"] for r in runs)},
-                         "nonlocal": nonlocal_run})
-            print(f"{spec['name']} {changes}: {nonlocal_run['steps']} steps, "
-                  f"{nonlocal_run['wall_s'] / rows[-1]['local']['wall_s']:.2f} x local", flush=True)
+            row = nonlocal_cost._with_local({"scene": spec["name"], "changes": changes, "size": scene.mesh.size,
+                                             "surface_size": scene.mesh.surface_size,
+                                             "band_zone": scene.mesh.band_zone,
+                                             "band_size": scene.mesh.band_size}, scene)
+            row["nonlocal"] = nonlocal_cost._warmed(scene)
+            rows.append(row)
+            nl = row["nonlocal"]
+            print(f"{spec['name']} {changes}: {nl.get('newton_iterations', 'failed')} steps, "
+                  f"{nl['wall_s'] / row['local']['wall_s']:.2f} x local", flush=True)
     return {"machine": f"{platform.machine()}, Python {platform.python_version()}", "rows": rows}
 
 
@@ -83,8 +71,8 @@ def report(data: dict) -> None:
              "benchmarks/nonlocal_far_field.py)", "",
              f"Machine: {data['machine']}. Its docstring says how. Far field: mesh.size (grain diameters; 8 as "
              "shipped), mesh.surface_size at most that; band zone: mesh.band_zone, the half width of the zone of "
-             "band-size cells around the local band (15 as shipped); band: mesh.band_size (3 as shipped). Ratio: the non-local solve's wall time over the local "
-             "law's on the same mesh (issue 17, item 6: 5x). Errors: |value - reference| (omega_p in Omega_0, R_c "
+             "band-size cells around the local band (15 as shipped); band: mesh.band_size (3 as shipped). Ratio: "
+             "the non-local solve's wall time over the local law's on the same mesh (issue 17, item 6: 5x). Errors: |value - reference| (omega_p in Omega_0, R_c "
              "and W in R_s, the torque relative), the reference's bound in the header.", ""]
     for scene in dict.fromkeys(r["scene"] for r in data["rows"]):
         reference = _reference(scene)
@@ -98,10 +86,11 @@ def report(data: dict) -> None:
             errors = []
             for name, (value, _) in reference.items():
                 scale = abs(value) if name == "torque" else 1.0
-                errors.append("-" if nl[name] is None else f"{abs(nl[name] - value) / scale:.1e}")
+                errors.append("-" if nl.get(name) is None else f"{abs(nl[name] - value) / scale:.1e}")
             lines.append(f"| {row['size']:g} | {row['surface_size']:g} | {row['band_zone']:g} | "
-                         f"{row['band_size']:g} | {nl['dofs']} | {local['wall_s']:.2f} | "
-                         f"{nl['steps']} | {nl['wall_s']:.2f} | {nl['wall_s'] / local['wall_s']:.2f} | "
+                         f"{row['band_size']:g} | {local['dofs']} | {local['wall_s']:.2f} | "
+                         f"{nl.get('newton_iterations', 'failed')} | {nl['wall_s']:.2f} | "
+                         f"{nl['wall_s'] / local['wall_s']:.2f} | "
                          + " | ".join(errors) + " |")
         lines.append("")
     (HERE / "nonlocal_far_field.md").write_text("\n".join(lines))
